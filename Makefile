@@ -1,0 +1,16 @@
+# The two commands of the README: `make demo` and `make test`. Both set everything up first.
+.PHONY: setup demo test lint bench
+
+setup:
+	bash scripts/setup.sh
+
+demo: setup
+	bash scripts/demo.sh
+
+test: setup
+	.venv/bin/ruff check graspctl tests benchmarks
+	.venv/bin/ruff format --check graspctl tests benchmarks
+	.venv/bin/python -m pytest
+
+bench: setup
+	.venv/bin/python benchmarks/io.py

@@ -1,0 +1,3 @@
+from graspctl.cli.app import main
+
+main()

@@ -1,0 +1,56 @@
+"""The `graspctl` command: registers the subcommands and turns bad input into exit code 2."""
+
+from __future__ import annotations
+
+import sys
+from typing import Annotated
+
+import typer
+
+from graspctl import __version__
+from graspctl.cli import inspect as inspect_command
+from graspctl.errors import InputError
+
+app = typer.Typer(
+    name="graspctl",
+    help="Plan robot grasps over recorded RGB-D data and report how good and how fast the plans are.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+app.command("inspect")(inspect_command.inspect)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"graspctl {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version and exit.")
+    ] = False,
+) -> None:
+    """graspctl: grasp planning over recorded RGB-D data."""
+
+
+def main() -> None:
+    try:
+        app(standalone_mode=False)
+    except InputError as err:
+        typer.echo(f"graspctl: error: {err}", err=True)
+        sys.exit(2)
+    except typer.Exit as done:
+        sys.exit(done.exit_code)
+    except typer.Abort:
+        typer.echo("graspctl: aborted", err=True)
+        sys.exit(130)
+    except Exception as err:  # click usage errors carry their own exit code
+        import click
+
+        if isinstance(err, click.ClickException):
+            err.show()
+            sys.exit(2)
+        raise

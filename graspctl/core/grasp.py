@@ -1,0 +1,72 @@
+"""Grasps and the per-capture planning result (the `graspctl.grasps/1` contract of DESIGN.md)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+MODALITIES = (
+    "two_finger",
+    "suction",
+    "double_suction",
+    "double_object_suction",
+    "magnetic",
+    "multi_cup",
+    "hand",
+)
+STATUSES = ("ok", "no_feasible_grasp")
+
+
+@dataclass
+class Grasp:
+    """One grasp in the capture's frame.
+
+    `rotation` has columns [axis, binormal, approach]: approach points from the gripper into the object,
+    binormal is the finger closing direction, det = +1. `position` is the grasp centre (see DESIGN.md).
+    """
+
+    object_id: str
+    modality: str
+    position: np.ndarray
+    rotation: np.ndarray
+    score: float
+    object_class: str = ""
+    pose_frame: str = "grasp_centre"
+    opening_m: float | None = None
+    contacts: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    cup_pattern: list[int] | None = None
+    joints: dict[str, float] | None = None
+    scores: dict[str, float] = field(default_factory=dict)
+    rank: int = 0
+
+    @property
+    def approach(self) -> np.ndarray:
+        return self.rotation[:, 2]
+
+    @property
+    def binormal(self) -> np.ndarray:
+        return self.rotation[:, 1]
+
+
+@dataclass
+class GraspPlan:
+    """Everything a planner produced for one capture, grasps sorted best first."""
+
+    capture: str
+    planner: str
+    gripper: str
+    grasps: list[Grasp]
+    status: str = "ok"
+    planner_params: dict = field(default_factory=dict)
+    source_path: str | None = None
+    source_index: int = 0
+    stamp_ns: int | None = None
+    frame_id: str = "camera"
+    T_world_camera: np.ndarray | None = None
+    timing_s: dict[str, float] = field(default_factory=dict)
+    objects: list[dict] = field(default_factory=list)
+
+    @property
+    def best(self) -> Grasp | None:
+        return self.grasps[0] if self.grasps else None

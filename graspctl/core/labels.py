@@ -1,0 +1,104 @@
+"""Ground truth for a capture: what evaluation scores planners and perception against."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from graspctl.core.cuboid import Cuboid
+
+
+@dataclass
+class PlanarPatch:
+    """A flat region of an object's surface (suction ground truth): plane and polygon, camera frame."""
+
+    normal: np.ndarray
+    polygon: np.ndarray
+
+    def to_dict(self) -> dict:
+        return {"normal": np.asarray(self.normal).tolist(), "polygon": np.asarray(self.polygon).tolist()}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> PlanarPatch:
+        return cls(np.asarray(data["normal"], dtype=float), np.asarray(data["polygon"], dtype=float))
+
+
+@dataclass
+class ObjectLabel:
+    """One labelled object; `pose` is 4x4 object-to-camera; `instance_id` is its instance-mask value."""
+
+    object_id: str
+    class_name: str
+    pose: np.ndarray
+    metallic: bool = False
+    mesh: str | None = None
+    mass_kg: float | None = None
+    cuboid: Cuboid | None = None
+    instance_id: int | None = None
+    visible_fraction: float | None = None
+    patches: list[PlanarPatch] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return {
+            "object_id": self.object_id,
+            "class_name": self.class_name,
+            "pose": np.asarray(self.pose).tolist(),
+            "metallic": self.metallic,
+            "mesh": self.mesh,
+            "mass_kg": self.mass_kg,
+            "cuboid": None if self.cuboid is None else self.cuboid.to_dict(),
+            "instance_id": self.instance_id,
+            "visible_fraction": self.visible_fraction,
+            "patches": [p.to_dict() for p in self.patches],
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> ObjectLabel:
+        cuboid = data.get("cuboid")
+        return cls(
+            object_id=str(data["object_id"]),
+            class_name=str(data["class_name"]),
+            pose=np.asarray(data["pose"], dtype=float).reshape(4, 4),
+            metallic=bool(data.get("metallic", False)),
+            mesh=data.get("mesh"),
+            mass_kg=data.get("mass_kg"),
+            cuboid=None if cuboid is None else Cuboid.from_dict(cuboid),
+            instance_id=data.get("instance_id"),
+            visible_fraction=data.get("visible_fraction"),
+            patches=[PlanarPatch.from_dict(p) for p in data.get("patches", [])],
+        )
+
+
+@dataclass
+class SceneLabels:
+    """All labelled objects of a capture, plus scene structure when it is known.
+
+    `table_plane` is (a, b, c, d) with a x + b y + c z + d = 0 in the camera frame, normal pointing up.
+    """
+
+    objects: list[ObjectLabel]
+    table_plane: np.ndarray | None = None
+    extras: dict = field(default_factory=dict)
+
+    def by_id(self, object_id: str) -> ObjectLabel:
+        for obj in self.objects:
+            if obj.object_id == object_id:
+                return obj
+        raise KeyError(object_id)
+
+    def to_dict(self) -> dict:
+        return {
+            "objects": [o.to_dict() for o in self.objects],
+            "table_plane": None if self.table_plane is None else np.asarray(self.table_plane).tolist(),
+            "extras": self.extras,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> SceneLabels:
+        plane = data.get("table_plane")
+        return cls(
+            objects=[ObjectLabel.from_dict(o) for o in data.get("objects", [])],
+            table_plane=None if plane is None else np.asarray(plane, dtype=float),
+            extras=dict(data.get("extras", {})),
+        )

@@ -1,0 +1,44 @@
+"""Unorganised point clouds as the readers deliver them."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class PointCloud:
+    """Points (N, 3) in metres, with optional colours (N, 3 uint8), normals (N, 3) and other per-point fields.
+
+    `fields` keeps what a sensor records beyond geometry (intensity, ring, time...) under its own name.
+    """
+
+    points: np.ndarray
+    colors: np.ndarray | None = None
+    normals: np.ndarray | None = None
+    fields: dict[str, np.ndarray] = field(default_factory=dict)
+    frame_id: str = ""
+    stamp_ns: int = 0
+
+    def __post_init__(self) -> None:
+        if self.points.ndim != 2 or self.points.shape[1] != 3:
+            raise ValueError(f"points must be Nx3, got {self.points.shape}")
+        n = len(self.points)
+        for name, values in (("colors", self.colors), ("normals", self.normals), *self.fields.items()):
+            if values is not None and len(values) != n:
+                raise ValueError(f"{name} has {len(values)} rows for {n} points")
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def to_open3d(self):
+        """An `open3d.geometry.PointCloud` with points, colours and normals (float64 copies)."""
+        import open3d as o3d
+
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(self.points.astype(np.float64)))
+        if self.colors is not None:
+            cloud.colors = o3d.utility.Vector3dVector(self.colors.astype(np.float64) / 255.0)
+        if self.normals is not None:
+            cloud.normals = o3d.utility.Vector3dVector(self.normals.astype(np.float64))
+        return cloud

@@ -1,0 +1,52 @@
+"""Rigid-transform helpers on 4x4 homogeneous matrices."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+
+def make_transform(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
+    transform = np.eye(4)
+    transform[:3, :3] = rotation
+    transform[:3, 3] = translation
+    return transform
+
+
+def invert(transform: np.ndarray) -> np.ndarray:
+    rotation = transform[:3, :3]
+    return make_transform(rotation.T, -rotation.T @ transform[:3, 3])
+
+
+def is_rotation(matrix: np.ndarray, tol: float = 1e-5) -> bool:
+    """Orthonormal with determinant +1 (a right-handed frame)."""
+    matrix = np.asarray(matrix, dtype=float)
+    if matrix.shape != (3, 3) or not np.all(np.isfinite(matrix)):
+        return False
+    return bool(np.allclose(matrix.T @ matrix, np.eye(3), atol=tol) and abs(np.linalg.det(matrix) - 1) < tol)
+
+
+def is_rigid(transform: np.ndarray, tol: float = 1e-5) -> bool:
+    transform = np.asarray(transform, dtype=float)
+    return (
+        transform.shape == (4, 4)
+        and is_rotation(transform[:3, :3], tol)
+        and bool(np.allclose(transform[3], [0, 0, 0, 1], atol=tol))
+        and bool(np.all(np.isfinite(transform[:3, 3])))
+    )
+
+
+def transform_points(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
+    return points @ transform[:3, :3].T + transform[:3, 3]
+
+
+def quat_xyzw_from_matrix(rotation: np.ndarray) -> np.ndarray:
+    return Rotation.from_matrix(rotation).as_quat()
+
+
+def matrix_from_quat_xyzw(quat: np.ndarray) -> np.ndarray:
+    return Rotation.from_quat(quat).as_matrix()
+
+
+def transform_from_pose(translation: np.ndarray, quat_xyzw: np.ndarray) -> np.ndarray:
+    return make_transform(matrix_from_quat_xyzw(quat_xyzw), translation)

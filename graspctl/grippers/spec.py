@@ -1,0 +1,63 @@
+"""What a planner needs to know about a gripper, as plain data (loaded from YAML by later stages)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+GRIPPER_KINDS = ("hybrid", "parallel", "suction", "multi_cup", "hand")
+
+
+@dataclass
+class CollisionPrimitive:
+    """A box (size = full extents) or sphere (size = [radius]) fixed in the gripper frame."""
+
+    shape: str
+    size: list[float]
+    pose: np.ndarray = field(default_factory=lambda: np.eye(4))
+
+
+@dataclass
+class GripperSpec:
+    """A gripper described by numbers, so that any planner can take any gripper that fits its modality.
+
+    Lengths in metres. `cup_layout` holds cup centres (N, 2) in the hand plane for multi-cup hands.
+    """
+
+    name: str
+    kind: str
+    max_opening_m: float = 0.0
+    finger_width_m: float = 0.0
+    fingertip_size_m: tuple[float, float] = (0.0, 0.0)
+    affordance_depth_m: float = 0.0
+    cup_diameters_m: list[float] = field(default_factory=list)
+    cup_layout: np.ndarray | None = None
+    cup_force_n: float = 0.0
+    magnet: bool = False
+    payload_kg: float = 0.0
+    urdf: str | None = None
+    base_frame: str | None = None
+    fingertip_frames: list[str] = field(default_factory=list)
+    collision: list[CollisionPrimitive] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if self.kind not in GRIPPER_KINDS:
+            raise ValueError(f"gripper kind {self.kind!r} is not one of {', '.join(GRIPPER_KINDS)}")
+
+    @classmethod
+    def from_dict(cls, data: dict) -> GripperSpec:
+        """Build from a mapping, naming any field this version does not know."""
+        known = {f.name for f in fields(cls)}
+        if unknown := sorted(set(data) - known):
+            raise ValueError(f"unknown gripper field(s): {', '.join(unknown)}")
+        values = dict(data)
+        if values.get("cup_layout") is not None:
+            values["cup_layout"] = np.asarray(values["cup_layout"], dtype=float).reshape(-1, 2)
+        if "fingertip_size_m" in values:
+            values["fingertip_size_m"] = tuple(float(v) for v in values["fingertip_size_m"])
+        values["collision"] = [
+            CollisionPrimitive(c["shape"], list(c["size"]), np.asarray(c.get("pose", np.eye(4))))
+            for c in values.get("collision", [])
+        ]
+        return cls(**values)

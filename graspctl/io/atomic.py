@@ -1,0 +1,42 @@
+"""Atomic output: a reader never sees a half-written file, and a failed write leaves the old one."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+
+@contextlib.contextmanager
+def atomic_path(destination: str | Path) -> Iterator[Path]:
+    """Yield a temporary path beside `destination`; on success it replaces `destination` in one rename.
+
+    Works for files and for directories (ROS 2 bags, capture folders). On error the temporary is removed.
+    """
+    destination = Path(destination)
+    destination.parent.mkdir(parents=True, exist_ok=True)
+    tmp_dir = Path(tempfile.mkdtemp(prefix=f".{destination.name}.", dir=destination.parent))
+    tmp = tmp_dir / destination.name
+    try:
+        yield tmp
+        if destination.is_dir() and not destination.is_symlink():
+            old = tmp_dir / (destination.name + ".old")
+            destination.rename(old)
+            tmp.rename(destination)
+        else:
+            os.replace(tmp, destination)
+    finally:
+        shutil.rmtree(tmp_dir, ignore_errors=True)
+
+
+def write_text_atomic(destination: str | Path, text: str) -> None:
+    with atomic_path(destination) as tmp:
+        tmp.write_text(text)
+
+
+def write_bytes_atomic(destination: str | Path, data: bytes) -> None:
+    with atomic_path(destination) as tmp:
+        tmp.write_bytes(data)

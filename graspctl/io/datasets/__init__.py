@@ -1,0 +1,1 @@
+"""Readers for published dataset layouts found in ../shared/data (each yields the model's types)."""

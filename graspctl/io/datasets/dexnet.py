@@ -1,0 +1,88 @@
+"""Dex-Net (gqcnn) example clutter: `depth_i.npy` (float metres, HxWx1), `color_i.png`, `segmask_i.png`,
+with the camera in `<name>.intr` (autolab_core JSON) and its pose in `<name>.tf` (from-frame, to-frame,
+translation, three rotation rows)."""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from graspctl.core.camera import CameraIntrinsics
+from graspctl.core.capture import Capture
+from graspctl.core.transforms import is_rigid, make_transform
+from graspctl.errors import InputError
+from graspctl.io import image_codec
+
+
+def is_dexnet(path: Path) -> bool:
+    return path.is_dir() and any(path.glob("*.intr")) and any(path.glob("depth_*.npy"))
+
+
+def read_intr(path: Path) -> CameraIntrinsics:
+    try:
+        data = json.loads(path.read_text())
+        return CameraIntrinsics.from_focal(
+            int(data["_width"]), int(data["_height"]), data["_fx"], data["_fy"], data["_cx"], data["_cy"]
+        )
+    except (OSError, KeyError, ValueError) as err:
+        raise InputError(path, f"not an autolab_core intrinsics file ({err})") from None
+
+
+def read_rigid_transform(path: Path) -> np.ndarray:
+    """autolab_core RigidTransform text: maps from-frame points to to-frame points."""
+    try:
+        lines = [line.split() for line in path.read_text().splitlines() if line.strip()]
+        translation = np.array(lines[2], dtype=float)
+        rotation = np.array(lines[3:6], dtype=float)
+    except (OSError, IndexError, ValueError) as err:
+        raise InputError(path, f"not an autolab_core transform file ({err})") from None
+    transform = make_transform(rotation, translation)
+    if not is_rigid(transform, tol=1e-3):
+        raise InputError(path, "the rotation is not orthonormal")
+    return transform
+
+
+class DexNetSource:
+    format = "dexnet"
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        intr = sorted(self.path.glob("*.intr"))[0]
+        self.intrinsics = read_intr(intr)
+        tf_path = intr.with_suffix(".tf")
+        self.T_world_camera = read_rigid_transform(tf_path) if tf_path.exists() else None
+        pattern = re.compile(r"depth_(\d+)\.npy$")
+        self.indices = sorted(
+            int(m.group(1)) for p in self.path.glob("depth_*.npy") if (m := pattern.match(p.name))
+        )
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def captures(self) -> Iterator[Capture]:
+        for index, frame in enumerate(self.indices):
+            depth_path = self.path / f"depth_{frame}.npy"
+            try:
+                depth = np.squeeze(np.load(depth_path)).astype(np.float32)
+            except (OSError, ValueError) as err:
+                raise InputError(depth_path, f"not a readable .npy array ({err})") from None
+            color = cv2.imread(str(self.path / f"color_{frame}.png"), cv2.IMREAD_COLOR)
+            if color is None:
+                raise InputError(self.path / f"color_{frame}.png", "missing or undecodable colour image")
+            mask = cv2.imread(str(self.path / f"segmask_{frame}.png"), cv2.IMREAD_UNCHANGED)
+            yield Capture(
+                id=f"{frame}",
+                stamp_ns=index,
+                color=np.ascontiguousarray(color[:, :, ::-1]),
+                depth=image_codec.to_depth_metres(depth, 1.0),
+                intrinsics=self.intrinsics,
+                T_world_camera=self.T_world_camera,
+                instance_mask=None if mask is None else (mask > 0).astype(np.uint8),
+                source_path=str(self.path),
+                source_index=index,
+            )

@@ -1,0 +1,1 @@
+"""Perception stages and planners."""

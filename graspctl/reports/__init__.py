@@ -1,0 +1,1 @@
+"""Evaluation against ground truth, report tables and regression gating."""
