@@ -8,8 +8,8 @@ demo: setup
 	bash scripts/demo.sh
 
 test: setup
-	.venv/bin/ruff check graspctl tests benchmarks
-	.venv/bin/ruff format --check graspctl tests benchmarks
+	.venv/bin/ruff check graspctl tests benchmarks scripts
+	.venv/bin/ruff format --check graspctl tests benchmarks scripts
 	.venv/bin/python -m pytest
 
 bench: setup

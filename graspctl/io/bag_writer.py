@@ -100,10 +100,9 @@ def write_rosbag1(
 ) -> None:
     """A ROS 1 bag with lz4-compressed chunks."""
     from rosbags.rosbag1 import Writer
-    from rosbags.typesys import Stores, get_typestore
 
     options = options or BagWriteOptions()
-    typestore = get_typestore(Stores.ROS1_NOETIC)
+    typestore = _ros1_typestore()
     with atomic_path(path) as tmp:
         writer = Writer(tmp)
         writer.set_compression(Writer.CompressionFormat.LZ4)
@@ -115,6 +114,15 @@ def write_rosbag1(
                 captures, rosmsg.MessageFactory(typestore), options
             ):
                 writer.write(connections[topic], stamp, typestore.serialize_ros1(msg, msgtype))
+
+
+def _ros1_typestore():
+    """Noetic's standard types plus tf2_msgs/TFMessage, which rosbags' Noetic store does not ship."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    typestore = get_typestore(Stores.ROS1_NOETIC)
+    typestore.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", rosmsg.TF_MESSAGE))
+    return typestore
 
 
 def write_rosbag2(

@@ -17,7 +17,10 @@ Without frames.json the frames are the `*.color.*` files in name order, stamped 
 from __future__ import annotations
 
 import json
+import os
+from collections import deque
 from collections.abc import Iterable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import cv2
@@ -33,6 +36,8 @@ from graspctl.io.labels_json import read_labels, write_labels
 CAMERA_FILE = "camera.json"
 FRAMES_FILE = "frames.json"
 COLOR_SUFFIXES = (".png", ".jpg", ".jpeg")
+DECODE_THREADS = min(4, os.cpu_count() or 1)
+READ_AHEAD = 2 * DECODE_THREADS
 
 
 def is_capture_folder(path: Path) -> bool:
@@ -67,8 +72,15 @@ class FolderSource:
         return len(self.frames)
 
     def captures(self) -> Iterator[Capture]:
-        for index, frame in enumerate(self.frames):
-            yield self.read(index, frame)
+        """Frames in order, decoded a few ahead on worker threads (OpenCV's PNG decoder releases the GIL)."""
+        with ThreadPoolExecutor(max_workers=DECODE_THREADS) as pool:
+            pending: deque[Future[Capture]] = deque()
+            for index, frame in enumerate(self.frames):
+                pending.append(pool.submit(self.read, index, frame))
+                if len(pending) > READ_AHEAD:
+                    yield pending.popleft().result()
+            while pending:
+                yield pending.popleft().result()
 
     def read(self, index: int, frame: dict) -> Capture:
         frame_id = str(frame["id"])

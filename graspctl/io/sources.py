@@ -110,6 +110,8 @@ def _describe_captures(source: CaptureSource) -> SourceSummary:
         try:
             choice = source.choose_topics()
         except InputError as err:
+            if not summary.point_clouds:
+                raise
             summary.captures = 0
             summary.notes.append(err.problem)
             return summary
@@ -133,7 +135,7 @@ def _describe_captures(source: CaptureSource) -> SourceSummary:
         stats = source.pairing
         summary.unpaired = {"color": stats.unpaired_color, "depth": stats.unpaired_depth}
     if count == 0:
-        summary.notes.append("no captures")
+        raise InputError(source.path, "empty: no captures")
     return summary
 
 

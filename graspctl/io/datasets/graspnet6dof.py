@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,7 +26,9 @@ class GraspNetScene:
 def load_scene(path: Path, index: int = 0) -> GraspNetScene:
     path = Path(path)
     try:
-        data = np.load(path, allow_pickle=True, encoding="latin1").item()
+        with warnings.catch_warnings():  # the Python 2 pickle names numpy.core, which numpy 2 renamed
+            warnings.simplefilter("ignore", DeprecationWarning)
+            data = np.load(path, allow_pickle=True, encoding="latin1").item()
         depth = np.asarray(data["depth"], dtype=np.float32)
         image = np.asarray(data["image"], dtype=np.uint8)
         K = np.asarray(data["intrinsics_matrix"], dtype=float)

@@ -1,0 +1,183 @@
+"""The command line: help, version, `inspect` on every real input, and one-line errors with exit code 2."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from graspctl import __version__
+from graspctl.io.bag_writer import write_mcap, write_rosbag1, write_rosbag2
+from graspctl.io.folder import write_folder
+from tests.conftest import shared_data
+
+
+def run(*args: str | Path) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "graspctl", *map(str, args)], capture_output=True, text=True, timeout=120
+    )
+
+
+def inspect_json(path: Path) -> dict:
+    result = run("inspect", path, "--json")
+    assert result.returncode == 0, result.stderr
+    return json.loads(result.stdout)
+
+
+def assert_input_error(result: subprocess.CompletedProcess, path: Path, words: str) -> None:
+    assert result.returncode == 2, result.stdout + result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert str(path) in lines[0] and words in lines[0], lines[0]
+    assert "Traceback" not in result.stderr
+
+
+def test_help_and_version():
+    result = run("--help")
+    assert result.returncode == 0 and "inspect" in result.stdout
+    assert "Example: graspctl inspect" in run("inspect", "--help").stdout
+    assert run("--version").stdout.strip() == f"graspctl {__version__}"
+
+
+def test_inspect_real_inputs():
+    bag = inspect_json(shared_data("bags", "test.bag"))
+    assert bag["format"] == "rosbag1" and bag["captures"] == 0
+    assert {t["name"]: t["count"] for t in bag["topics"]} == {
+        "/base_pose_ground_truth": 5,
+        "/base_scan": 5,
+        "/luminar_pointcloud": 5,
+    }
+    assert [c["points"] for c in bag["point_clouds"]] == [35707, 36055, 36267, 36457, 36336]
+    assert "no image topic" in bag["notes"][0]
+
+    ycb = inspect_json(shared_data("ycb-video"))
+    assert (ycb["format"], ycb["captures"], ycb["resolution"], ycb["labelled_objects"]) == (
+        "ycb-video",
+        1,
+        [640, 480],
+        3,
+    )
+    assert ycb["depth_range_m"] == pytest.approx([0.495, 1.569], abs=1e-3)
+    assert ycb["intrinsics"]["K"][0][0] == pytest.approx(1066.778, abs=1e-3)
+
+    arc = inspect_json(shared_data("arc2017-bin"))
+    assert (arc["captures"], arc["world_pose"], arc["labels"]) == (2, True, False)
+    dexnet = inspect_json(shared_data("dexnet-clutter"))
+    assert dexnet["depth_range_m"] == pytest.approx([0.538, 0.817], abs=1e-3)
+    graspnet = inspect_json(shared_data("6dof-graspnet"))
+    assert graspnet["captures"] == 2 and graspnet["depth_range_m"] == pytest.approx([0.362, 0.899], abs=1e-3)
+
+    sets = inspect_json(shared_data("sorour-3view"))
+    assert {s["name"]: s["views"] for s in sets["point_clouds"]}["mug"] == [114248, 114820, 107944]
+    mug = inspect_json(shared_data("sorour-3view", "mug_0.pcd"))["point_clouds"][0]
+    assert (mug["points"], mug["fields"], mug["data"]) == (114248, ["x", "y", "z"], "ascii")
+
+    human = run("inspect", shared_data("ycb-video"))
+    assert human.returncode == 0 and "1066.778" in human.stdout and "0.495 - 1.569 m" in human.stdout
+
+
+def test_inspect_written_bag_reports_pairing(tmp_path, captures):
+    write_rosbag2(tmp_path / "bag", captures)
+    summary = inspect_json(tmp_path / "bag")
+    assert summary["format"] == "rosbag2 (mcap)" and summary["captures"] == 3
+    assert summary["unpaired"] == {"color": 0, "depth": 0} and summary["world_pose"]
+    lo, hi = summary["depth_range_m"]
+    assert lo == pytest.approx(float(np.nanmin([c.depth for c in captures])), abs=1e-6)
+    assert hi == pytest.approx(float(np.nanmax([c.depth for c in captures])), abs=1e-6)
+
+
+def test_missing_path_and_unknown_format(tmp_path):
+    assert_input_error(run("inspect", tmp_path / "nothing.bag"), tmp_path / "nothing.bag", "no such file")
+    (tmp_path / "notes.txt").write_text("hello")
+    assert_input_error(run("inspect", tmp_path / "notes.txt"), tmp_path / "notes.txt", "unknown format")
+
+
+@pytest.mark.parametrize("container", ["bag", "mcap"])
+def test_truncated_bag(tmp_path, captures, container):
+    path = tmp_path / f"cut.{container}"
+    (write_rosbag1 if container == "bag" else write_mcap)(path, captures)
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    result = run("inspect", path)
+    assert_input_error(result, path, "")
+    assert any(w in result.stderr for w in ("damaged", "not a readable"))
+
+
+def test_garbage_bag(tmp_path):
+    path = tmp_path / "noise.bag"
+    path.write_bytes(np.random.default_rng(0).bytes(4096))
+    assert_input_error(run("inspect", path), path, "not a readable bag")
+
+
+def test_no_image_topic(tmp_path, captures):
+    """A bag with only CameraInfo: nothing to pair."""
+    from graspctl.io.bag_writer import BagWriteOptions
+
+    write_rosbag2(tmp_path / "b", captures, BagWriteOptions())
+    from rosbags.rosbag2 import Reader, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    typestore = get_typestore(Stores.ROS2_HUMBLE)
+    with Reader(tmp_path / "b") as reader, Writer(tmp_path / "info_only", version=9) as writer:
+        for conn in [c for c in reader.connections if c.msgtype == "sensor_msgs/msg/CameraInfo"]:
+            out = writer.add_connection(conn.topic, conn.msgtype, typestore=typestore)
+            for _, stamp, raw in reader.messages(connections=[conn]):
+                writer.write(out, stamp, raw)
+    assert_input_error(run("inspect", tmp_path / "info_only"), tmp_path / "info_only", "no image topic")
+
+
+def test_unsupported_encoding(tmp_path, captures):
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from graspctl.io import rosmsg
+    from graspctl.io.bag_writer import BagWriteOptions, capture_messages
+
+    typestore = get_typestore(Stores.ROS2_HUMBLE)
+    factory = rosmsg.MessageFactory(typestore)
+    options = BagWriteOptions()
+    path = tmp_path / "yuv"
+    with Writer(path, version=9) as writer:
+        conns = {t: writer.add_connection(t, m, typestore=typestore) for t, m in options.topics.items()}
+        for topic, msgtype, stamp, msg in capture_messages(captures, factory, options):
+            if topic == options.color_topic:
+                msg.encoding = "yuv422"
+            writer.write(conns[topic], stamp, typestore.serialize_cdr(msg, msgtype))
+    assert_input_error(run("inspect", path), path, "unsupported image encoding 'yuv422'")
+
+
+def test_color_depth_size_mismatch(tmp_path, captures):
+    import cv2
+
+    write_folder(tmp_path / "cap", captures)
+    depth_file = tmp_path / "cap" / "000001.depth.png"
+    depth = cv2.imread(str(depth_file), cv2.IMREAD_UNCHANGED)
+    cv2.imwrite(str(depth_file), depth[:240, :320])
+    assert_input_error(run("inspect", tmp_path / "cap"), depth_file, "colour/depth size mismatch")
+
+
+def test_empty_source(tmp_path, captures):
+    write_folder(tmp_path / "cap", captures[:1])
+    for frame in (tmp_path / "cap").glob("000000.*"):
+        frame.unlink()
+    (tmp_path / "cap" / "frames.json").unlink()
+    assert_input_error(run("inspect", tmp_path / "cap"), tmp_path / "cap", "empty")
+
+
+def test_inputs_are_not_modified(tmp_path, captures):
+    write_rosbag1(tmp_path / "a.bag", captures)
+    before = (tmp_path / "a.bag").read_bytes()
+    run("inspect", tmp_path / "a.bag")
+    assert (tmp_path / "a.bag").read_bytes() == before
+
+
+def test_bundled_demo_data():
+    demo = Path(__import__("graspctl").__file__).parent / "data" / "demo" / "tabletop"
+    summary = inspect_json(demo)
+    # the generator puts the table at 0.70 m and 0.71 m and the tallest box 0.10 m above it
+    assert (summary["format"], summary["captures"], summary["world_pose"]) == ("folder", 2, True)
+    assert summary["depth_range_m"] == pytest.approx([0.600, 0.710], abs=0.0006)
