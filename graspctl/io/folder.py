@@ -31,6 +31,7 @@ from graspctl.core.capture import Capture
 from graspctl.errors import InputError
 from graspctl.io import image_codec
 from graspctl.io.atomic import atomic_path
+from graspctl.io.jsonfile import read_json_object
 from graspctl.io.labels_json import read_labels, write_labels
 
 CAMERA_FILE = "camera.json"
@@ -50,7 +51,7 @@ class FolderSource:
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
         camera_path = self.path / CAMERA_FILE
-        camera = _read_json(camera_path)
+        camera = read_json_object(camera_path)
         try:
             self.intrinsics = CameraIntrinsics.from_dict(camera)
             self.depth_scale = float(camera.get("depth_scale", 0.001))
@@ -61,7 +62,7 @@ class FolderSource:
     def _frames(self) -> list[dict]:
         frames_path = self.path / FRAMES_FILE
         if frames_path.exists():
-            frames = _read_json(frames_path).get("frames")
+            frames = read_json_object(frames_path).get("frames")
             if not isinstance(frames, list):
                 raise InputError(frames_path, "expected {'frames': [...]}")
             return frames
@@ -199,15 +200,3 @@ def _write_capture(folder: Path, capture: Capture, depth_format: str, depth_scal
         )
     if capture.labels is not None:
         write_labels(folder / f"{capture.id}.labels.json", capture.labels)
-
-
-def _read_json(path: Path) -> dict:
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputError(path, "no such file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise InputError(path, f"not a readable JSON file ({err})") from None
-    if not isinstance(data, dict):
-        raise InputError(path, "expected a JSON object")
-    return data

@@ -12,6 +12,7 @@ from graspctl.core.grasp import MODALITIES, STATUSES, Grasp, GraspPlan
 from graspctl.core.transforms import is_rigid, is_rotation, matrix_from_quat_xyzw, quat_xyzw_from_matrix
 from graspctl.errors import InputError
 from graspctl.io.atomic import write_text_atomic
+from graspctl.io.jsonfile import read_json_object
 
 SCHEMA = "graspctl.grasps/1"
 
@@ -61,12 +62,7 @@ def write_grasps(path: str | Path, plan: GraspPlan) -> None:
 
 def read_grasps(path: str | Path) -> GraspPlan:
     path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputError(path, "no such file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise InputError(path, f"not a readable JSON file ({err})") from None
+    data = read_json_object(path)
     validate(data, path)
     return GraspPlan(
         capture=data["capture"],

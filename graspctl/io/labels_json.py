@@ -8,6 +8,7 @@ from pathlib import Path
 from graspctl.core.labels import SceneLabels
 from graspctl.errors import InputError
 from graspctl.io.atomic import write_text_atomic
+from graspctl.io.jsonfile import read_json_object
 
 SCHEMA = "graspctl.labels/1"
 
@@ -18,13 +19,10 @@ def write_labels(path: str | Path, labels: SceneLabels) -> None:
 
 def read_labels(path: str | Path) -> SceneLabels:
     path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise InputError(path, f"not a readable labels file ({err})") from None
-    if not isinstance(data, dict) or data.get("schema") != SCHEMA:
+    data = read_json_object(path)
+    if data.get("schema") != SCHEMA:
         raise InputError(
-            path, f"unknown labels schema {data.get('schema') if isinstance(data, dict) else None!r}"
+            path, f"unknown labels schema {data.get('schema')!r}; this graspctl reads {SCHEMA!r}"
         )
     try:
         return SceneLabels.from_dict(data)

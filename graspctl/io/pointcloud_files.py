@@ -117,7 +117,7 @@ def read_pcd(path: str | Path) -> PointCloud:
         records = np.frombuffer(body, dtype=dtype, count=header.points)
     else:
         records = _parse_compressed(path, body, dtype, header.points)
-    return _cloud_from_records(records)
+    return _cloud_from_records(path, records)
 
 
 def _parse_ascii(path: Path, body: bytes, dtype: np.dtype, points: int) -> np.ndarray:
@@ -312,7 +312,7 @@ def read_ply(path: str | Path) -> PointCloud:
                 path, f"truncated: {vertex_count} vertices need {vertex_count * dtype.itemsize} bytes"
             )
         records = np.frombuffer(content, dtype=dtype, count=vertex_count, offset=body_start)
-    return _cloud_from_records(records)
+    return _cloud_from_records(path, records)
 
 
 def write_ply(path: str | Path, cloud: PointCloud, binary: bool = True) -> None:
@@ -349,10 +349,10 @@ def write_ply(path: str | Path, cloud: PointCloud, binary: bool = True) -> None:
 # --- shared ------------------------------------------------------------------------------------------
 
 
-def _cloud_from_records(records: np.ndarray) -> PointCloud:
+def _cloud_from_records(path: Path, records: np.ndarray) -> PointCloud:
     names = records.dtype.names
     if not {"x", "y", "z"} <= set(names):
-        raise ValueError("no x, y, z fields")
+        raise InputError(path, f"no x, y, z fields (fields: {' '.join(names)})")
     points = np.stack([records[c].astype(np.float32) for c in "xyz"], axis=1)
     used = {"x", "y", "z"}
     colors = None

@@ -40,8 +40,6 @@ class DecodedImage:
         return image_codec.to_rgb(self.array, self.encoding)
 
     def as_depth(self) -> np.ndarray:
-        if self.array.dtype == np.float32 and self.encoding == "32FC1":
-            return image_codec.to_depth_metres(self.array, 1.0)
         return image_codec.depth_from_encoding(self.array, self.encoding)
 
 

@@ -1,0 +1,22 @@
+"""Reading JSON inputs with errors that name the file."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from graspctl.errors import InputError
+
+
+def read_json_object(path: str | Path) -> dict:
+    """The JSON object in `path`; InputError when the file is missing, unreadable or not an object."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputError(path, "no such file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise InputError(path, f"not a readable JSON file ({err})") from None
+    if not isinstance(data, dict):
+        raise InputError(path, "expected a JSON object")
+    return data
