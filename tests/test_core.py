@@ -137,3 +137,35 @@ def test_detection_and_labels_round_trip(tmp_path):
     assert back.by_id("3").mass_kg == 0.3
     assert np.allclose(back.table_plane, [0, -1, 0, 0.5])
     assert np.allclose(back.objects[0].cuboid.corners, box.corners)
+
+
+def test_gripper_spec_names_unknown_fields():
+    from graspctl.grippers.spec import GripperSpec
+
+    spec = GripperSpec.from_dict(
+        {"name": "msc4", "kind": "multi_cup", "cup_layout": [0, 0, 0.04, 0, 0, 0.04, 0.04, 0.04]}
+    )
+    assert spec.cup_layout.shape == (4, 2)
+    with pytest.raises(ValueError, match="finger_widht"):
+        GripperSpec.from_dict({"name": "x", "kind": "parallel", "finger_widht": 0.02})
+    with pytest.raises(ValueError, match="kind"):
+        GripperSpec.from_dict({"name": "x", "kind": "claw"})
+
+
+def test_atomic_directory_replacement_keeps_the_old_one_on_failure(tmp_path):
+    from graspctl.io.atomic import atomic_path
+
+    target = tmp_path / "bag"
+    with atomic_path(target) as tmp:
+        tmp.mkdir()
+        (tmp / "a").write_text("1")
+    with pytest.raises(RuntimeError), atomic_path(target) as tmp:
+        tmp.mkdir()
+        (tmp / "a").write_text("2")
+        raise RuntimeError("writer failed")
+    assert (target / "a").read_text() == "1"
+    with atomic_path(target) as tmp:
+        tmp.mkdir()
+        (tmp / "a").write_text("3")
+    assert (target / "a").read_text() == "3"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bag"]
