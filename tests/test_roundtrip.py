@@ -113,3 +113,24 @@ def test_world_pose_from_a_tf_chain(tmp_path, captures):
     restored = list(BagSource(path).captures())
     for a, b in zip(captures, restored, strict=True):
         assert np.allclose(b.T_world_camera, a.T_world_camera, atol=1e-9)
+
+
+@pytest.mark.parametrize("container", ["rosbag1", "rosbag2", "mcap"])
+def test_real_lidar_clouds_round_trip(tmp_path, container):
+    """The real Luminar clouds (padding, uint16/uint32 fields) survive every writer unchanged."""
+    from tests.conftest import shared_data
+
+    with BagSource(shared_data("bags", "test.bag")) as bag:
+        clouds = list(bag.point_clouds())
+    path = {"rosbag1": tmp_path / "c.bag", "rosbag2": tmp_path / "c", "mcap": tmp_path / "c.mcap"}[container]
+    writer = {"rosbag1": write_rosbag1, "rosbag2": write_rosbag2, "mcap": write_mcap}[container]
+    writer(path, [], clouds={"/luminar_pointcloud": clouds})
+    with BagSource(path) as back:
+        assert [(t.name, t.count) for t in back.topics] == [("/luminar_pointcloud", 5)]
+        restored = list(back.point_clouds())
+    for a, b in zip(clouds, restored, strict=True):
+        assert np.array_equal(a.points, b.points)
+        assert (b.frame_id, b.stamp_ns) == (a.frame_id, a.stamp_ns)
+        assert set(b.fields) == set(a.fields)
+        for name, values in a.fields.items():
+            assert b.fields[name].dtype == values.dtype and np.array_equal(b.fields[name], values)

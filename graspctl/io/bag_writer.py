@@ -7,13 +7,14 @@ the same captures back.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from graspctl.core.capture import Capture
+from graspctl.core.pointcloud import PointCloud
 from graspctl.io import image_codec, rosmsg
 from graspctl.io.atomic import atomic_path
 
@@ -95,25 +96,59 @@ def capture_messages(
             yield tf_topic, rosmsg.TF_MESSAGE, stamp, factory.tf_message([edge])
 
 
+def cloud_messages(
+    clouds: Mapping[str, Iterable[PointCloud]], factory: rosmsg.MessageFactory
+) -> Iterator[tuple[str, str, int, object]]:
+    """(topic, msgtype, stamp, message) for point clouds, keyed by the topic they go to."""
+    for topic, stream in clouds.items():
+        for cloud in stream:
+            message = factory.pointcloud2(cloud, cloud.stamp_ns, cloud.frame_id)
+            yield topic, rosmsg.POINT_CLOUD2, cloud.stamp_ns, message
+
+
+class _Connections:
+    """Registers a topic with the writer on its first message, so no empty topics are written."""
+
+    def __init__(self, register: Callable[[str, str], object]) -> None:
+        self._register = register
+        self._known: dict[str, object] = {}
+
+    def __getitem__(self, topic_and_type: tuple[str, str]) -> object:
+        topic, msgtype = topic_and_type
+        if topic not in self._known:
+            self._known[topic] = self._register(topic, msgtype)
+        return self._known[topic]
+
+
+def _messages(
+    captures: Iterable[Capture],
+    clouds: Mapping[str, Iterable[PointCloud]] | None,
+    factory: rosmsg.MessageFactory,
+    options: BagWriteOptions,
+) -> Iterator[tuple[str, str, int, object]]:
+    yield from capture_messages(captures, factory, options)
+    yield from cloud_messages(clouds or {}, factory)
+
+
 def write_rosbag1(
-    path: str | Path, captures: Iterable[Capture], options: BagWriteOptions | None = None
+    path: str | Path,
+    captures: Iterable[Capture],
+    options: BagWriteOptions | None = None,
+    clouds: Mapping[str, Iterable[PointCloud]] | None = None,
 ) -> None:
     """A ROS 1 bag with lz4-compressed chunks."""
     from rosbags.rosbag1 import Writer
 
     options = options or BagWriteOptions()
     typestore = _ros1_typestore()
+    factory = rosmsg.MessageFactory(typestore)
     with atomic_path(path) as tmp:
         writer = Writer(tmp)
         writer.set_compression(Writer.CompressionFormat.LZ4)
         with writer:
-            connections = {
-                t: writer.add_connection(t, m, typestore=typestore) for t, m in options.topics.items()
-            }
-            for topic, msgtype, stamp, msg in capture_messages(
-                captures, rosmsg.MessageFactory(typestore), options
-            ):
-                writer.write(connections[topic], stamp, typestore.serialize_ros1(msg, msgtype))
+            connections = _Connections(lambda t, m: writer.add_connection(t, m, typestore=typestore))
+            for topic, msgtype, stamp, msg in _messages(captures, clouds, factory, options):
+                writer.write(connections[topic, msgtype], stamp, typestore.serialize_ros1(msg, msgtype))
 
 
 def _ros1_typestore():
@@ -130,6 +165,7 @@ def write_rosbag2(
     captures: Iterable[Capture],
     options: BagWriteOptions | None = None,
     storage: str = "mcap",
+    clouds: Mapping[str, Iterable[PointCloud]] | None = None,
 ) -> None:
     """A ROS 2 bag folder (metadata.yaml + one storage file), mcap storage by default."""
     from rosbags.rosbag2 import StoragePlugin, Writer
@@ -138,35 +174,40 @@ def write_rosbag2(
     options = options or BagWriteOptions()
     plugin = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}[storage]
     typestore = get_typestore(Stores.ROS2_HUMBLE)
+    factory = rosmsg.MessageFactory(typestore)
     with (
         atomic_path(path) as tmp,
         Writer(tmp, version=Writer.VERSION_LATEST, storage_plugin=plugin) as writer,
     ):
-        connections = {t: writer.add_connection(t, m, typestore=typestore) for t, m in options.topics.items()}
-        for topic, msgtype, stamp, msg in capture_messages(
-            captures, rosmsg.MessageFactory(typestore), options
-        ):
-            writer.write(connections[topic], stamp, typestore.serialize_cdr(msg, msgtype))
+        connections = _Connections(lambda t, m: writer.add_connection(t, m, typestore=typestore))
+        for topic, msgtype, stamp, msg in _messages(captures, clouds, factory, options):
+            writer.write(connections[topic, msgtype], stamp, typestore.serialize_cdr(msg, msgtype))
 
 
-def write_mcap(path: str | Path, captures: Iterable[Capture], options: BagWriteOptions | None = None) -> None:
+def write_mcap(
+    path: str | Path,
+    captures: Iterable[Capture],
+    options: BagWriteOptions | None = None,
+    clouds: Mapping[str, Iterable[PointCloud]] | None = None,
+) -> None:
     """A bare MCAP file with the ros2 profile: cdr messages and ros2msg schemas."""
     from mcap.writer import CompressionType, Writer
     from rosbags.typesys import Stores, get_typestore
 
     options = options or BagWriteOptions()
     typestore = get_typestore(Stores.ROS2_HUMBLE)
+    factory = rosmsg.MessageFactory(typestore)
     with atomic_path(path) as tmp, tmp.open("wb") as stream:
         writer = Writer(stream, compression=CompressionType.LZ4)
         writer.start(profile="ros2", library="graspctl")
-        channels = {}
-        for topic, msgtype in options.topics.items():
+
+        def register(topic: str, msgtype: str) -> int:
             msgdef, _ = typestore.generate_msgdef(msgtype, ros_version=2)
             schema = writer.register_schema(name=msgtype, encoding="ros2msg", data=msgdef.encode())
-            channels[topic] = writer.register_channel(topic=topic, message_encoding="cdr", schema_id=schema)
-        for topic, msgtype, stamp, msg in capture_messages(
-            captures, rosmsg.MessageFactory(typestore), options
-        ):
+            return writer.register_channel(topic=topic, message_encoding="cdr", schema_id=schema)
+
+        connections = _Connections(register)
+        for topic, msgtype, stamp, msg in _messages(captures, clouds, factory, options):
             data = bytes(typestore.serialize_cdr(msg, msgtype))
-            writer.add_message(channels[topic], log_time=stamp, data=data, publish_time=stamp)
+            writer.add_message(connections[topic, msgtype], log_time=stamp, data=data, publish_time=stamp)
         writer.finish()

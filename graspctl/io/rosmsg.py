@@ -226,19 +226,30 @@ class MessageFactory:
         return self.make(TF_MESSAGE, transforms=transforms)
 
     def pointcloud2(self, cloud: PointCloud, stamp: int, frame_id: str):
-        """xyz float32, plus packed rgb when the cloud has colours."""
-        names = ["x", "y", "z"] + (["rgb"] if cloud.colors is not None else [])
-        records = np.zeros(len(cloud), dtype=[(n, "<f4") for n in names])
+        """x y z float32, packed rgb when the cloud has colours, then every extra field with its own type."""
+        layout = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
+        if cloud.colors is not None:
+            layout.append(("rgb", "<f4"))
+        layout += [(name, values.dtype.newbyteorder("<")) for name, values in cloud.fields.items()]
+        records = np.zeros(len(cloud), dtype=layout)
         for i, c in enumerate("xyz"):
             records[c] = cloud.points[:, i]
         if cloud.colors is not None:
             rgb = cloud.colors.astype(np.uint32)
             records["rgb"] = ((rgb[:, 0] << 16) | (rgb[:, 1] << 8) | rgb[:, 2]).view(np.float32)
+        for name, values in cloud.fields.items():
+            records[name] = values
+        codes = {np.dtype(v).str[1:]: k for k, v in _POINT_FIELD_DTYPES.items()}
         fields = [
-            self.make("sensor_msgs/msg/PointField", name=n, offset=4 * i, datatype=7, count=1)
-            for i, n in enumerate(names)
+            self.make(
+                "sensor_msgs/msg/PointField",
+                name=name,
+                offset=records.dtype.fields[name][1],
+                datatype=codes[records.dtype[name].str[1:]],
+                count=1,
+            )
+            for name in records.dtype.names
         ]
-        data = records.view(np.uint8).reshape(-1)
         return self.make(
             POINT_CLOUD2,
             header=self.header(stamp, frame_id),
@@ -246,8 +257,8 @@ class MessageFactory:
             width=len(cloud),
             fields=fields,
             is_bigendian=False,
-            point_step=4 * len(names),
-            row_step=4 * len(names) * len(cloud),
-            data=data,
+            point_step=records.dtype.itemsize,
+            row_step=records.dtype.itemsize * len(cloud),
+            data=records.view(np.uint8).reshape(-1),
             is_dense=True,
         )
