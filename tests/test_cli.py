@@ -175,9 +175,22 @@ def test_inputs_are_not_modified(tmp_path, captures):
     assert (tmp_path / "a.bag").read_bytes() == before
 
 
-def test_bundled_demo_data():
-    demo = Path(__import__("graspctl").__file__).parent / "data" / "demo" / "tabletop"
-    summary = inspect_json(demo)
-    # the generator puts the table at 0.70 m and 0.71 m and the tallest box 0.10 m above it
-    assert (summary["format"], summary["captures"], summary["world_pose"]) == ("folder", 2, True)
-    assert summary["depth_range_m"] == pytest.approx([0.600, 0.710], abs=0.0006)
+def test_bundled_demo_data_is_what_synth_makes(tmp_path):
+    """The shipped demo datasets are `graspctl synth --count 2 --seed 2026 --objects parametric` output."""
+    from graspctl.io.sources import open_captures
+    from graspctl.synth.generate import SynthOptions, write_dataset
+    from graspctl.synth.presets import PRESETS
+
+    demo = Path(__import__("graspctl").__file__).parent / "data" / "demo"
+    assert sorted(p.name for p in demo.iterdir()) == sorted(PRESETS)
+    summary = inspect_json(demo / "single-3view")
+    assert (summary["format"], summary["captures"], summary["labels"]) == ("dataset (folder)", 6, True)
+    fresh = write_dataset(
+        tmp_path / "tabletop", SynthOptions("tabletop", count=2, seed=2026, objects="parametric")
+    )
+    for shipped, made in zip(
+        open_captures(demo / "tabletop").captures(), open_captures(fresh).captures(), strict=True
+    ):
+        assert shipped.labels.to_dict() == made.labels.to_dict()
+        assert np.array_equal(shipped.color, made.color)
+        assert np.array_equal(shipped.depth, made.depth, equal_nan=True)

@@ -8,7 +8,9 @@ from typing import Annotated
 import typer
 
 from graspctl import __version__
+from graspctl.cli import evaluate as evaluate_command
 from graspctl.cli import inspect as inspect_command
+from graspctl.cli import synth as synth_command
 from graspctl.errors import InputError
 
 app = typer.Typer(
@@ -19,6 +21,8 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 app.command("inspect")(inspect_command.inspect)
+app.command("synth")(synth_command.synth)
+app.command("evaluate")(evaluate_command.evaluate_command)
 
 
 def _version(value: bool) -> None:
@@ -47,10 +51,8 @@ def main() -> None:
     except typer.Abort:
         typer.echo("graspctl: aborted", err=True)
         sys.exit(130)
-    except Exception as err:  # click usage errors carry their own exit code
-        import click
-
-        if isinstance(err, click.ClickException):
-            err.show()
-            sys.exit(2)
-        raise
+    except typer.TyperException as err:  # usage errors: unknown command, missing or bad option
+        message = err.format_message() if hasattr(err, "format_message") else str(err)
+        if message:  # empty when the bare command printed its help
+            typer.echo(f"graspctl: error: {message}", err=True)
+        sys.exit(2)

@@ -11,17 +11,30 @@ from graspctl.core.cuboid import Cuboid
 
 @dataclass
 class PlanarPatch:
-    """A flat region of an object's surface (suction ground truth): plane and polygon, camera frame."""
+    """A flat region of an object's surface (suction ground truth), camera frame.
+
+    `polygon` is the convex outline (k, 3) and `area` the true area, which is smaller when the region is
+    not convex (a washer's face), so consumers can tell.
+    """
 
     normal: np.ndarray
     polygon: np.ndarray
+    area: float = 0.0
 
     def to_dict(self) -> dict:
-        return {"normal": np.asarray(self.normal).tolist(), "polygon": np.asarray(self.polygon).tolist()}
+        return {
+            "normal": np.asarray(self.normal).tolist(),
+            "polygon": np.asarray(self.polygon).tolist(),
+            "area": self.area,
+        }
 
     @classmethod
     def from_dict(cls, data: dict) -> PlanarPatch:
-        return cls(np.asarray(data["normal"], dtype=float), np.asarray(data["polygon"], dtype=float))
+        return cls(
+            np.asarray(data["normal"], dtype=float),
+            np.asarray(data["polygon"], dtype=float),
+            float(data.get("area", 0.0)),
+        )
 
 
 @dataclass

@@ -14,6 +14,7 @@ from typing import Protocol
 from graspctl.core.capture import Capture
 from graspctl.errors import InputError
 from graspctl.io.bag_source import BagOptions, BagSource
+from graspctl.io.dataset import DatasetSource, is_dataset
 from graspctl.io.datasets.arc2017 import ArcBinSource, is_arc_bin
 from graspctl.io.datasets.dexnet import DexNetSource, is_dexnet
 from graspctl.io.datasets.graspnet6dof import GraspNetSource, is_graspnet_file
@@ -66,6 +67,7 @@ def open_captures(path: str | Path, bag_options: BagOptions | None = None) -> Ca
     if is_bag(path):
         return BagSource(path, bag_options)
     for test, kind in (
+        (is_dataset, DatasetSource),
         (is_capture_folder, FolderSource),
         (is_ycb_video, YcbVideoSource),
         (is_arc_bin, ArcBinSource),
@@ -94,7 +96,7 @@ def describe(path: str | Path, bag_options: BagOptions | None = None) -> SourceS
     try:
         return _describe_captures(source)
     finally:
-        if isinstance(source, BagSource):
+        if isinstance(source, BagSource | DatasetSource):
             source.close()
 
 

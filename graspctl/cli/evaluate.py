@@ -1,0 +1,58 @@
+"""`graspctl evaluate`: score results against ground truth and write the report."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from graspctl.reports.detection_metrics import MatchOptions
+from graspctl.reports.evaluate import EvaluateOptions, evaluate
+from graspctl.reports.report import write_report
+
+
+def evaluate_command(
+    results: Annotated[Path, typer.Argument(help="Folder of result files (detections, grasps...).")],
+    labels: Annotated[
+        Path, typer.Option("--labels", help="Labelled dataset (from graspctl synth) or source.")
+    ],
+    out: Annotated[Path, typer.Option("-o", "--out", help="Report folder: report.json, report.md, CSV.")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print report.json to stdout.")] = False,
+    min_iou: Annotated[float, typer.Option(help="3-D IoU above which a detection finds an object.")] = 0.25,
+    min_visible: Annotated[
+        float, typer.Option(help="Objects less visible than this are not expected.")
+    ] = 0.1,
+) -> None:
+    """Match results to labels by capture id and report accuracy and timing.
+
+    Example: graspctl evaluate out/detections --labels data/tabletop -o out/report
+    """
+    report = evaluate(results, labels, EvaluateOptions(MatchOptions(min_iou, min_visible)))
+    folder = write_report(out, report)
+    if as_json:
+        typer.echo(json.dumps(report.to_dict(), indent=1))
+        return
+    console = Console()
+    for kind in dict.fromkeys(r["kind"] for r in report.rows):
+        rows = [r for r in report.rows if r["kind"] == kind]
+        table = Table(
+            "metric", *[f"{r['planner']} / {r['gripper'] or '-'} / {r['scenario']}" for r in rows], title=kind
+        )
+        for key in [k for k in rows[0] if k not in ("kind", "planner", "gripper", "scenario")]:
+            table.add_row(key, *[_cell(r.get(key)) for r in rows])
+        console.print(table)
+    for note in report.notes:
+        console.print(f"note: {note}")
+    console.print(f"report written to {folder}")
+
+
+def _cell(value) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return "-" if value != value else f"{value:.4g}"
+    return str(value)

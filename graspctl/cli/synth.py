@@ -1,0 +1,39 @@
+"""`graspctl synth`: labelled synthetic RGB-D datasets."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from graspctl.cli.progress import progress_bar
+from graspctl.synth.generate import FORMATS, SynthOptions, write_dataset
+from graspctl.synth.presets import PRESETS
+from graspctl.synth.render import DepthNoise
+
+
+def synth(
+    preset: Annotated[str, typer.Option(help=f"Scene kind: {', '.join(PRESETS)}.")],
+    out: Annotated[Path, typer.Option("-o", "--out", help="Dataset folder to write (replaced atomically).")],
+    count: Annotated[int, typer.Option(help="Number of scenes.")] = 10,
+    seed: Annotated[int, typer.Option(help="Seed; the same seed gives identical files.")] = 0,
+    fmt: Annotated[
+        str, typer.Option("--format", help=f"Capture container: {', '.join(FORMATS)}.")
+    ] = "folder",
+    objects: Annotated[str, typer.Option(help="'all' (YCB scans + parametric) or 'parametric'.")] = "all",
+    noise: Annotated[bool, typer.Option(help="RealSense-like depth noise and dropouts.")] = True,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+) -> None:
+    """Make a labelled dataset of one preset.
+
+    Example: graspctl synth --preset tabletop --count 50 --seed 1 --format mcap -o data/tabletop
+    """
+    try:
+        options = SynthOptions(preset, count, seed, fmt, objects, noise=DepthNoise(enabled=noise))
+    except ValueError as err:
+        raise typer.BadParameter(str(err)) from None
+    with progress_bar(f"synth {preset}", count, quiet) as advance:
+        folder = write_dataset(out, options, on_scene=advance)
+    if not quiet:
+        typer.echo(f"wrote {count} {preset} scenes to {folder}")

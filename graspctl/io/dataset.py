@@ -1,0 +1,99 @@
+"""Labelled datasets (as `graspctl synth` writes them): captures in any container plus labels and meshes.
+
+The captures' own container carries labels inline (capture folders) or the dataset's `labels/` folder
+holds them beside a bag, keyed by capture id; either way the captures come out with labels and masks.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from graspctl.core.capture import Capture
+from graspctl.core.labels import SceneLabels
+from graspctl.errors import InputError
+from graspctl.io.jsonfile import read_json_object
+from graspctl.io.labels_json import read_labels
+
+
+@dataclass
+class GroundTruth:
+    capture_id: str
+    labels: SceneLabels
+    instance_mask: np.ndarray | None
+
+
+DATASET_FILE = "dataset.json"
+DATASET_SCHEMA = "graspctl.dataset/1"
+_CONTAINERS = {"folder": "captures", "bag": "captures.bag", "rosbag2": "captures", "mcap": "captures.mcap"}
+
+
+def container_name(fmt: str) -> str:
+    return _CONTAINERS[fmt]
+
+
+def is_dataset(path: Path) -> bool:
+    return path.is_dir() and (path / DATASET_FILE).is_file()
+
+
+class DatasetSource:
+    format = "dataset"
+
+    def __init__(self, path: Path) -> None:
+        from graspctl.io.sources import open_captures
+
+        self.path = Path(path)
+        self.description = read_json_object(self.path / DATASET_FILE)
+        if self.description.get("schema") != DATASET_SCHEMA:
+            raise InputError(
+                self.path / DATASET_FILE, f"unknown dataset schema {self.description.get('schema')!r}"
+            )
+        self.inner = open_captures(self.path / self.description["captures"])
+        self.format = f"dataset ({self.inner.format})"
+
+    @property
+    def scenario(self) -> str:
+        return str(self.description.get("preset", "dataset"))
+
+    def mesh_path(self, reference: str) -> Path:
+        return self.path / reference
+
+    def ground_truth(self) -> Iterator[GroundTruth]:
+        """Labels and instance masks of every capture, read without decoding the images."""
+        frames = self.path / self.description["captures"]
+        folder = frames if frames.is_dir() and (frames / "camera.json").exists() else self.path / "labels"
+        for labels_file in sorted(folder.glob("*.labels.json")):
+            capture_id = labels_file.name[: -len(".labels.json")]
+            yield GroundTruth(
+                capture_id, read_labels(labels_file), _mask(folder / f"{capture_id}.instances.png", None)
+            )
+
+    def captures(self) -> Iterator[Capture]:
+        sidecar = self.path / "labels"
+        for capture in self.inner.captures():
+            if capture.labels is None and sidecar.is_dir():
+                labels_file = sidecar / f"{capture.id}.labels.json"
+                if labels_file.exists():
+                    capture.labels = read_labels(labels_file)
+                capture.instance_mask = _mask(sidecar / f"{capture.id}.instances.png", capture.instance_mask)
+                metallic = _mask(sidecar / f"{capture.id}.metallic.png", None)
+                capture.metallic_mask = capture.metallic_mask if metallic is None else metallic > 0
+            yield capture
+
+    def close(self) -> None:
+        close = getattr(self.inner, "close", None)
+        if close:
+            close()
+
+
+def _mask(path: Path, default):
+    if not path.exists():
+        return default
+    mask = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if mask is None:
+        raise InputError(path, "mask does not decode")
+    return mask

@@ -1,0 +1,83 @@
+"""The evaluation report: `report.json` (`graspctl.report/1`), CSV tables and `report.md`.
+
+One row per planner x gripper x scenario with `n`, `success_rate`, `time_median_s`, `time_p95_s` and the
+metric columns of that kind of result; detail tables (one line per object, per grasp...) go to CSV.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+
+from graspctl.io.atomic import atomic_path, write_text_atomic
+
+SCHEMA = "graspctl.report/1"
+
+
+@dataclass
+class Report:
+    rows: list[dict]
+    tables: dict[str, pd.DataFrame] = field(default_factory=dict)
+    inputs: dict[str, str] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return {
+            "schema": SCHEMA,
+            "inputs": self.inputs,
+            "rows": [_clean(r) for r in self.rows],
+            "notes": self.notes,
+        }
+
+
+def _clean(row: dict) -> dict:
+    """JSON has no NaN: missing measurements are null."""
+    return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()}
+
+
+def write_report(folder: str | Path, report: Report) -> Path:
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(folder / "report.json", json.dumps(report.to_dict(), indent=1) + "\n")
+    _write_csv(folder / "rows.csv", pd.DataFrame(report.rows))
+    for name, table in report.tables.items():
+        _write_csv(folder / f"{name}.csv", table)
+    write_text_atomic(folder / "report.md", to_markdown(report))
+    return folder
+
+
+def _write_csv(path: Path, table: pd.DataFrame) -> None:
+    with atomic_path(path) as tmp:
+        table.to_csv(tmp, index=False)
+
+
+def to_markdown(report: Report) -> str:
+    lines = ["# graspctl evaluation", ""]
+    for key, value in report.inputs.items():
+        lines.append(f"- {key}: `{value}`")
+    lines.append("")
+    kinds = dict.fromkeys(r["kind"] for r in report.rows)
+    for kind in kinds:
+        rows = [r for r in report.rows if r["kind"] == kind]
+        columns = list(dict.fromkeys(k for r in rows for k in r if k != "kind"))
+        lines += [f"## {kind}", "", markdown_table(rows, columns), ""]
+    lines += [f"- {note}" for note in report.notes]
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def markdown_table(rows: list[dict], columns: list[str]) -> str:
+    def cell(value) -> str:
+        if value is None or (isinstance(value, float) and math.isnan(value)):
+            return "-"
+        if isinstance(value, float):
+            return f"{value:.4g}"
+        return str(value)
+
+    head = "| " + " | ".join(columns) + " |"
+    rule = "| " + " | ".join("---" for _ in columns) + " |"
+    body = ["| " + " | ".join(cell(r.get(c)) for c in columns) + " |" for r in rows]
+    return "\n".join([head, rule, *body])

@@ -1,0 +1,167 @@
+"""Labelled datasets: scenes of a preset rendered to captures and written through the foundation writers.
+
+A dataset folder holds `dataset.json` (`graspctl.dataset/1`), `meshes/` (every object class used, as PLY,
+which the labels reference) and the captures: a capture folder `captures/` with labels and masks inline,
+or a bag / MCAP `captures.*` with the labels and masks beside it in `labels/`.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from graspctl.core.camera import CameraIntrinsics
+from graspctl.core.capture import Capture
+from graspctl.io.atomic import atomic_path
+from graspctl.io.bag_writer import write_mcap, write_rosbag1, write_rosbag2
+from graspctl.io.dataset import DATASET_FILE, DATASET_SCHEMA, container_name
+from graspctl.io.folder import write_folder
+from graspctl.io.labels_json import write_labels
+from graspctl.io.mesh_files import write_mesh_ply
+from graspctl.synth.catalog import ObjectClass, default_ycb_root, mesh_file_name, ycb_classes
+from graspctl.synth.labelling import scene_labels
+from graspctl.synth.presets import PRESETS, build_layout, sample_cameras
+from graspctl.synth.render import Body, DepthNoise, render
+
+# RealSense D435 colour camera at 640x480
+D435_COLOR = CameraIntrinsics.from_focal(640, 480, 615.3, 615.5, 324.2, 237.7)
+FRAME_PERIOD_NS = 33_333_333
+FORMATS = ("folder", "bag", "rosbag2", "mcap")
+
+
+@dataclass(frozen=True)
+class SynthOptions:
+    preset: str
+    count: int = 10
+    seed: int = 0
+    format: str = "folder"
+    objects: str = "all"  # "all" (YCB scans and parametric shapes) or "parametric"
+    intrinsics: CameraIntrinsics = D435_COLOR
+    noise: DepthNoise = field(default_factory=DepthNoise)
+    ycb_root: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.preset not in PRESETS:
+            raise ValueError(f"unknown preset {self.preset!r}; choose one of {', '.join(PRESETS)}")
+        if self.format not in FORMATS:
+            raise ValueError(f"unknown format {self.format!r}; choose one of {', '.join(FORMATS)}")
+        if self.objects not in ("all", "parametric"):
+            raise ValueError("objects must be 'all' or 'parametric'")
+        if self.count < 1:
+            raise ValueError("count must be at least 1")
+
+    def ycb(self) -> dict[str, ObjectClass]:
+        if self.objects == "parametric":
+            return {}
+        return ycb_classes(str(self.ycb_root or default_ycb_root()))
+
+
+def render_scene(options: SynthOptions, index: int, first_capture: int = 0) -> list[Capture]:
+    """All captures of scene `index` (three for single-3view, one otherwise), labelled; deterministic."""
+    rng = np.random.default_rng([options.seed, index])
+    layout, rig = build_layout(options.preset, rng, options.ycb())
+    cameras = sample_cameras(rig, rng)
+    bodies = [Body(s.mesh, s.color, 0) for s in layout.static] + [
+        Body(
+            o.world_mesh,
+            o.object_class.color,
+            i + 1,
+            o.object_class.metallic,
+            np.linalg.inv(o.T_world_object),
+        )
+        for i, o in enumerate(layout.objects)
+    ]
+    captures = []
+    for view_index, T_world_camera in enumerate(cameras):
+        view = render(bodies, options.intrinsics, T_world_camera)
+        extras = {"preset": options.preset, "scene": index, "view": view_index, "seed": options.seed}
+        labels = scene_labels(layout, T_world_camera, view, options.intrinsics, rng, extras)
+        number = first_capture + view_index
+        captures.append(
+            Capture(
+                id=f"{number:06d}",
+                stamp_ns=number * FRAME_PERIOD_NS,
+                color=view.color,
+                depth=options.noise.apply(view, rng),
+                intrinsics=options.intrinsics,
+                T_world_camera=T_world_camera,
+                metallic_mask=view.metallic,
+                instance_mask=view.instances,
+                labels=labels,
+            )
+        )
+    return captures
+
+
+def views_per_scene(preset: str) -> int:
+    return 3 if preset == "single-3view" else 1
+
+
+def generate(options: SynthOptions, on_scene: Callable[[int], None] | None = None) -> Iterator[Capture]:
+    per_scene = views_per_scene(options.preset)
+    for index in range(options.count):
+        yield from render_scene(options, index, index * per_scene)
+        if on_scene:
+            on_scene(index)
+
+
+def write_dataset(
+    out: str | Path, options: SynthOptions, on_scene: Callable[[int], None] | None = None
+) -> Path:
+    """Generate and write a whole dataset atomically; returns the dataset folder."""
+    out = Path(out)
+    classes: dict[str, ObjectClass] = {}
+    with atomic_path(out) as tmp:
+        tmp.mkdir()
+
+        def captures() -> Iterator[Capture]:
+            for capture in generate(options, on_scene):
+                for obj in capture.labels.objects:
+                    classes.setdefault(obj.class_name, None)
+                if options.format != "folder":
+                    _write_sidecar(tmp / "labels", capture)
+                yield capture
+
+        target = tmp / container_name(options.format)
+        writer = {"folder": write_folder, "bag": write_rosbag1, "rosbag2": write_rosbag2, "mcap": write_mcap}
+        writer[options.format](target, captures())
+        catalog = {**_parametric(), **options.ycb()}
+        (tmp / "meshes").mkdir()
+        for name in classes:
+            mesh = catalog[name].mesh
+            write_mesh_ply(tmp / "meshes" / mesh_file_name(name), mesh.vertices, mesh.triangles)
+        description = {
+            "schema": DATASET_SCHEMA,
+            "preset": options.preset,
+            "count": options.count,
+            "seed": options.seed,
+            "format": options.format,
+            "objects": options.objects,
+            "captures": target.name,
+            "views_per_scene": views_per_scene(options.preset),
+            "intrinsics": options.intrinsics.to_dict(),
+            "noise": asdict(options.noise),
+            "classes": {
+                n: {"mass_kg": catalog[n].mass_kg, "metallic": catalog[n].metallic} for n in sorted(classes)
+            },
+        }
+        (tmp / DATASET_FILE).write_text(json.dumps(description, indent=1) + "\n")
+    return out
+
+
+def _parametric() -> dict[str, ObjectClass]:
+    from graspctl.synth.catalog import parametric_classes
+
+    return parametric_classes()
+
+
+def _write_sidecar(folder: Path, capture: Capture) -> None:
+    folder.mkdir(exist_ok=True)
+    write_labels(folder / f"{capture.id}.labels.json", capture.labels)
+    cv2.imwrite(str(folder / f"{capture.id}.instances.png"), capture.instance_mask.astype(np.uint16))
+    cv2.imwrite(str(folder / f"{capture.id}.metallic.png"), capture.metallic_mask.astype(np.uint8) * 255)

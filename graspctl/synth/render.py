@@ -1,0 +1,150 @@
+"""Rendering a scene with Open3D's CPU ray caster: depth, colour, instance and metallic masks, then a
+RealSense-like depth noise model."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from graspctl.core.camera import CameraIntrinsics
+from graspctl.synth.meshes import Mesh
+
+LIGHT_DIRECTION = np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])
+
+
+@dataclass(frozen=True)
+class Body:
+    """What the renderer needs of one body: world mesh, base colour, instance id (0 = background)."""
+
+    mesh: Mesh
+    color: tuple[int, int, int]
+    instance_id: int
+    metallic: bool = False
+    T_body_world: np.ndarray | None = None  # for a texture fixed to the body
+
+
+@dataclass
+class RenderedView:
+    depth: np.ndarray  # float32 metres, NaN where no surface
+    color: np.ndarray  # uint8 RGB
+    instances: np.ndarray  # uint16, 0 = background or static
+    metallic: np.ndarray  # bool
+    cos_view: np.ndarray  # float32, |cos| of the angle between the surface normal and the viewing ray
+
+
+@lru_cache(maxsize=8)
+def _directions(width: int, height: int, fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
+    rows, cols = np.indices((height, width), dtype=np.float64)
+    return np.stack([(cols - cx) / fx, (rows - cy) / fy, np.ones_like(rows)], -1)
+
+
+def camera_rays(intrinsics: CameraIntrinsics, T_world_camera: np.ndarray) -> np.ndarray:
+    """(H, W, 6) rays; the direction has camera-frame z = 1 so the hit distance t equals the depth.
+
+    Pixel centres sit at integer coordinates, as in `CameraIntrinsics.project`.
+    """
+    i = intrinsics
+    directions = _directions(i.width, i.height, i.fx, i.fy, i.cx, i.cy)
+    rays = np.empty((i.height, i.width, 6), np.float32)
+    rays[..., :3] = T_world_camera[:3, 3]
+    rays[..., 3:] = directions @ T_world_camera[:3, :3].T
+    return rays
+
+
+def render(bodies: list[Body], intrinsics: CameraIntrinsics, T_world_camera: np.ndarray) -> RenderedView:
+    import open3d as o3d
+
+    scene = o3d.t.geometry.RaycastingScene()
+    for body in bodies:
+        scene.add_triangles(body.mesh.vertices.astype(np.float32), body.mesh.triangles.astype(np.uint32))
+    rays = camera_rays(intrinsics, T_world_camera)
+    hits = scene.cast_rays(o3d.core.Tensor(rays))
+    t = hits["t_hit"].numpy()
+    geometry = hits["geometry_ids"].numpy().astype(np.int64)
+    normals = hits["primitive_normals"].numpy()
+    hit = np.isfinite(t)
+    depth = np.where(hit, t, np.nan).astype(np.float32)
+    body_index = np.where(hit, geometry, -1)
+    lookup_instance = np.array([b.instance_id for b in bodies] + [0], dtype=np.uint16)
+    lookup_metal = np.array([b.metallic for b in bodies] + [False])
+    instances = lookup_instance[body_index]
+    metallic = lookup_metal[body_index]
+    view = rays[..., 3:] / np.linalg.norm(rays[..., 3:], axis=-1, keepdims=True)
+    cos_view = np.abs(np.einsum("hwk,hwk->hw", normals, view)).astype(np.float32)
+    points = rays[..., :3] + t[..., None] * rays[..., 3:]
+    color = _shade(bodies, body_index, normals, view, points, metallic)
+    return RenderedView(depth, color, instances, metallic, cos_view)
+
+
+def _shade(bodies, body_index, normals, view, points, metallic) -> np.ndarray:
+    """Lambert shading with an ambient term, a procedural texture per body and highlights on metal."""
+    base = np.array([b.color for b in bodies] + [(25, 25, 30)], dtype=np.float32)[body_index]
+    texture = np.ones(body_index.shape, np.float32)
+    for index, body in enumerate(bodies):
+        mask = body_index == index
+        if not mask.any():
+            continue
+        local = points[mask]
+        if body.T_body_world is not None:
+            local = local @ body.T_body_world[:3, :3].T + body.T_body_world[:3, 3]
+        if body.instance_id == 0:  # static bodies: 5 cm checker, so that views have features to match
+            cells = np.floor(local[:, :2] / 0.05).astype(np.int64).sum(axis=1) % 2
+            texture[mask] = 0.85 + 0.15 * cells
+        else:  # objects: soft stripes in their own frame
+            texture[mask] = 0.88 + 0.12 * np.sin(local @ np.array([90.0, 55.0, 35.0]))
+    lambert = np.clip(normals @ LIGHT_DIRECTION, 0, 1)
+    intensity = 0.35 + 0.65 * lambert
+    color = base * (texture * intensity)[..., None]
+    if metallic.any():
+        half = LIGHT_DIRECTION - view[metallic]
+        half /= np.linalg.norm(half, axis=-1, keepdims=True)
+        specular = np.clip(np.einsum("nk,nk->n", normals[metallic], half), 0, 1) ** 40
+        color[metallic] += (specular * 140.0)[:, None]
+    return np.clip(color, 0, 255).astype(np.uint8)
+
+
+@dataclass(frozen=True)
+class DepthNoise:
+    """RealSense-like depth errors.
+
+    Gaussian noise with sigma = `sigma_at_half_m` * (z / 0.5 m)^2 (stereo error grows with z squared);
+    missing pixels at depth discontinuities, on dark surfaces, on metal seen head-on (specular), at
+    grazing angles, and a few at random. Set `enabled` false for clean depth.
+    """
+
+    enabled: bool = True
+    sigma_at_half_m: float = 0.0008
+    edge_jump_m: float = 0.015
+    edge_drop: float = 0.6
+    dark_luminance: float = 35.0
+    dark_drop: float = 0.5
+    specular_cos: float = 0.97
+    specular_drop: float = 0.7
+    grazing_cos: float = 0.15
+    random_drop: float = 0.002
+
+    def apply(self, view: RenderedView, rng: np.random.Generator) -> np.ndarray:
+        depth = view.depth.copy()
+        if not self.enabled:
+            return depth
+        valid = np.isfinite(depth)
+        sigma = self.sigma_at_half_m * (np.nan_to_num(depth) / 0.5) ** 2
+        depth = depth + (rng.standard_normal(depth.shape) * sigma).astype(np.float32)
+        filled = np.nan_to_num(view.depth, nan=10.0)
+        jump = np.zeros(depth.shape, bool)
+        jump[:, 1:] |= np.abs(np.diff(filled, axis=1)) > self.edge_jump_m
+        jump[1:, :] |= np.abs(np.diff(filled, axis=0)) > self.edge_jump_m
+        jump[:, :-1] |= jump[:, 1:].copy()
+        luminance = view.color.astype(np.float32) @ np.array([0.299, 0.587, 0.114], np.float32)
+        chance = np.full(depth.shape, self.random_drop, np.float32)
+        chance = np.maximum(chance, jump * self.edge_drop)
+        chance = np.maximum(chance, (luminance < self.dark_luminance) * self.dark_drop)
+        chance = np.maximum(
+            chance, (view.metallic & (view.cos_view > self.specular_cos)) * self.specular_drop
+        )
+        chance = np.maximum(chance, (view.cos_view < self.grazing_cos) * 1.0)
+        dropped = rng.random(depth.shape) < chance
+        depth[dropped | ~valid] = np.nan
+        return depth
