@@ -42,3 +42,15 @@ class PointCloud:
         if self.normals is not None:
             cloud.normals = o3d.utility.Vector3dVector(self.normals.astype(np.float64))
         return cloud
+
+
+def pack_rgb(colors: np.ndarray) -> np.ndarray:
+    """(N, 3) uint8 colours to PCL's packed float32 `rgb` field (bits 0x00RRGGBB)."""
+    rgb = colors.astype(np.uint32)
+    return ((rgb[:, 0] << 16) | (rgb[:, 1] << 8) | rgb[:, 2]).view(np.float32)
+
+
+def unpack_rgb(packed: np.ndarray) -> np.ndarray:
+    """A packed `rgb`/`rgba` field (float32 or uint32, any byte order) to (N, 3) uint8 colours."""
+    value = np.ascontiguousarray(packed).astype(packed.dtype.newbyteorder("=")).view(np.uint32)
+    return np.stack([(value >> 16) & 255, (value >> 8) & 255, value & 255], axis=1).astype(np.uint8)

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from graspctl.core.pointcloud import PointCloud
+from graspctl.core.pointcloud import PointCloud, pack_rgb, unpack_rgb
 from graspctl.errors import InputError
 from graspctl.io.atomic import atomic_path
 
@@ -358,8 +358,7 @@ def _cloud_from_records(path: Path, records: np.ndarray) -> PointCloud:
     colors = None
     for packed in ("rgb", "rgba"):
         if packed in names:
-            value = np.ascontiguousarray(records[packed]).view(np.uint32)
-            colors = np.stack([(value >> 16) & 255, (value >> 8) & 255, value & 255], axis=1).astype(np.uint8)
+            colors = unpack_rgb(records[packed])
             used.add(packed)
     if colors is None and {"red", "green", "blue"} <= set(names):
         colors = np.stack([records[c] for c in ("red", "green", "blue")], axis=1).astype(np.uint8)
@@ -386,8 +385,7 @@ def _records_from_cloud(cloud: PointCloud) -> np.ndarray:
     for i, c in enumerate("xyz"):
         records[c] = cloud.points[:, i]
     if cloud.colors is not None:
-        rgb = cloud.colors.astype(np.uint32)
-        records["rgb"] = ((rgb[:, 0] << 16) | (rgb[:, 1] << 8) | rgb[:, 2]).view(np.float32)
+        records["rgb"] = pack_rgb(cloud.colors)
     if cloud.normals is not None:
         for i, c in enumerate(("normal_x", "normal_y", "normal_z")):
             records[c] = cloud.normals[:, i]

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from graspctl.core.camera import CameraIntrinsics
-from graspctl.core.pointcloud import PointCloud
+from graspctl.core.pointcloud import PointCloud, pack_rgb, unpack_rgb
 from graspctl.core.transforms import transform_from_pose
 from graspctl.io import image_codec
 
@@ -111,8 +111,7 @@ def pointcloud2_to_cloud(msg) -> PointCloud:
         if name in "xyz":
             continue
         if name in ("rgb", "rgba"):
-            value = np.ascontiguousarray(records[name]).view(np.uint32)
-            colors = np.stack([(value >> 16) & 255, (value >> 8) & 255, value & 255], axis=1).astype(np.uint8)
+            colors = unpack_rgb(records[name])
         else:
             extra[name] = np.ascontiguousarray(records[name])
     return PointCloud(
@@ -235,8 +234,7 @@ class MessageFactory:
         for i, c in enumerate("xyz"):
             records[c] = cloud.points[:, i]
         if cloud.colors is not None:
-            rgb = cloud.colors.astype(np.uint32)
-            records["rgb"] = ((rgb[:, 0] << 16) | (rgb[:, 1] << 8) | rgb[:, 2]).view(np.float32)
+            records["rgb"] = pack_rgb(cloud.colors)
         for name, values in cloud.fields.items():
             records[name] = values
         codes = {np.dtype(v).str[1:]: k for k, v in _POINT_FIELD_DTYPES.items()}
