@@ -10,6 +10,7 @@ import typer
 from graspctl import __version__
 from graspctl.cli import evaluate as evaluate_command
 from graspctl.cli import inspect as inspect_command
+from graspctl.cli import segment as segment_command
 from graspctl.cli import synth as synth_command
 from graspctl.errors import InputError
 
@@ -22,6 +23,7 @@ app = typer.Typer(
 )
 app.command("inspect")(inspect_command.inspect)
 app.command("synth")(synth_command.synth)
+app.command("segment")(segment_command.segment_command)
 app.command("evaluate")(evaluate_command.evaluate_command)
 
 

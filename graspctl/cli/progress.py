@@ -9,12 +9,12 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 
 @contextlib.contextmanager
-def progress_bar(description: str, total: int, quiet: bool) -> Iterator[Callable[[int], None]]:
+def progress_bar(description: str, total: int | None, quiet: bool) -> Iterator[Callable[[int], None]]:
     """Yields a callback to call once per finished item."""
     if quiet:
-        yield lambda _index: None
+        yield lambda _item: None
         return
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     with Progress(*columns, transient=False) as bar:
         task = bar.add_task(description, total=total)
-        yield lambda _index: bar.advance(task)
+        yield lambda _item: bar.advance(task)

@@ -14,7 +14,8 @@ class Detection:
     """One object in a capture, in the camera frame.
 
     `pose` (4x4 object-to-camera) and `mesh` are present when a pose estimator or the labels provide them;
-    `mask` is the object's 2-D silhouette (HxW bool) when segmentation produced one.
+    `mask` is the object's 2-D silhouette (HxW bool) when segmentation produced one; `top_flat` tells
+    planners whether suction on the top surface can seal (None when unknown).
     """
 
     object_id: str
@@ -25,6 +26,7 @@ class Detection:
     mesh: str | None = None
     mask: np.ndarray | None = None
     score: float = 1.0
+    top_flat: bool | None = None
 
     def to_dict(self) -> dict:
         """JSON form; the mask is stored beside the JSON by the writer, not inline."""
@@ -36,6 +38,7 @@ class Detection:
             "pose": None if self.pose is None else np.asarray(self.pose).tolist(),
             "mesh": self.mesh,
             "score": self.score,
+            "top_flat": self.top_flat,
         }
 
     @classmethod
@@ -50,4 +53,5 @@ class Detection:
             mesh=data.get("mesh"),
             mask=mask,
             score=float(data.get("score", 1.0)),
+            top_flat=data.get("top_flat"),
         )

@@ -32,6 +32,7 @@ class ObjectResult:
     iou3d: float
     corner_error_m: float
     mask_iou: float | None
+    metallic_correct: bool | None
 
 
 @dataclass
@@ -83,6 +84,7 @@ def evaluate_capture(
                 if found is not None
                 else np.nan,
                 mask_iou=mask_iou,
+                metallic_correct=None if found is None else detections[found].metallic == obj.metallic,
             )
         )
     spurious = len(detections) - len(match)

@@ -79,6 +79,7 @@ def _detections(
         missed = sum(c.missed for c in captures)
         spurious = sum(c.spurious for c in captures)
         masks = [o.mask_iou for o in found if o.mask_iou is not None]
+        material = [o.metallic_correct for o in found]
         report.rows.append(
             {
                 "kind": "detections",
@@ -94,6 +95,7 @@ def _detections(
                 if found
                 else float("nan"),
                 "mask_iou_mean": float(np.mean(masks)) if masks else float("nan"),
+                "metallic_accuracy": float(np.mean(material)) if material else float("nan"),
                 "matched": matched,
                 "missed": missed,
                 "spurious": spurious,

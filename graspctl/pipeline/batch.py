@@ -1,0 +1,55 @@
+"""Running one stage over every capture of a source: a capture whose processing fails is reported and
+the rest go on."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from graspctl.core.capture import Capture
+from graspctl.io.sources import open_captures
+
+
+@dataclass
+class BatchResult:
+    written: list[Path] = field(default_factory=list)
+    failed: list[tuple[str, str]] = field(default_factory=list)  # (capture id, one-line reason)
+
+
+def run_per_capture(
+    source: str | Path,
+    process: Callable[[Capture], Path],
+    on_capture: Callable[[str], None] | None = None,
+) -> BatchResult:
+    """`process` turns a capture into a written output file; ValueErrors are recorded per capture."""
+    result = BatchResult()
+    captures = open_captures(source)
+    try:
+        for capture in captures.captures():
+            try:
+                result.written.append(process(capture))
+            except ValueError as err:
+                result.failed.append(
+                    (capture.id, str(err).splitlines()[0] if str(err) else type(err).__name__)
+                )
+            if on_capture:
+                on_capture(capture.id)
+    finally:
+        close = getattr(captures, "close", None)
+        if close:
+            close()
+    return result
+
+
+def count_captures(source: str | Path) -> int | None:
+    """How many captures a source holds when it knows without reading them (for progress bars)."""
+    captures = open_captures(source)
+    try:
+        return len(captures)  # type: ignore[arg-type]
+    except TypeError:
+        return None
+    finally:
+        close = getattr(captures, "close", None)
+        if close:
+            close()

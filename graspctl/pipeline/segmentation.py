@@ -1,0 +1,322 @@
+"""The geometric vision module for tabletop scenes (the multimodal paper's "custom vision module").
+
+Table plane by RANSAC; object pixels are those standing above it; instances are the connected regions
+left once depth discontinuities and chroma edges are cut; each instance gets a gravity-aligned cuboid
+(its footprint's minimum-area rectangle on the table, from the table up to its top), a flat/curved top,
+and a metallic flag from the capture's metallic mask checked against the instance's depth contour.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from graspctl.core.capture import Capture
+from graspctl.core.cuboid import Cuboid
+from graspctl.core.detection import Detection
+
+
+@dataclass(frozen=True)
+class SegmentOptions:
+    plane_threshold_m: float = 0.008
+    plane_iterations: int = 200
+    plane_max_tilt_deg: float = 25.0  # from "up", when the capture knows its world pose
+    min_height_m: float = 0.0022  # washers and plates are 3-4 mm thick
+    max_height_m: float = 0.5
+    depth_edge_m: float = 0.012
+    chroma_edge: float = 14.0
+    min_pixels: int = 150
+    min_region_pixels: int = 40
+    crease_deg: float = 35.0
+    merge_gap_px: int = 3
+    merge_distance_m: float = 0.015
+    convex_margin_m: float = 0.002
+    max_extent_m: float = 0.32  # larger regions are structure (bin walls), not objects
+    top_band_m: float = 0.015
+    flat_rms_m: float = 0.0025
+    metallic_fraction: float = 0.5
+    seed: int = 0
+
+
+@dataclass
+class Segmentation:
+    detections: list[Detection]
+    table_plane: np.ndarray  # (a, b, c, d), normal towards the camera side
+    timing_s: dict[str, float]
+
+
+def segment(capture: Capture, options: SegmentOptions = SegmentOptions()) -> Segmentation:
+    clock = _Clock()
+    points = capture.intrinsics.backproject(capture.depth)
+    valid = np.isfinite(capture.depth)
+    plane = fit_table_plane(points, valid, capture.T_world_camera, options)
+    clock.lap("table_plane")
+    height = points @ plane[:3] + plane[3]
+    smooth = _smoothed(height, valid)
+    threshold = max(options.min_height_m, 4.0 * _table_noise(smooth, valid, options))
+    above = valid & (smooth > threshold) & (height < options.max_height_m)
+    labels = instance_labels(points, capture.color, above, options)
+    clock.lap("instances")
+    detections = []
+    for index in range(1, labels.max() + 1):
+        mask = labels == index
+        # geometry from pixels measured above the table (the mask also covers bridged dropouts and the
+        # smoothing's fringe); the lower quarter of the object's height is left to the side walls
+        measured = mask & valid & (height > threshold)
+        if measured.sum() < options.min_pixels:
+            continue
+        top = np.percentile(height[measured], 98)
+        measured &= height > 0.25 * top
+        detection = _detection(
+            str(len(detections)), points[measured], height[measured], mask, plane, capture, options
+        )
+        if detection is not None:
+            detections.append(detection)
+    clock.lap("cuboids")
+    return Segmentation(detections, plane, clock.laps)
+
+
+def fit_table_plane(
+    points: np.ndarray, valid: np.ndarray, T_world_camera, options: SegmentOptions
+) -> np.ndarray:
+    """The dominant plane, oriented towards the camera; with a world pose, only near-horizontal planes."""
+    sample = points[::4, ::4][valid[::4, ::4]].astype(np.float64)
+    if len(sample) < 3:
+        raise ValueError("no valid depth to fit a table plane to")
+    rng = np.random.default_rng(options.seed)
+    triples = sample[rng.integers(0, len(sample), (options.plane_iterations, 3))]
+    normals = np.cross(triples[:, 1] - triples[:, 0], triples[:, 2] - triples[:, 0])
+    length = np.linalg.norm(normals, axis=1)
+    usable = length > 1e-9
+    normals = normals[usable] / length[usable, None]
+    offsets = -np.einsum("ij,ij->i", normals, triples[usable, 0])
+    flip = offsets < 0  # the camera (origin) on the positive side
+    normals[flip], offsets[flip] = -normals[flip], -offsets[flip]
+    if T_world_camera is not None:
+        up = np.asarray(T_world_camera)[2, :3]
+        normals, offsets = _keep(
+            normals @ up > np.cos(np.radians(options.plane_max_tilt_deg)), normals, offsets
+        )
+    if len(normals) == 0:
+        raise ValueError("no table plane found")
+    inliers = np.abs(sample @ normals.T + offsets) < options.plane_threshold_m
+    best = int(np.argmax(inliers.sum(axis=0)))
+    members = sample[inliers[:, best]]
+    center = members.mean(axis=0)
+    normal = np.linalg.svd(members - center, full_matrices=False)[2][2]
+    if normal @ normals[best] < 0:
+        normal = -normal
+    return np.append(normal, -normal @ center)
+
+
+def _smoothed(values: np.ndarray, valid: np.ndarray, size: int = 5) -> np.ndarray:
+    """Mean over a size x size window of the valid pixels: depth noise shrinks enough for thin parts."""
+    weights = cv2.blur(valid.astype(np.float32), (size, size))
+    total = cv2.blur(np.where(valid, values, 0).astype(np.float32), (size, size))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return total / weights
+
+
+def _table_noise(smooth: np.ndarray, valid: np.ndarray, options: SegmentOptions) -> float:
+    """Robust spread (1.4826 MAD) of the smoothed height over the table: how flat this sensor sees it."""
+    table = smooth[valid & (np.abs(smooth) < options.plane_threshold_m)]
+    if table.size == 0:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(table - np.median(table))))
+
+
+def _keep(selection, normals, offsets):
+    return normals[selection], offsets[selection]
+
+
+def instance_labels(
+    points: np.ndarray, color: np.ndarray, above: np.ndarray, options: SegmentOptions
+) -> np.ndarray:
+    """Object instances: `above` is cut into surface regions at depth steps, creases and chroma edges;
+    regions that meet at a convex edge (the faces of one box) are merged again, regions that meet at a
+    concave one (an object against another) are not; cut pixels then rejoin the nearest region."""
+    # bridge isolated dropouts (dark or shiny pixels) so that they do not break an object apart
+    above = cv2.morphologyEx(above.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)).astype(bool)
+    normals = _normals(points)
+    cut = _depth_steps(points[..., 2], options) | _creases(normals, options) | _chroma_edges(color, options)
+    count, regions = cv2.connectedComponents((above & ~cut).astype(np.uint8), connectivity=4)
+    sizes = np.bincount(regions.ravel(), minlength=count)
+    regions[(sizes < options.min_region_pixels)[regions]] = 0
+    labels = _merge_convex(regions, points, normals, options)
+    missing = above & (labels == 0)
+    if missing.any() and labels.max() > 0:
+        _, (rows, cols) = ndimage.distance_transform_edt(labels == 0, return_indices=True)
+        labels[missing] = labels[rows[missing], cols[missing]]
+    return labels
+
+
+def _normals(points: np.ndarray) -> np.ndarray:
+    """Unit surface normals from the depth image (smoothed), facing the camera; NaN where unknown."""
+    valid = np.isfinite(points[..., 2])
+    smooth = np.stack([_smoothed(points[..., k], valid, 7) for k in range(3)], axis=-1)
+    du = np.zeros_like(smooth)
+    dv = np.zeros_like(smooth)
+    du[:, 1:-1] = smooth[:, 2:] - smooth[:, :-2]
+    dv[1:-1] = smooth[2:] - smooth[:-2]
+    normals = np.cross(du, dv)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        normals /= np.linalg.norm(normals, axis=-1, keepdims=True)
+        facing = np.einsum("hwk,hwk->hw", normals, smooth) > 0
+    normals[facing] *= -1
+    return normals
+
+
+def _depth_steps(depth: np.ndarray, options: SegmentOptions) -> np.ndarray:
+    cut = np.zeros(depth.shape, bool)
+    step = options.depth_edge_m + 0.01 * np.nan_to_num(depth)  # stereo depth error grows with distance
+    with np.errstate(invalid="ignore"):  # pairs with a missing reading are no step
+        cut[:, 1:] |= np.abs(np.diff(depth, axis=1)) > step[:, 1:]
+        cut[1:, :] |= np.abs(np.diff(depth, axis=0)) > step[1:, :]
+    return cut
+
+
+def _creases(normals: np.ndarray, options: SegmentOptions) -> np.ndarray:
+    """Pixels whose normal turns by more than the crease angle over two pixels."""
+    limit = np.cos(np.radians(options.crease_deg))
+    cut = np.zeros(normals.shape[:2], bool)
+    with np.errstate(invalid="ignore"):
+        cut[:, 2:] |= np.einsum("hwk,hwk->hw", normals[:, 2:], normals[:, :-2]) < limit
+        cut[2:] |= np.einsum("hwk,hwk->hw", normals[2:], normals[:-2]) < limit
+    return cut
+
+
+def _chroma_edges(color: np.ndarray, options: SegmentOptions) -> np.ndarray:
+    """Edges of hue and saturation (Lab a, b), blind to shading and to stripes of one colour."""
+    lab = cv2.cvtColor(color, cv2.COLOR_RGB2LAB).astype(np.float32)
+    chroma = np.zeros(color.shape[:2], np.float32)
+    for channel in (1, 2):
+        gx = cv2.Sobel(lab[..., channel], cv2.CV_32F, 1, 0, ksize=3) / 8
+        gy = cv2.Sobel(lab[..., channel], cv2.CV_32F, 0, 1, ksize=3) / 8
+        chroma = np.maximum(chroma, np.hypot(gx, gy))
+    return chroma > options.chroma_edge
+
+
+def _merge_convex(
+    regions: np.ndarray, points: np.ndarray, normals: np.ndarray, options: SegmentOptions
+) -> np.ndarray:
+    """Union of neighbouring regions whose junction is convex (LCCP's criterion on region centroids and
+    mean normals: (n_a - n_b) . (x_a - x_b) > 0), when they touch in 3-D across the cut."""
+    _, regions = np.unique(regions, return_inverse=True)
+    regions = regions.reshape(points.shape[:2])
+    count = int(regions.max()) + 1
+    if count <= 2:
+        return regions.astype(np.int32)
+    flat = regions.ravel()
+    finite = np.isfinite(points[..., 2]).ravel() & np.isfinite(normals[..., 0]).ravel() & (flat > 0)
+    weights = np.bincount(flat[finite], minlength=count).astype(float)[:, None]
+    safe = np.maximum(weights, 1)
+    centroid = (
+        np.stack([np.bincount(flat[finite], points.reshape(-1, 3)[finite, k], count) for k in range(3)], 1)
+        / safe
+    )
+    normal = np.stack(
+        [np.bincount(flat[finite], normals.reshape(-1, 3)[finite, k], count) for k in range(3)], 1
+    )
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-9)
+    pairs = set()
+    gap = options.merge_gap_px
+    for dr, dc in ((0, gap), (gap, 0), (gap, gap), (gap, -gap)):
+        a = regions[max(0, -dr) : regions.shape[0] - max(0, dr), max(0, -dc) : regions.shape[1] - max(0, dc)]
+        b = regions[max(0, dr) :, max(0, dc) :][: a.shape[0], : a.shape[1]]
+        if dc < 0:
+            a = regions[: regions.shape[0] - dr, -dc:]
+            b = regions[dr:, : regions.shape[1] + dc]
+        pa = (
+            points[max(0, -dr) :, max(0, -dc) :][: a.shape[0], : a.shape[1]]
+            if dc >= 0
+            else points[: regions.shape[0] - dr, -dc:]
+        )
+        pb = (
+            points[max(0, dr) :, max(0, dc) :][: a.shape[0], : a.shape[1]]
+            if dc >= 0
+            else points[dr:, : regions.shape[1] + dc]
+        )
+        with np.errstate(invalid="ignore"):
+            close = np.linalg.norm(pa - pb, axis=-1) < options.merge_distance_m
+        touching = (a > 0) & (b > 0) & (a != b) & close
+        pairs |= set(zip(a[touching].tolist(), b[touching].tolist(), strict=True))
+    parent = list(range(count))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for a, b in pairs:
+        if (normal[a] - normal[b]) @ (centroid[a] - centroid[b]) > options.convex_margin_m:
+            parent[root(a)] = root(b)
+    roots = np.array([root(i) for i in range(count)])
+    roots[0] = 0
+    _, merged = np.unique(roots, return_inverse=True)
+    return merged[regions].astype(np.int32)
+
+
+def _detection(object_id, points, heights, mask, plane, capture, options) -> Detection | None:
+    normal = plane[:3]
+    helper = np.array([1.0, 0, 0]) if abs(normal[0]) < 0.9 else np.array([0, 1.0, 0])
+    u = np.cross(normal, helper)
+    u /= np.linalg.norm(u)
+    v = np.cross(normal, u)
+    flat = np.column_stack([points @ u, points @ v]).astype(np.float32)
+    flat = _without_strays(flat)
+    (cu, cv_), (width, depth), angle = cv2.minAreaRect(flat)
+    top = float(np.percentile(heights, 98))
+    if max(width, depth) > options.max_extent_m or top < options.min_height_m:
+        return None
+    theta = np.radians(angle)
+    axis_a = np.cos(theta) * u + np.sin(theta) * v
+    axis_b = np.cross(normal, axis_a)
+    origin = -plane[3] * normal  # the point of the table plane nearest the camera origin
+    center = origin + cu * u + cv_ * v + normal * (top / 2)
+    rotation = np.column_stack([axis_a, axis_b, normal])
+    cuboid = Cuboid.from_pose_extents(rotation, center, [width, depth, top])
+    metallic = False
+    if capture.metallic_mask is not None:
+        metallic = bool((capture.metallic_mask & mask).sum() >= options.metallic_fraction * mask.sum())
+    return Detection(
+        object_id=object_id,
+        class_name="unknown",
+        cuboid=cuboid,
+        metallic=metallic,
+        mask=mask,
+        top_flat=_flat_top(points, heights, top, options),
+    )
+
+
+def _without_strays(flat: np.ndarray) -> np.ndarray:
+    """Drop footprint points far outside the bulk (flying pixels at depth edges stretch the rectangle)."""
+    distance = np.linalg.norm(flat - np.median(flat, axis=0), axis=1)
+    spread = np.median(np.abs(distance - np.median(distance)))
+    return flat[distance <= np.median(distance) + 4.0 * 1.4826 * spread + 1e-3]
+
+
+def _flat_top(points: np.ndarray, heights: np.ndarray, top: float, options: SegmentOptions) -> bool:
+    """The surface within `top_band_m` of the top fits a plane to `flat_rms_m`."""
+    band = points[heights > top - options.top_band_m]
+    if len(band) < 20:
+        return False
+    centered = band - band.mean(axis=0)
+    residual = np.linalg.svd(centered, full_matrices=False)[1][2] / np.sqrt(len(band))
+    return bool(residual < options.flat_rms_m)
+
+
+class _Clock:
+    def __init__(self) -> None:
+        self._start = self._last = time.perf_counter()
+        self.laps: dict[str, float] = {}
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.laps[name] = now - self._last
+        self.laps["total"] = now - self._start
+        self._last = now

@@ -1,0 +1,99 @@
+"""The geometric vision module: crafted scenes with known answers, the real YCB-Video frame, the CLI."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from graspctl.core.capture import Capture
+from graspctl.core.cuboid import Cuboid
+from graspctl.core.cuboid_metrics import iou_3d
+from graspctl.core.transforms import make_transform
+from graspctl.io.sources import open_captures
+from graspctl.pipeline.segmentation import segment
+from graspctl.reports.detection_metrics import evaluate_capture
+from graspctl.synth.generate import D435_COLOR, SynthOptions, write_dataset
+from graspctl.synth.meshes import box, cylinder
+from graspctl.synth.presets import look_at, table
+from graspctl.synth.render import Body, render
+from tests.conftest import shared_data
+
+
+def _scene(mesh, pose, metallic_mask=None) -> tuple[Capture, np.ndarray]:
+    """One object on the table, seen from 0.6 m at a 20 degree tilt, clean depth."""
+    T_world_camera = look_at(np.array([0.0, -0.2, 0.57]), np.zeros(3), np.pi / 2)
+    bodies = [Body(table().mesh, (150, 115, 80), 0), Body(mesh.transformed(pose), (200, 60, 40), 1)]
+    view = render(bodies, D435_COLOR, T_world_camera)
+    capture = Capture("0", 0, view.color, view.depth, D435_COLOR, T_world_camera)
+    capture.metallic_mask = metallic_mask(view) if metallic_mask else None
+    return capture, view.instances
+
+
+def test_a_box_on_the_table_gives_its_cuboid_and_a_flat_top():
+    size = (0.08, 0.12, 0.05)
+    pose = make_transform(np.eye(3), [0.02, 0.01, 0.025])
+    capture, _ = _scene(box(size), pose)
+    result = segment(capture)
+    assert len(result.detections) == 1
+    (found,) = result.detections
+    truth = Cuboid.from_pose_extents(np.eye(3), [0.02, 0.01, 0.025], size)
+    camera_truth = Cuboid(
+        (truth.corners - capture.T_world_camera[:3, 3]) @ capture.T_world_camera[:3, :3],
+        (truth.centroid - capture.T_world_camera[:3, 3]) @ capture.T_world_camera[:3, :3],
+    )
+    assert sorted(found.cuboid.extents) == pytest.approx(sorted(size), abs=0.006)
+    assert iou_3d(found.cuboid, camera_truth) > 0.85
+    assert found.top_flat is True and found.metallic is False
+    up = capture.T_world_camera[2, :3]
+    assert result.table_plane[:3] == pytest.approx(up, abs=0.01)
+    assert result.table_plane[3] == pytest.approx(capture.T_world_camera[2, 3], abs=0.003)
+
+
+def test_a_lying_can_has_a_curved_top():
+    lying = make_transform(np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]), [0, 0, 0.035])
+    capture, _ = _scene(cylinder(0.035, 0.12, 64, 12), lying)
+    (found,) = segment(capture).detections
+    assert found.top_flat is False
+    assert sorted(found.cuboid.extents) == pytest.approx([0.07, 0.07, 0.12], abs=0.008)
+
+
+def test_metallic_flag_needs_the_mask_inside_the_object_contour():
+    pose = make_transform(np.eye(3), [0, 0, 0.02])
+    on_object, _ = _scene(box((0.1, 0.1, 0.04)), pose, lambda view: view.instances == 1)
+    assert segment(on_object).detections[0].metallic is True
+    # a material network that marks the table around the object, not the object: no metal
+    around, _ = _scene(box((0.1, 0.1, 0.04)), pose, lambda view: view.instances == 0)
+    assert segment(around).detections[0].metallic is False
+
+
+def test_real_ycb_video_frame_finds_the_three_labelled_objects():
+    capture = next(open_captures(shared_data("ycb-video")).captures())
+    result = segment(capture)
+    scored = evaluate_capture(capture.id, result.detections, capture.labels, capture.instance_mask)
+    found = {o.class_name: o for o in scored.objects}
+    assert set(found) == {"009_gelatin_box", "025_mug", "061_foam_brick"}
+    for name, obj in found.items():
+        assert obj.detection is not None, name
+        assert obj.iou3d > 0.5, (name, obj.iou3d)
+        assert obj.mask_iou > 0.35, (name, obj.mask_iou)
+
+
+def test_segment_then_evaluate_on_a_tabletop_dataset(tmp_path):
+    dataset = write_dataset(tmp_path / "ds", SynthOptions("tabletop", count=4, seed=21))
+
+    def graspctl(*args):
+        return subprocess.run(
+            [sys.executable, "-m", "graspctl", *map(str, args)], capture_output=True, text=True, timeout=300
+        )
+
+    run = graspctl("segment", dataset, "-o", tmp_path / "det", "-q")
+    assert run.returncode == 0, run.stderr
+    assert len(list((tmp_path / "det").glob("*.detections.json"))) == 4
+    run = graspctl("evaluate", tmp_path / "det", "--labels", dataset, "-o", tmp_path / "rep", "--json")
+    (row,) = json.loads(run.stdout)["rows"]
+    assert row["planner"] == "segment" and row["n"] == 4
+    assert row["recall"] >= 0.9 and row["iou3d_mean"] >= 0.65
