@@ -1,4 +1,4 @@
-"""Segmentation time per 640x480 capture: synthetic tabletop / dense / bin scenes and the real YCB-Video frame.
+"""Segmentation time per 640x480 capture: synthetic tabletop, dense and bin scenes, the real YCB-Video frame.
 
 Usage: .venv/bin/python benchmarks/segment.py [--scenes 20]
 Target: at most 0.3 s per capture on the 2-core reference machine.
@@ -15,9 +15,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from graspctl.io.sources import open_captures  # noqa: E402
-from graspctl.pipeline.segmentation import segment  # noqa: E402
-from graspctl.synth.generate import SynthOptions, render_scene  # noqa: E402
+from graspctl.io.sources import open_captures
+from graspctl.pipeline.segmentation import segment
+from graspctl.synth.generate import SynthOptions, render_scene
 
 YCB_VIDEO = Path(__file__).resolve().parents[2] / "shared" / "data" / "ycb-video"
 
@@ -41,7 +41,8 @@ def main() -> None:
             found.append(len(segment(capture).detections))
             times.append(time.perf_counter() - start)
         print(
-            f"{name:18s} {len(captures):8d} {np.median(times):9.3f} {np.percentile(times, 95):7.3f} {np.mean(found):8.1f}"
+            f"{name:18s} {len(captures):8d} {np.median(times):9.3f} "
+            f"{np.percentile(times, 95):7.3f} {np.mean(found):8.1f}"
         )
 
 

@@ -36,10 +36,13 @@ class GripperSpec:
     cup_force_n: float = 0.0
     magnet: bool = False
     payload_kg: float = 0.0
+    hand_outline_m: tuple[float, float] | None = None
     urdf: str | None = None
     base_frame: str | None = None
     fingertip_frames: list[str] = field(default_factory=list)
+    joints: list[str] | None = None  # the gripper's joints in a larger URDF; the others are locked
     collision: list[CollisionPrimitive] = field(default_factory=list)
+    source: str | None = None  # the YAML file it came from
 
     def __post_init__(self) -> None:
         if self.kind not in GRIPPER_KINDS:
@@ -54,8 +57,9 @@ class GripperSpec:
         values = dict(data)
         if values.get("cup_layout") is not None:
             values["cup_layout"] = np.asarray(values["cup_layout"], dtype=float).reshape(-1, 2)
-        if "fingertip_size_m" in values:
-            values["fingertip_size_m"] = tuple(float(v) for v in values["fingertip_size_m"])
+        for pair in ("fingertip_size_m", "hand_outline_m"):
+            if values.get(pair) is not None:
+                values[pair] = tuple(float(v) for v in values[pair])
         values["collision"] = [
             CollisionPrimitive(c["shape"], list(c["size"]), np.asarray(c.get("pose", np.eye(4))))
             for c in values.get("collision", [])

@@ -40,6 +40,7 @@ class CameraRig:
     tilt_deg: tuple[float, float]
     views: int = 1
     target_height: float = 0.0
+    along_x: bool = True  # single views: the image's long side along the work area's long (x) side
 
 
 @dataclass
@@ -193,7 +194,7 @@ def build_layout(
     ]
     everyday = [c for c in everyday if c.name not in ("plate", "washer", "spoon")]
     layout = Layout([table()])
-    rig = CameraRig(distance=(0.6, 0.8), tilt_deg=(0, 25))
+    rig = CameraRig(distance=(0.75, 0.85), tilt_deg=(0, 15))
     if preset == "tabletop":
         _separated(layout, rng, _pick(rng, everyday, int(rng.integers(6, 8))), (0.6, 0.4))
     elif preset == "dense":
@@ -226,7 +227,7 @@ def build_layout(
         metal = _classes(ycb, "plate", "washer", "spoon", "scissors")
         chosen = _pick(rng, metal, int(rng.integers(2, 4))) + _pick(rng, everyday, int(rng.integers(3, 5)))
         _separated(layout, rng, chosen, (0.5, 0.35))
-        rig = CameraRig(distance=(0.5, 0.65), tilt_deg=(0, 20))
+        rig = CameraRig(distance=(0.7, 0.8), tilt_deg=(0, 15))
     elif preset == "single-3view":
         solid = [c for c in everyday if c.mesh.volume > 1e-4]
         _separated(layout, rng, _pick(rng, solid, 1), (0.04, 0.04), reach=0.3)
@@ -236,7 +237,10 @@ def build_layout(
 
 def sample_cameras(rig: CameraRig, rng: np.random.Generator) -> list[np.ndarray]:
     """Camera poses looking down at the scene centre; several views spread evenly around it."""
-    base = rng.uniform(0, 2 * np.pi)
+    if rig.views == 1 and rig.along_x:  # right = -x or +x, give or take 15 degrees
+        base = np.pi / 2 + np.pi * rng.integers(0, 2) + np.radians(rng.uniform(-15, 15))
+    else:
+        base = rng.uniform(0, 2 * np.pi)
     poses = []
     for view in range(rig.views):
         azimuth = base + 2 * np.pi * view / rig.views + (rng.uniform(-0.15, 0.15) if rig.views > 1 else 0.0)

@@ -1,0 +1,92 @@
+"""`graspctl gripper list` and `graspctl gripper show`: the grippers graspctl knows and what they are."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from graspctl.grippers.registry import builtin_names, load_gripper
+
+app = typer.Typer(help="Gripper specifications: list the built-ins, show one.", no_args_is_help=True)
+
+
+@app.command("list")
+def list_grippers() -> None:
+    """The built-in grippers.
+
+    Example: graspctl gripper list
+    """
+    table = Table("name", "kind", "max opening (m)", "cups", "magnet", "kinematics")
+    for name in builtin_names():
+        spec = load_gripper(name)
+        table.add_row(
+            name,
+            spec.kind,
+            f"{spec.max_opening_m:g}",
+            str(len(spec.cup_diameters_m)),
+            "yes" if spec.magnet else "no",
+            Path(spec.urdf).name if spec.urdf else "-",
+        )
+    Console().print(table)
+
+
+@app.command("show")
+def show(
+    name: Annotated[str, typer.Argument(help="A built-in name or the path of a gripper YAML.")],
+    png: Annotated[
+        Path | None, typer.Option("--png", help="Write a picture of the collision geometry.")
+    ] = None,
+) -> None:
+    """Parameters, joints with limits, fingertip positions at the neutral configuration.
+
+    Example: graspctl gripper show panda --png panda.png
+    """
+    spec = load_gripper(name)
+    console = Console()
+    table = Table("parameter", "value", title=f"{spec.name} ({spec.source})", title_justify="left")
+    for field in (
+        "kind",
+        "max_opening_m",
+        "finger_width_m",
+        "fingertip_size_m",
+        "affordance_depth_m",
+        "cup_diameters_m",
+        "cup_force_n",
+        "magnet",
+        "payload_kg",
+        "hand_outline_m",
+        "urdf",
+        "base_frame",
+    ):
+        table.add_row(field, str(getattr(spec, field)))
+    if spec.cup_layout is not None:
+        table.add_row("cup_layout", str(spec.cup_layout.tolist()))
+    console.print(table)
+    if spec.urdf:
+        from graspctl.grippers.kinematics import GripperKinematics
+
+        kinematics = GripperKinematics(spec)
+        joints = Table("joint", "lower", "upper", title="joints", title_justify="left")
+        for joint, low, high in zip(kinematics.joint_names, kinematics.lower, kinematics.upper, strict=True):
+            joints.add_row(joint, f"{low:.3f}", f"{high:.3f}")
+        console.print(joints)
+        tips = Table(
+            "fingertip",
+            "x",
+            "y",
+            "z",
+            title="fingertips at the neutral configuration (base frame)",
+            title_justify="left",
+        )
+        for frame, pose in kinematics.forward(kinematics.neutral).items():
+            tips.add_row(frame, *[f"{v:.4f}" for v in pose[:3, 3]])
+        console.print(tips)
+        console.print(f"opening at neutral: {kinematics.opening(kinematics.neutral):.4f} m")
+    if png is not None:
+        from graspctl.grippers.drawing import draw
+
+        console.print(f"wrote {draw(spec, png)}")

@@ -1,0 +1,14 @@
+# Hybrid gripper modelled on the DLR Hybrid Compliant Gripper of the multimodal paper (our own URDF).
+name: hcg
+kind: hybrid
+max_opening_m: 0.26
+finger_width_m: 0.02
+fingertip_size_m: [0.02, 0.02]
+affordance_depth_m: 0.035
+cup_diameters_m: [0.02, 0.02]
+cup_force_n: 4.9
+magnet: true
+payload_kg: 1.5
+urdf: hcg.urdf
+base_frame: hcg_base
+fingertip_frames: [left_tip, right_tip]
