@@ -15,3 +15,14 @@ class InputError(Exception):
         self.path = Path(path)
         self.problem = problem
         super().__init__(f"{self.path}: {problem}")
+
+
+class CaptureFailure:
+    """Stands in for a capture that could not be read, so that a batch can report it and go on."""
+
+    def __init__(self, capture_id: str, error: InputError) -> None:
+        self.capture_id = capture_id
+        self.error = error
+
+    def __repr__(self) -> str:
+        return f"CaptureFailure({self.capture_id!r}, {self.error})"

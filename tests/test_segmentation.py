@@ -97,3 +97,20 @@ def test_segment_then_evaluate_on_a_tabletop_dataset(tmp_path):
     (row,) = json.loads(run.stdout)["rows"]
     assert row["planner"] == "segment" and row["n"] == 4
     assert row["recall"] >= 0.9 and row["iou3d_mean"] >= 0.65
+
+
+def test_a_corrupt_capture_is_reported_and_the_others_are_segmented(tmp_path):
+    dataset = write_dataset(tmp_path / "ds", SynthOptions("tabletop", count=3, seed=8, objects="parametric"))
+    (dataset / "captures" / "000001.depth.png").write_bytes(b"not a png")
+    run = subprocess.run(
+        [sys.executable, "-m", "graspctl", "segment", str(dataset), "-o", str(tmp_path / "det"), "-q"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 0, run.stderr
+    assert sorted(p.name for p in (tmp_path / "det").glob("*.json")) == [
+        "000000.detections.json",
+        "000002.detections.json",
+    ]
+    assert "capture 000001" in run.stderr and "000001.depth.png" in run.stderr

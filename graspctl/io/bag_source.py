@@ -18,7 +18,7 @@ import numpy as np
 from graspctl.core.camera import CameraIntrinsics
 from graspctl.core.capture import Capture
 from graspctl.core.pointcloud import PointCloud
-from graspctl.errors import InputError
+from graspctl.errors import CaptureFailure, InputError
 from graspctl.io import rosmsg
 from graspctl.io.bag_streams import McapStream, Message, RosbagsStream, TopicInfo
 from graspctl.io.image_codec import CodecError
@@ -104,8 +104,12 @@ class BagSource:
 
     # --- captures ----------------------------------------------------------------------------------
 
-    def captures(self) -> Iterator[Capture]:
-        """Paired captures in stamp order; `self.pairing` holds the counts once iteration ends."""
+    def captures(self, skip_failures: bool = False) -> Iterator[Capture | CaptureFailure]:
+        """Paired captures in stamp order; `self.pairing` holds the counts once iteration ends.
+
+        With `skip_failures` a pair that does not decode comes out as a `CaptureFailure`, and damage
+        that ends the stream as a last one.
+        """
         choice = self.choose_topics()
         infos, tf = self._read_info_and_tf(choice.info)
         if not infos:
@@ -113,8 +117,19 @@ class BagSource:
         self.pairing = PairingStats()
         tolerance_ns = round(self.options.tolerance_s * 1e9)
         events = self._image_events(choice)
-        for index, (color, depth) in enumerate(pair_by_stamp(events, tolerance_ns, self.pairing)):
-            yield self._capture(index, color, depth, infos, tf)
+        index = 0
+        try:
+            for index, (color, depth) in enumerate(pair_by_stamp(events, tolerance_ns, self.pairing)):
+                try:
+                    yield self._capture(index, color, depth, infos, tf)
+                except InputError as err:
+                    if not skip_failures:
+                        raise
+                    yield CaptureFailure(f"{index:06d}", err)
+        except InputError as err:  # the container itself is damaged past this point
+            if not skip_failures:
+                raise
+            yield CaptureFailure(f"{index + 1:06d}", err)
 
     def _image_events(self, choice: TopicChoice) -> Iterator[tuple[str, Stamped[Message]]]:
         for message in self._stream.messages({choice.color, choice.depth}):

@@ -15,7 +15,7 @@ import numpy as np
 
 from graspctl.core.capture import Capture
 from graspctl.core.labels import SceneLabels
-from graspctl.errors import InputError
+from graspctl.errors import CaptureFailure, InputError
 from graspctl.io.jsonfile import read_json_object
 from graspctl.io.labels_json import read_labels
 
@@ -72,9 +72,13 @@ class DatasetSource:
                 capture_id, read_labels(labels_file), _mask(folder / f"{capture_id}.instances.png", None)
             )
 
-    def captures(self) -> Iterator[Capture]:
+    def captures(self, skip_failures: bool = False) -> Iterator[Capture | CaptureFailure]:
         sidecar = self.path / "labels"
-        for capture in self.inner.captures():
+        inner = self.inner.captures(skip_failures) if skip_failures else self.inner.captures()
+        for capture in inner:
+            if isinstance(capture, CaptureFailure):
+                yield capture
+                continue
             if capture.labels is None and sidecar.is_dir():
                 labels_file = sidecar / f"{capture.id}.labels.json"
                 if labels_file.exists():

@@ -28,7 +28,7 @@ import numpy as np
 
 from graspctl.core.camera import CameraIntrinsics
 from graspctl.core.capture import Capture
-from graspctl.errors import InputError
+from graspctl.errors import CaptureFailure, InputError
 from graspctl.io import image_codec
 from graspctl.io.atomic import atomic_path
 from graspctl.io.jsonfile import read_json_object
@@ -72,16 +72,19 @@ class FolderSource:
     def __len__(self) -> int:
         return len(self.frames)
 
-    def captures(self) -> Iterator[Capture]:
-        """Frames in order, decoded a few ahead on worker threads (OpenCV's PNG decoder releases the GIL)."""
+    def captures(self, skip_failures: bool = False) -> Iterator[Capture | CaptureFailure]:
+        """Frames in order, decoded a few ahead on worker threads (OpenCV's PNG decoder releases the GIL).
+
+        With `skip_failures` a frame that cannot be read comes out as a `CaptureFailure`.
+        """
         with ThreadPoolExecutor(max_workers=DECODE_THREADS) as pool:
-            pending: deque[Future[Capture]] = deque()
+            pending: deque[tuple[str, Future[Capture]]] = deque()
             for index, frame in enumerate(self.frames):
-                pending.append(pool.submit(self.read, index, frame))
+                pending.append((str(frame.get("id", index)), pool.submit(self.read, index, frame)))
                 if len(pending) > READ_AHEAD:
-                    yield pending.popleft().result()
+                    yield _result(*pending.popleft(), skip_failures)
             while pending:
-                yield pending.popleft().result()
+                yield _result(*pending.popleft(), skip_failures)
 
     def read(self, index: int, frame: dict) -> Capture:
         frame_id = str(frame["id"])
@@ -153,6 +156,15 @@ class FolderSource:
         if mask is None or mask.ndim != 2:
             raise InputError(path, f"{kind} mask must be a single-channel PNG")
         return mask > 0 if dtype is bool else mask
+
+
+def _result(frame_id: str, future: Future[Capture], skip_failures: bool) -> Capture | CaptureFailure:
+    try:
+        return future.result()
+    except InputError as err:
+        if skip_failures:
+            return CaptureFailure(frame_id, err)
+        raise
 
 
 def write_folder(

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from graspctl.core.capture import Capture
+from graspctl.errors import CaptureFailure
 from graspctl.io.sources import open_captures
 
 
@@ -22,11 +23,18 @@ def run_per_capture(
     process: Callable[[Capture], Path],
     on_capture: Callable[[str], None] | None = None,
 ) -> BatchResult:
-    """`process` turns a capture into a written output file; ValueErrors are recorded per capture."""
+    """`process` turns a capture into a written output file; unreadable captures and ValueErrors of
+    `process` are recorded per capture and the batch goes on."""
     result = BatchResult()
     captures = open_captures(source)
     try:
-        for capture in captures.captures():
+        stream = captures.captures(skip_failures=True) if _can_skip(captures) else captures.captures()
+        for capture in stream:
+            if isinstance(capture, CaptureFailure):
+                result.failed.append((capture.capture_id, str(capture.error)))
+                if on_capture:
+                    on_capture(capture.capture_id)
+                continue
             try:
                 result.written.append(process(capture))
             except ValueError as err:
@@ -40,6 +48,12 @@ def run_per_capture(
         if close:
             close()
     return result
+
+
+def _can_skip(source) -> bool:
+    import inspect
+
+    return "skip_failures" in inspect.signature(source.captures).parameters
 
 
 def count_captures(source: str | Path) -> int | None:
