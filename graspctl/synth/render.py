@@ -89,9 +89,10 @@ def _shade(bodies, body_index, normals, view, points, metallic) -> np.ndarray:
         local = points[mask]
         if body.T_body_world is not None:
             local = local @ body.T_body_world[:3, :3].T + body.T_body_world[:3, 3]
-        if body.instance_id == 0:  # static bodies: 5 cm checker, so that views have features to match
-            cells = np.floor(local[:, :2] / 0.05).astype(np.int64).sum(axis=1) % 2
-            texture[mask] = 0.85 + 0.15 * cells
+        if body.instance_id == 0:  # static bodies: 3 cm cells of random shade, features without repeats
+            cells = np.floor(local[:, :2] / 0.03).astype(np.int64)
+            hashed = (cells[:, 0] * 73856093) ^ (cells[:, 1] * 19349663)
+            texture[mask] = 0.75 + 0.25 * ((hashed % 1024) / 1023.0)
         else:  # objects: soft stripes in their own frame
             texture[mask] = 0.88 + 0.12 * np.sin(local @ np.array([90.0, 55.0, 35.0]))
     lambert = np.clip(normals @ LIGHT_DIRECTION, 0, 1)

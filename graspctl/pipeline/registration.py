@@ -1,0 +1,427 @@
+"""Three-view (or more) registration of partial object scans, and extraction of the object and table.
+
+Stages, as in the issue: per view voxel downsampling and normals; an initial alignment from given poses
+or else FPFH + RANSAC global registration; multi-scale ICP (coloured when colours exist, else
+point-to-plane) on every pair of views; multiway pose-graph optimisation; merge; table plane by RANSAC;
+the object as the largest DBSCAN cluster above the table; outlier removal; downsampling to target sizes.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from graspctl.core.pointcloud import PointCloud
+from graspctl.core.transforms import invert
+
+
+@dataclass(frozen=True)
+class RegistrationOptions:
+    voxel_m: float = 0.004
+    normal_radius_m: float = 0.012
+    fpfh_radius_m: float = 0.03
+    ransac_distance_m: float = 0.008
+    ransac_iterations: int = 200_000
+    icp_scales_m: tuple[float, ...] = (0.04, 0.015, 0.006)  # max correspondence distance per pass
+    icp_iterations: int = 20
+    use_color: bool = True
+    min_fitness: float = 0.3
+    good_object_fit: float = 0.6  # an ICP schedule whose object points fit this well is not second-guessed
+    table_threshold_m: float = 0.005
+    min_object_height_m: float = 0.006
+    max_object_height_m: float = 0.35
+    cluster_eps_m: float = 0.01
+    cluster_min_points: int = 15
+    object_points: int = 500
+    table_points: int = 500
+    table_radius_m: float = 0.25  # table points kept around the object
+    roi_radius_m: float = 0.3  # each view is cropped to this radius around its median point
+    seed: int = 0
+
+
+@dataclass
+class ViewSet:
+    """Partial clouds, each in its own camera frame, and optionally their poses in the reference view."""
+
+    name: str
+    clouds: list[PointCloud]
+    T_ref_view: np.ndarray | None = None
+    reference: int = 0
+    view_ids: list[str] = field(default_factory=list)
+
+
+@dataclass
+class Edge:
+    source: int
+    target: int
+    fitness: float
+    inlier_rmse_m: float
+    initial_fitness: float
+    initial_rmse_m: float
+
+
+@dataclass
+class RegistrationResult:
+    name: str
+    reference: int
+    T_ref_view: np.ndarray
+    edges: list[Edge]
+    table_plane: np.ndarray  # (a, b, c, d) in the reference view, normal towards its camera
+    object_cloud: PointCloud
+    table_cloud: PointCloud
+    merged_views: list[PointCloud]  # each view's downsampled points in the reference frame
+    initial_from: str  # "given poses" or "global registration"
+    reconciled_by: str  # "pose graph", "pairwise to the reference" or "initial"
+    timing_s: dict[str, float]
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def poor_edges(self) -> list[Edge]:
+        return [e for e in self.edges if e.fitness < RegistrationOptions.min_fitness]
+
+
+def views_from_captures(name: str, captures, use_poses: bool = True) -> ViewSet:
+    """Back-projected RGB-D captures; poses relative to the first capture when they all have one."""
+    clouds = []
+    for capture in captures:
+        valid = np.isfinite(capture.depth)
+        points = capture.intrinsics.backproject(capture.depth)[valid]
+        clouds.append(PointCloud(points.astype(np.float32), colors=capture.color[valid]))
+    poses = None
+    if use_poses and all(c.T_world_camera is not None for c in captures):
+        reference = invert(captures[0].T_world_camera)
+        poses = np.array([reference @ c.T_world_camera for c in captures])
+    return ViewSet(name, clouds, poses, 0, [c.id for c in captures])
+
+
+class RegistrationFailed(ValueError):
+    """Views that do not overlap or do not align: never merged silently."""
+
+
+def register(views: ViewSet, options: RegistrationOptions = RegistrationOptions(), allow_poor: bool = False):
+    import open3d as o3d
+
+    o3d.utility.random.seed(options.seed)
+    clock = _Clock()
+    # Open3D releases the GIL in its kernels, so views and view pairs run on all cores
+    workers = ThreadPoolExecutor(max_workers=os.cpu_count() or 1)
+    prepared_views = list(workers.map(lambda cloud: _prepare(cloud, options), views.clouds))
+    prepared = [view.fine for view in prepared_views]
+    clock.lap("prepare")
+    if views.T_ref_view is not None:
+        initial, initial_from = np.asarray(views.T_ref_view, dtype=float), "given poses"
+    else:
+        initial, initial_from = _global_alignment(prepared, views.reference, options), "global registration"
+        clock.lap("global_registration")
+    pairs = [(i, j) for i in range(len(prepared)) for j in range(i + 1, len(prepared))]
+
+    def refine_pair(pair: tuple[int, int]):
+        i, j = pair
+        start = invert(initial[j]) @ initial[i]  # view i into view j
+        before = o3d.pipelines.registration.evaluate_registration(
+            prepared[i], prepared[j], options.icp_scales_m[-1], start
+        )  # the fitness and RMSE of the alignment given, for the report
+        transform, info, _, _ = _refine(prepared_views[i], prepared_views[j], start, options)
+        return Edge(i, j, 0.0, 0.0, before.fitness, before.inlier_rmse), (i, j, transform, info)
+
+    refined = list(workers.map(refine_pair, pairs))
+    workers.shutdown()
+    edges = [edge for edge, _ in refined]
+    graph_edges = [graph for _, graph in refined]
+    clock.lap("icp")
+    candidates = {
+        "pose graph": _optimise(initial, graph_edges, views.reference, options),
+        "pairwise to the reference": _spanning(initial, graph_edges, views.reference),
+        "initial": initial,
+    }
+    # keep the reconciliation that leaves no view pair worse off than it started (the initial always does)
+    scored = {name: _edge_scores(prepared, edges, p, options) for name, p in candidates.items()}
+    chosen = min(
+        scored,
+        key=lambda n: max(
+            r / max(e.initial_rmse_m, 1e-9) for e, (_, r) in zip(edges, scored[n], strict=True)
+        ),
+    )
+    poses = candidates[chosen]
+    for edge, (fitness, rmse) in zip(edges, scored[chosen], strict=True):
+        edge.fitness, edge.inlier_rmse_m = fitness, rmse
+    clock.lap("pose_graph")
+    warnings = []
+    for edge in edges:
+        if edge.fitness < options.min_fitness:
+            message = (
+                f"views {edge.source} and {edge.target} do not align (fitness {edge.fitness:.2f} < "
+                f"{options.min_fitness}); the merge would be wrong"
+            )
+            if not allow_poor:
+                raise RegistrationFailed(message)
+            warnings.append(message)
+    merged = [_transformed(p, poses[k]) for k, p in enumerate(prepared)]
+    plane, object_cloud, table_cloud = _extract(merged, options)
+    clock.lap("extract")
+    return RegistrationResult(
+        views.name,
+        views.reference,
+        poses,
+        edges,
+        plane,
+        object_cloud,
+        table_cloud,
+        [_to_cloud(m) for m in merged],
+        initial_from,
+        chosen,
+        clock.laps,
+        warnings,
+    )
+
+
+@dataclass
+class _View:
+    """One view at each coarse ICP scale and at the working resolution, normals facing its camera."""
+
+    coarse: list  # open3d clouds, one per coarse scale
+    fine: object  # open3d cloud
+    objects: object  # open3d cloud: the fine points standing above the view's table plane
+
+
+def _prepare(cloud: PointCloud, options: RegistrationOptions) -> _View:
+    """The view cropped to `roi_radius_m` around what it looks at (the table far away adds cost and,
+    for textured tables, repeated patterns), at each coarse scale and at the working resolution."""
+    finite = np.isfinite(cloud.points).all(axis=1)
+    full = PointCloud(
+        cloud.points[finite], None if cloud.colors is None else cloud.colors[finite]
+    ).to_open3d()
+    if len(full.points) < 100:
+        raise RegistrationFailed("a view holds fewer than 100 points")
+    full = full.voxel_down_sample(options.voxel_m / 2)
+    points = np.asarray(full.points)
+    center = np.median(points, axis=0)
+    full = full.select_by_index(
+        np.flatnonzero(np.linalg.norm(points - center, axis=1) < options.roi_radius_m)
+    )
+    coarse = [_level(full, max(options.voxel_m, scale / 4), options) for scale in options.icp_scales_m[:-1]]
+    fine = _level(full, options.voxel_m, options)
+    plane, _ = fine.segment_plane(options.table_threshold_m, 3, 500)
+    plane = np.asarray(plane) / np.linalg.norm(plane[:3])
+    height = np.abs(np.asarray(fine.points) @ plane[:3] + plane[3])
+    objects = fine.select_by_index(np.flatnonzero(height > 2 * options.min_object_height_m))
+    return _View(coarse, fine, objects if len(objects.points) >= options.cluster_min_points else fine)
+
+
+def _level(cloud, voxel: float, options: RegistrationOptions):
+    import open3d as o3d
+
+    level = cloud.voxel_down_sample(voxel)
+    radius = max(options.normal_radius_m, 3 * voxel)
+    level.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=30))
+    level.orient_normals_towards_camera_location(np.zeros(3))
+    return level
+
+
+def _fpfh(cloud, options: RegistrationOptions):
+    import open3d as o3d
+
+    return o3d.pipelines.registration.compute_fpfh_feature(
+        cloud, o3d.geometry.KDTreeSearchParamHybrid(radius=options.fpfh_radius_m, max_nn=100)
+    )
+
+
+def _global_alignment(prepared, reference: int, options: RegistrationOptions) -> np.ndarray:
+    """Each view to the reference by FPFH matching and RANSAC (poses T_ref_view)."""
+    import open3d as o3d
+
+    reg = o3d.pipelines.registration
+    features = [_fpfh(p, options) for p in prepared]
+    poses = np.repeat(np.eye(4)[None], len(prepared), axis=0)
+    for k, cloud in enumerate(prepared):
+        if k == reference:
+            continue
+        result = reg.registration_ransac_based_on_feature_matching(
+            cloud,
+            prepared[reference],
+            features[k],
+            features[reference],
+            True,
+            options.ransac_distance_m,
+            reg.TransformationEstimationPointToPoint(False),
+            3,
+            [
+                reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
+                reg.CorrespondenceCheckerBasedOnDistance(options.ransac_distance_m),
+            ],
+            reg.RANSACConvergenceCriteria(options.ransac_iterations, 0.999),
+        )
+        poses[k] = result.transformation
+    return poses
+
+
+def _refine(source: _View, target: _View, start: np.ndarray, options: RegistrationOptions):
+    """Coarse-to-fine ICP: coloured when both views have colours, else point-to-point (point-to-plane
+    spins a scene of a table and a round object about its axis, a direction it cannot observe). Each
+    schedule from the coarsest, the next one, ... the finest alone is run from the start, and the result
+    whose object points (those above the table) fit best at the finest scale is kept, never one worse
+    than the start. Returns the transform, its information matrix, fitness and inlier RMSE."""
+    import open3d as o3d
+
+    reg = o3d.pipelines.registration
+    final = options.icp_scales_m[-1]
+
+    def object_fit(transform: np.ndarray) -> float:  # the table fits a slid alignment too; objects do not
+        return reg.evaluate_registration(source.objects, target.fine, final, transform).fitness
+
+    transform, best = start, object_fit(start)
+    for k in range(len(options.icp_scales_m)):  # coarsest first; a coarse pass can slide off
+        try:
+            candidate = _icp(source, target, start, options, options.icp_scales_m[k:])
+        except RuntimeError:  # Open3D: no correspondences at this distance from the start
+            continue
+        score = object_fit(candidate)
+        if score > best + 1e-6:
+            transform, best = candidate, score
+        if best >= options.good_object_fit:
+            break
+    check = reg.evaluate_registration(source.fine, target.fine, final, transform)
+    info = reg.get_information_matrix_from_point_clouds(source.fine, target.fine, final, transform)
+    return transform, info, check.fitness, check.inlier_rmse
+
+
+def _icp(source: _View, target: _View, start: np.ndarray, options: RegistrationOptions, scales) -> np.ndarray:
+    import open3d as o3d
+
+    reg = o3d.pipelines.registration
+    colored = options.use_color and source.fine.has_colors() and target.fine.has_colors()
+    criteria = reg.ICPConvergenceCriteria(max_iteration=options.icp_iterations)
+    levels = dict(
+        zip(
+            options.icp_scales_m,
+            [*zip(source.coarse, target.coarse, strict=True), (source.fine, target.fine)],
+            strict=True,
+        )
+    )
+    transform = start
+    for distance in scales:
+        a, b = levels[distance]
+        if colored:
+            estimation = reg.TransformationEstimationForColoredICP()
+            result = reg.registration_colored_icp(a, b, distance, transform, estimation, criteria)
+        else:
+            estimation = reg.TransformationEstimationPointToPoint()
+            result = reg.registration_icp(a, b, distance, transform, estimation, criteria)
+        transform = result.transformation
+    return transform
+
+
+def _optimise(initial: np.ndarray, edges, reference: int, options: RegistrationOptions) -> np.ndarray:
+    """Multiway registration: pose graph over all pairs, optimised with the reference view fixed."""
+    import open3d as o3d
+
+    reg = o3d.pipelines.registration
+    graph = reg.PoseGraph()
+    for pose in initial:
+        graph.nodes.append(reg.PoseGraphNode(pose))
+    for i, j, transform, info in edges:
+        # an edge maps the source view into the target view: T_j^-1 T_i
+        graph.edges.append(reg.PoseGraphEdge(i, j, transform, info, uncertain=False))
+    reg.global_optimization(
+        graph,
+        reg.GlobalOptimizationLevenbergMarquardt(),
+        reg.GlobalOptimizationConvergenceCriteria(),
+        reg.GlobalOptimizationOption(
+            max_correspondence_distance=options.icp_scales_m[-1],
+            edge_prune_threshold=0.25,
+            reference_node=reference,
+        ),
+    )
+    poses = np.array([np.asarray(node.pose) for node in graph.nodes])
+    return np.einsum("ij,njk->nik", invert(poses[reference]), poses)  # the reference view is the identity
+
+
+def _edge_scores(prepared, edges: list[Edge], poses: np.ndarray, options: RegistrationOptions):
+    """(fitness, inlier RMSE) of every view pair under `poses`, at the finest ICP scale."""
+    import open3d as o3d
+
+    evaluate = o3d.pipelines.registration.evaluate_registration
+    scores = []
+    for edge in edges:
+        relative = invert(poses[edge.target]) @ poses[edge.source]
+        result = evaluate(prepared[edge.source], prepared[edge.target], options.icp_scales_m[-1], relative)
+        scores.append((result.fitness, result.inlier_rmse))
+    return scores
+
+
+def _spanning(initial: np.ndarray, edges, reference: int) -> np.ndarray:
+    """Each view placed by its own refined pair with the reference view."""
+    poses = initial.copy()
+    for i, j, transform, _ in edges:
+        if j == reference:
+            poses[i] = transform
+        elif i == reference:
+            poses[j] = invert(transform)
+    return poses
+
+
+def _transformed(cloud, pose: np.ndarray):
+    import copy
+
+    moved = copy.deepcopy(cloud)
+    moved.transform(pose)
+    return moved
+
+
+def _extract(merged, options: RegistrationOptions):
+    """Table plane, object cluster above it, and the two clouds at their target sizes."""
+
+    everything = merged[0]
+    for cloud in merged[1:]:
+        everything = everything + cloud
+    everything = everything.voxel_down_sample(options.voxel_m)
+    plane, table_index = everything.segment_plane(options.table_threshold_m, 3, 1000)
+    plane = np.asarray(plane, dtype=float)
+    plane /= np.linalg.norm(plane[:3])
+    if plane[3] < 0:  # normal towards the reference camera at the origin
+        plane = -plane
+    points = np.asarray(everything.points)
+    height = points @ plane[:3] + plane[3]
+    above = np.flatnonzero((height > options.min_object_height_m) & (height < options.max_object_height_m))
+    candidates = everything.select_by_index(above)
+    labels = np.asarray(candidates.cluster_dbscan(options.cluster_eps_m, options.cluster_min_points))
+    if labels.size == 0 or labels.max() < 0:
+        raise RegistrationFailed("no object above the table plane")
+    # the object stands out of the table: the cluster with the most points well above it
+    tall = height[above] > 3 * options.min_object_height_m
+    chosen = np.bincount(labels[(labels >= 0) & tall], minlength=labels.max() + 1).argmax()
+    obj = candidates.select_by_index(np.flatnonzero(labels == chosen))
+    obj, _ = obj.remove_statistical_outlier(nb_neighbors=20, std_ratio=2.0)
+    table = everything.select_by_index(table_index)
+    center = np.asarray(obj.points).mean(axis=0)
+    near = np.linalg.norm(np.asarray(table.points) - center, axis=1) < options.table_radius_m
+    table = table.select_by_index(np.flatnonzero(near))
+    obj = _at_most(obj, options.object_points)
+    table = _at_most(table, options.table_points)
+    return plane, _to_cloud(obj), _to_cloud(table)
+
+
+def _at_most(cloud, count: int):
+    return cloud.farthest_point_down_sample(count) if len(cloud.points) > count else cloud
+
+
+def _to_cloud(cloud) -> PointCloud:
+    colors = (np.asarray(cloud.colors) * 255).round().astype(np.uint8) if cloud.has_colors() else None
+    normals = np.asarray(cloud.normals, dtype=np.float32) if cloud.has_normals() else None
+    return PointCloud(np.asarray(cloud.points, dtype=np.float32), colors=colors, normals=normals)
+
+
+class _Clock:
+    def __init__(self) -> None:
+        self._start = self._last = time.perf_counter()
+        self.laps: dict[str, float] = {}
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.laps[name] = now - self._last
+        self.laps["total"] = now - self._start
+        self._last = now

@@ -1,0 +1,112 @@
+"""Three-view registration: the real sets of ../shared/data/sorour-3view and synthetic single-3view scenes."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import open3d as o3d
+import pytest
+
+from graspctl.io.mesh_files import read_mesh_ply
+from graspctl.io.pointcloud_files import write_pcd
+from graspctl.io.threeview import read_three_view
+from graspctl.pipeline.registration import RegistrationFailed, ViewSet, register, views_from_captures
+from graspctl.synth.generate import SynthOptions, render_scene, write_dataset
+from tests.conftest import shared_data
+
+OBJECTS = ("mug", "cereals_box", "banana", "coffee_jar", "realsense_box", "toilet_paper_roll")
+
+
+def _rotation_deg(transform: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip((np.trace(transform[:3, :3]) - 1) / 2, -1, 1))))
+
+
+def test_real_sets_register_without_getting_worse_and_find_the_object(tmp_path):
+    out = tmp_path / "reg"
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "graspctl",
+            "register-views",
+            str(shared_data("sorour-3view")),
+            "-o",
+            str(out),
+            "-q",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 0, run.stderr
+    for name in OBJECTS:
+        report = json.loads((out / name / "registration.json").read_text())
+        assert report["schema"] == "graspctl.registration/1"
+        assert report["reference_view"] == (2 if name == "realsense_box" else 1)
+        for edge in report["edges"]:
+            assert edge["inlier_rmse_m"] <= edge["inlier_rmse_initial_m"] + 1e-9, (name, edge)
+            assert edge["fitness"] > 0.3
+        assert 100 <= report["points"]["object"] <= 500 and report["points"]["table"] == 500
+        plane = np.array(report["table_plane"])
+        assert abs(plane[2]) > 0.9  # the table faces the reference camera
+        obj = np.asarray(o3d.io.read_point_cloud(str(out / name / "object.ply")).points)
+        height = obj @ plane[:3] + plane[3]
+        assert height.min() > 0.0 and 0.02 < height.max() < 0.3, name  # above the table, object-sized
+        assert np.ptp(obj[:, :2], axis=0).max() < 0.25, name
+
+
+def test_refinement_stays_near_the_recorded_transforms():
+    views = read_three_view(shared_data("sorour-3view"), "coffee_jar")
+    result = register(ViewSet("coffee_jar", views.views, views.T_ref_view, views.reference_view))
+    for given, refined in zip(views.T_ref_view, result.T_ref_view, strict=True):
+        change = np.linalg.inv(given) @ refined
+        assert _rotation_deg(change) < 5.0 and np.linalg.norm(change[:3, 3]) < 0.02
+
+
+def test_views_that_do_not_overlap_are_an_error_not_a_silent_merge(tmp_path):
+    views = read_three_view(shared_data("sorour-3view"), "banana")
+    poses = views.T_ref_view.copy()
+    poses[0, :3, 3] += [0.6, 0.0, 0.0]  # view 0 placed far beside the others
+    with pytest.raises(RegistrationFailed, match="do not align"):
+        register(ViewSet("banana", views.views, poses, views.reference_view))
+    result = register(ViewSet("banana", views.views, poses, views.reference_view), allow_poor=True)
+    assert result.warnings and "do not align" in result.warnings[0]
+    folder = tmp_path / "bad"
+    folder.mkdir()
+    for k, view in enumerate(views.views):
+        write_pcd(folder / f"banana_{k}.pcd", view)
+    np.savetxt(folder / "banana_tf.txt", poses.reshape(-1, 4))
+    run = subprocess.run(
+        [sys.executable, "-m", "graspctl", "register-views", str(folder), "-o", str(tmp_path / "out"), "-q"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 2 and "do not align" in run.stderr and "Traceback" not in run.stderr
+
+
+@pytest.fixture(scope="module")
+def synthetic():
+    return [render_scene(SynthOptions("single-3view", seed=5), index) for index in range(3)]
+
+
+def test_synthetic_views_with_true_poses_give_the_mesh(synthetic, tmp_path):
+    dataset = write_dataset(tmp_path / "ds", SynthOptions("single-3view", count=1, seed=5))
+    for captures in synthetic[:1]:
+        result = register(views_from_captures("s", captures))
+        truth = np.array([np.linalg.inv(captures[0].T_world_camera) @ c.T_world_camera for c in captures])
+        for estimate, true in zip(result.T_ref_view, truth, strict=True):
+            error = np.linalg.inv(true) @ estimate
+            assert _rotation_deg(error) < 1.0 and np.linalg.norm(error[:3, 3]) < 0.003
+        label = captures[0].labels.objects[0]
+        vertices, triangles = read_mesh_ply(dataset / label.mesh)
+        mesh = o3d.t.geometry.RaycastingScene()
+        mesh.add_triangles(
+            (vertices @ label.pose[:3, :3].T + label.pose[:3, 3]).astype(np.float32),
+            triangles.astype(np.uint32),
+        )
+        distance = mesh.compute_distance(o3d.core.Tensor(result.object_cloud.points)).numpy()
+        assert distance.mean() < 0.003
