@@ -1,11 +1,14 @@
-"""Registration time per object on the six real three-view sets (about 100k points per view), with reading.
+"""Registration time per object on the six real three-view sets (about 100k points per view), with reading;
+with --synthetic N, pose errors on N single-3view scenes whose camera poses are perturbed by 5 degrees and
+2 cm, and on N with no poses given.
 
-Usage: .venv/bin/python benchmarks/register.py
-Target: at most 1 s per object on the 2-core reference machine.
+Usage: .venv/bin/python benchmarks/register.py [--synthetic 20]
+Target: at most 1 s per object on the 2-core reference machine; within 1 degree and 3 mm on synthetic views.
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
 import time
 from pathlib import Path
@@ -19,6 +22,15 @@ DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "sorour-3view"
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--synthetic", type=int, default=0)
+    args = parser.parse_args()
+    real()
+    if args.synthetic:
+        synthetic(args.synthetic)
+
+
+def real() -> None:
     register(ViewSet("warm-up", *_views("banana")))
     header = f"{'object':18s} {'read s':>7s} {'register s':>10s} {'total s':>8s}"
     print(f"{header}  RMSE mm raw -> refined (per view pair)")
@@ -30,6 +42,48 @@ def main() -> None:
         total = time.perf_counter() - start
         rmse = ", ".join(f"{e.initial_rmse_m * 1e3:.2f}->{e.inlier_rmse_m * 1e3:.2f}" for e in result.edges)
         print(f"{name:18s} {read:7.2f} {total - read:10.2f} {total:8.2f}  {rmse}")
+
+
+def synthetic(count: int) -> None:
+    rng = np.random.default_rng(0)
+    print(
+        f"\n{'synthetic poses':16s} {'sets':>4s} {'within 1 deg/3 mm':>17s} {'rot median/max deg':>19s} "
+        f"{'trans median/max mm':>20s} {'s/set':>6s}"
+    )
+    for mode in ("perturbed", "none"):
+        rotation, translation, good, times = [], [], 0, []
+        for index in range(count):
+            captures = render_scene(SynthOptions("single-3view", seed=1), index)
+            views = views_from_captures(f"s{index}", captures, use_poses=mode == "perturbed")
+            truth = np.array([np.linalg.inv(captures[0].T_world_camera) @ c.T_world_camera for c in captures])
+            if mode == "perturbed":
+                for k in range(1, len(captures)):
+                    nudge = np.eye(4)
+                    nudge[:3, :3] = Rotation.from_rotvec(
+                        _unit(rng.normal(size=3)) * np.radians(5)
+                    ).as_matrix()
+                    nudge[:3, 3] = _unit(rng.normal(size=3)) * 0.02
+                    views.T_ref_view[k] = views.T_ref_view[k] @ nudge
+            start = time.perf_counter()
+            try:
+                result = register(views, allow_poor=True)
+            except RegistrationFailed:
+                continue
+            times.append(time.perf_counter() - start)
+            errors = [np.linalg.inv(t) @ e for t, e in zip(truth[1:], result.T_ref_view[1:], strict=True)]
+            angles = [np.degrees(np.arccos(np.clip((np.trace(e[:3, :3]) - 1) / 2, -1, 1))) for e in errors]
+            shifts = [np.linalg.norm(e[:3, 3]) * 1e3 for e in errors]
+            rotation += angles
+            translation += shifts
+            good += all(a < 1 and t < 3 for a, t in zip(angles, shifts, strict=True))
+        print(
+            f"{mode:16s} {count:4d} {good:17d} {np.median(rotation):9.2f}/{np.max(rotation):<9.2f} "
+            f"{np.median(translation):10.1f}/{np.max(translation):<9.1f} {np.mean(times):6.2f}"
+        )
+
+
+def _unit(vector: np.ndarray) -> np.ndarray:
+    return vector / np.linalg.norm(vector)
 
 
 def _views(name: str):

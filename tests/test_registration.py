@@ -110,3 +110,53 @@ def test_synthetic_views_with_true_poses_give_the_mesh(synthetic, tmp_path):
         )
         distance = mesh.compute_distance(o3d.core.Tensor(result.object_cloud.points)).numpy()
         assert distance.mean() < 0.003
+
+
+def test_evaluate_reports_the_pose_error_put_in_by_hand(tmp_path):
+    """A registration whose view 1 is turned 2 degrees about z and shifted 1 mm: evaluate says so."""
+    from scipy.spatial.transform import Rotation
+
+    dataset = write_dataset(tmp_path / "ds", SynthOptions("single-3view", count=1, seed=3))
+    out = tmp_path / "reg"
+    run = subprocess.run(
+        [sys.executable, "-m", "graspctl", "register-views", str(dataset), "-o", str(out), "-q"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 0, run.stderr
+    report_file = out / "scene0000" / "registration.json"
+    report = json.loads(report_file.read_text())
+    truth = {c.id: c for c in render_scene(SynthOptions("single-3view", seed=3), 0)}
+    pose = {k: truth[k].labels.objects[0].pose for k in truth}
+    ids = [v["id"] for v in report["views"]]
+    for view in report["views"]:
+        view["T_ref_view"] = (pose[ids[0]] @ np.linalg.inv(pose[view["id"]])).tolist()  # exact
+    nudge = np.eye(4)
+    nudge[:3, :3] = Rotation.from_euler("z", 2, degrees=True).as_matrix()
+    nudge[:3, 3] = [0.001, 0, 0]
+    report["views"][1]["T_ref_view"] = (np.array(report["views"][1]["T_ref_view"]) @ nudge).tolist()
+    report_file.write_text(json.dumps(report))
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "graspctl",
+            "evaluate",
+            str(out),
+            "--labels",
+            str(dataset),
+            "-o",
+            str(tmp_path / "rep"),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 0, run.stderr
+    (row,) = json.loads(run.stdout)["rows"]
+    assert row["kind"] == "registration" and row["n"] == 1 and row["success_rate"] == 0.0
+    assert row["rotation_error_max_deg"] == pytest.approx(2.0, abs=1e-6)
+    assert row["translation_error_max_m"] == pytest.approx(0.001, abs=1e-9)
+    assert row["cloud_to_mesh_mean_m"] < 0.003

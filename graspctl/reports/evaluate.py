@@ -1,6 +1,7 @@
 """`graspctl evaluate`: match result files to ground truth by capture id and build the report.
 
-Result kinds found in the results folder (searched recursively): detections (`*.detections.json`).
+Result kinds found in the results folder (searched recursively): detections (`*.detections.json`) and
+registrations (`registration.json` folders of `register-views`).
 Each kind contributes its rows; planners add theirs as they land.
 """
 
@@ -17,8 +18,10 @@ from graspctl.errors import InputError
 from graspctl.io.dataset import DatasetSource, GroundTruth
 from graspctl.io.detections_json import SUFFIX as DETECTIONS_SUFFIX
 from graspctl.io.detections_json import read_detections
+from graspctl.io.registration_json import FILE as REGISTRATION_FILE
 from graspctl.io.sources import open_captures
 from graspctl.reports.detection_metrics import CaptureResult, MatchOptions, evaluate_capture
+from graspctl.reports.registration_metrics import score_registration
 from graspctl.reports.report import Report
 
 
@@ -27,30 +30,40 @@ class EvaluateOptions:
     match: MatchOptions = field(default_factory=MatchOptions)
 
 
-def load_ground_truth(path: str | Path) -> tuple[str, dict[str, GroundTruth]]:
-    """(scenario name, ground truth by capture id) from a labelled dataset or any labelled source."""
+@dataclass
+class Truth:
+    scenario: str
+    by_capture: dict[str, GroundTruth]
+    mesh_root: Path | None  # where the labels' mesh references resolve
+
+
+def load_ground_truth(path: str | Path) -> Truth:
+    """Ground truth by capture id from a labelled dataset or any labelled source."""
     source = open_captures(path)
     if isinstance(source, DatasetSource):
-        truth = {g.capture_id: g for g in source.ground_truth()}
-        scenario = source.scenario
+        truth = Truth(source.scenario, {g.capture_id: g for g in source.ground_truth()}, source.path)
         source.close()
     else:
-        truth = {c.id: GroundTruth(c.id, c.labels, c.instance_mask) for c in source.captures() if c.labels}
-        scenario = source.format
-    if not truth:
+        captures = {c.id: GroundTruth(c.id, c.labels, c.instance_mask) for c in source.captures() if c.labels}
+        truth = Truth(source.format, captures, None)
+    if not truth.by_capture:
         raise InputError(path, "holds no labelled captures")
-    return scenario, truth
+    return truth
 
 
 def evaluate(results: str | Path, labels: str | Path, options: EvaluateOptions = EvaluateOptions()) -> Report:
     results = Path(results)
     if not results.exists():
         raise InputError(results, "no such file or folder")
-    scenario, truth = load_ground_truth(labels)
+    truth = load_ground_truth(labels)
     report = Report(rows=[], inputs={"results": str(results), "labels": str(labels)})
     detection_files = sorted(results.rglob(f"*{DETECTIONS_SUFFIX}")) if results.is_dir() else [results]
+    detection_files = [f for f in detection_files if f.name.endswith(DETECTIONS_SUFFIX)]
     if detection_files:
-        _detections(report, detection_files, truth, scenario, options.match)
+        _detections(report, detection_files, truth.by_capture, truth.scenario, options.match)
+    registration_files = sorted(results.rglob(REGISTRATION_FILE)) if results.is_dir() else []
+    if registration_files:
+        _registrations(report, registration_files, truth)
     if not report.rows:
         raise InputError(results, "holds no result files this graspctl can evaluate")
     return report
@@ -108,3 +121,40 @@ def _detections(
             asdict(o) | {"detector": detector, "scenario": scenario} for c in captures for o in c.objects
         ]
     report.tables["detection_objects"] = pd.DataFrame(objects)
+
+
+def _registrations(report: Report, files: list[Path], truth: Truth) -> None:
+    scores = []
+    for path in files:
+        score = score_registration(path, truth.by_capture, truth.mesh_root)
+        if score is None:
+            report.notes.append(f"{path}: its views have no labels; not scored")
+        else:
+            scores.append(score)
+    if not scores:
+        return
+    views = [v for s in scores for v in s.views]
+    moved = [v for v in views if not v.reference]  # the reference view is the identity by construction
+    rotation = np.array([v.rotation_deg for v in moved] or [0.0])
+    translation = np.array([v.translation_m for v in moved] or [0.0])
+    distances = [s.cloud_to_mesh_m for s in scores if s.cloud_to_mesh_m is not None]
+    times = np.array([s.time_s for s in scores if s.time_s is not None], dtype=float)
+    good = [all(v.rotation_deg < 1.0 and v.translation_m < 0.003 for v in s.views) for s in scores]
+    report.rows.append(
+        {
+            "kind": "registration",
+            "planner": "register-views",
+            "gripper": None,
+            "scenario": truth.scenario,
+            "n": len(scores),
+            "success_rate": float(np.mean(good)),  # every view within 1 degree and 3 mm
+            "time_median_s": float(np.median(times)) if times.size else float("nan"),
+            "time_p95_s": float(np.percentile(times, 95)) if times.size else float("nan"),
+            "rotation_error_median_deg": float(np.median(rotation)),
+            "rotation_error_max_deg": float(rotation.max()),
+            "translation_error_median_m": float(np.median(translation)),
+            "translation_error_max_m": float(translation.max()),
+            "cloud_to_mesh_mean_m": float(np.mean(distances)) if distances else float("nan"),
+        }
+    )
+    report.tables["registration_views"] = pd.DataFrame([asdict(v) for v in views])
