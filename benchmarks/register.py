@@ -15,8 +15,12 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import numpy as np
+from scipy.spatial.transform import Rotation
+
 from graspctl.io.threeview import find_sets, read_three_view
-from graspctl.pipeline.registration import ViewSet, register
+from graspctl.pipeline.registration import RegistrationFailed, ViewSet, register, views_from_captures
+from graspctl.synth.generate import SynthOptions, render_scene
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "sorour-3view"
 
