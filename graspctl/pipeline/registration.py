@@ -40,6 +40,10 @@ class RegistrationOptions:
     table_points: int = 500
     table_radius_m: float = 0.25  # table points kept around the object
     roi_radius_m: float = 0.3  # each view is cropped to this radius around its median point
+    crop_margin_m: float = 0.05  # table kept around the object for global registration
+    yaw_step_deg: float = 5.0
+    yaw_hypotheses: int = 3
+    color_tolerance: float = 0.015  # mean RGB difference (0-1) that still counts as the same surface
     seed: int = 0
 
 
@@ -115,7 +119,10 @@ def register(views: ViewSet, options: RegistrationOptions = RegistrationOptions(
     if views.T_ref_view is not None:
         initial, initial_from = np.asarray(views.T_ref_view, dtype=float), "given poses"
     else:
-        initial, initial_from = _global_alignment(prepared, views.reference, options), "global registration"
+        initial, initial_from = (
+            _global_alignment(prepared_views, views.reference, options),
+            "global registration",
+        )
         clock.lap("global_registration")
     pairs = [(i, j) for i in range(len(prepared)) for j in range(i + 1, len(prepared))]
 
@@ -230,19 +237,27 @@ def _fpfh(cloud, options: RegistrationOptions):
     )
 
 
-def _global_alignment(prepared, reference: int, options: RegistrationOptions) -> np.ndarray:
-    """Each view to the reference by FPFH matching and RANSAC (poses T_ref_view)."""
+def _global_alignment(views: list[_View], reference: int, options: RegistrationOptions) -> np.ndarray:
+    """Poses T_ref_view without a prior: for each view, hypotheses from FPFH + RANSAC on the object and
+    the table around it, and from a search of the rotation about the table normal (the views of an object
+    on a table differ mainly by that and a shift along the table); each is refined by ICP and the one
+    whose object and surrounding table agree best with the reference, in shape and colour, is kept."""
     import open3d as o3d
+    from scipy.spatial import cKDTree
 
     reg = o3d.pipelines.registration
-    features = [_fpfh(p, options) for p in prepared]
-    poses = np.repeat(np.eye(4)[None], len(prepared), axis=0)
-    for k, cloud in enumerate(prepared):
+    crops = [_object_crop(v, options) for v in views]
+    features = [_fpfh(c, options) for c in crops]
+    frames = [_table_frame(v, c, options) for v, c in zip(views, crops, strict=True)]
+    poses = np.repeat(np.eye(4)[None], len(views), axis=0)
+    target = crops[reference]
+    trees = {reference: cKDTree(frames[reference].crop)}
+    for k, crop in enumerate(crops):
         if k == reference:
             continue
-        result = reg.registration_ransac_based_on_feature_matching(
-            cloud,
-            prepared[reference],
+        ransac = reg.registration_ransac_based_on_feature_matching(
+            crop,
+            target,
             features[k],
             features[reference],
             True,
@@ -255,8 +270,95 @@ def _global_alignment(prepared, reference: int, options: RegistrationOptions) ->
             ],
             reg.RANSACConvergenceCriteria(options.ransac_iterations, 0.999),
         )
-        poses[k] = result.transformation
+        hypotheses = [ransac.transformation, *_yaw_hypotheses(frames[k], frames[reference], options)]
+        best, best_fit = hypotheses[0], -1.0
+        for start in hypotheses:
+            if not _same_up(start, frames[k], frames[reference]):
+                continue  # turned over: the table would be upside down
+            transform, _, _, _ = _refine(views[k], views[reference], start, options)
+            in_table = invert(frames[reference].T_view_table) @ transform @ frames[k].T_view_table
+            fit = _agreement(frames[k], frames[reference], trees[reference], in_table, options)
+            if fit > best_fit and _same_up(transform, frames[k], frames[reference]):
+                best, best_fit = transform, fit
+        poses[k] = best
     return poses
+
+
+def _object_crop(view: _View, options: RegistrationOptions):
+    """The view's points within a margin of its object (the whole recorded table would dominate)."""
+    center = np.asarray(view.objects.points).mean(axis=0)
+    reach = np.linalg.norm(np.asarray(view.objects.points) - center, axis=1).max() + options.crop_margin_m
+    points = np.asarray(view.fine.points)
+    return view.fine.select_by_index(np.flatnonzero(np.linalg.norm(points - center, axis=1) < reach))
+
+
+@dataclass
+class _TableFrame:
+    T_view_table: np.ndarray  # table frame: z up the table normal, origin under the object
+    object_xy: np.ndarray  # the object's points in the table frame, (N, 3)
+    crop: np.ndarray  # the object and the table around it, in the table frame
+    crop_colors: np.ndarray | None  # their colours (0-1), when the view has colours
+
+
+def _table_frame(view: _View, crop, options: RegistrationOptions) -> _TableFrame:
+    plane, _ = view.fine.segment_plane(options.table_threshold_m, 3, 500)
+    plane = np.asarray(plane) / np.linalg.norm(plane[:3])
+    plane = -plane if plane[3] < 0 else plane  # normal towards the camera
+    normal = plane[:3]
+    objects = np.asarray(view.objects.points)
+    center = objects.mean(axis=0)
+    origin = center - (center @ normal + plane[3]) * normal
+    x = np.cross(normal, [0.0, 1.0, 0.0])
+    x /= np.linalg.norm(x)
+    frame = np.eye(4)
+    frame[:3, :3] = np.column_stack([x, np.cross(normal, x), normal])
+    frame[:3, 3] = origin
+    crop_points = (np.asarray(crop.points) - origin) @ frame[:3, :3]
+    colors = np.asarray(crop.colors) if crop.has_colors() else None
+    return _TableFrame(frame, (objects - origin) @ frame[:3, :3], crop_points, colors)
+
+
+def _same_up(transform: np.ndarray, source: _TableFrame, target: _TableFrame, max_deg: float = 20.0) -> bool:
+    """Whether `transform` (source view into target view) keeps the two tables' normals together."""
+    up_source = transform[:3, :3] @ source.T_view_table[:3, 2]
+    return bool(up_source @ target.T_view_table[:3, 2] > np.cos(np.radians(max_deg)))
+
+
+def _yaw_hypotheses(
+    source: _TableFrame, target: _TableFrame, options: RegistrationOptions
+) -> list[np.ndarray]:
+    """The best rotations about the table normal (object centroids made to agree), scored by how much of
+    the source crop lands on the target crop with the same colour (a box looks the same turned half
+    round; the table's texture around it does not), as source-view-to-target-view transforms."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(target.crop)
+    scored = []
+    for yaw in np.radians(np.arange(0, 360, options.yaw_step_deg)):
+        turn = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
+        shift = target.object_xy.mean(axis=0) - source.object_xy.mean(axis=0) @ turn.T
+        shift[2] = 0.0  # both stand on the table
+        in_table = np.eye(4)
+        in_table[:3, :3], in_table[:3, 3] = turn, shift
+        scored.append((_agreement(source, target, tree, in_table, options), in_table))
+    scored.sort(key=lambda item: -item[0])
+    return [
+        target.T_view_table @ t @ invert(source.T_view_table) for _, t in scored[: options.yaw_hypotheses]
+    ]
+
+
+def _agreement(source: _TableFrame, target: _TableFrame, tree, in_table: np.ndarray, options) -> float:
+    """Share of the source crop within the RANSAC distance of the target crop (and of the same colour,
+    when both have colours) after `in_table` (a transform between the two table frames)."""
+    moved = source.crop @ in_table[:3, :3].T + in_table[:3, 3]
+    distance, index = tree.query(moved, distance_upper_bound=options.ransac_distance_m)
+    matched = np.isfinite(distance)
+    if source.crop_colors is None or target.crop_colors is None:
+        return float(matched.mean())
+    same = np.zeros(len(moved), bool)
+    difference = np.abs(source.crop_colors[matched] - target.crop_colors[index[matched]]).mean(axis=1)
+    same[matched] = difference < options.color_tolerance
+    return float(same.mean())
 
 
 def _refine(source: _View, target: _View, start: np.ndarray, options: RegistrationOptions):
