@@ -9,7 +9,6 @@ the object as the largest DBSCAN cluster above the table; outlier removal; downs
 from __future__ import annotations
 
 import os
-import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
@@ -17,6 +16,7 @@ import numpy as np
 
 from graspctl.core.pointcloud import PointCloud
 from graspctl.core.transforms import invert
+from graspctl.pipeline.timing import StageClock
 
 
 @dataclass(frozen=True)
@@ -110,7 +110,7 @@ def register(views: ViewSet, options: RegistrationOptions = RegistrationOptions(
     import open3d as o3d
 
     o3d.utility.random.seed(options.seed)
-    clock = _Clock()
+    clock = StageClock()
     # Open3D releases the GIL in its kernels, so views and view pairs run on all cores
     workers = ThreadPoolExecutor(max_workers=os.cpu_count() or 1)
     prepared_views = list(workers.map(lambda cloud: _prepare(cloud, options), views.clouds))
@@ -515,15 +515,3 @@ def _to_cloud(cloud) -> PointCloud:
     colors = (np.asarray(cloud.colors) * 255).round().astype(np.uint8) if cloud.has_colors() else None
     normals = np.asarray(cloud.normals, dtype=np.float32) if cloud.has_normals() else None
     return PointCloud(np.asarray(cloud.points, dtype=np.float32), colors=colors, normals=normals)
-
-
-class _Clock:
-    def __init__(self) -> None:
-        self._start = self._last = time.perf_counter()
-        self.laps: dict[str, float] = {}
-
-    def lap(self, name: str) -> None:
-        now = time.perf_counter()
-        self.laps[name] = now - self._last
-        self.laps["total"] = now - self._start
-        self._last = now

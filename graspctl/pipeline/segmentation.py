@@ -8,7 +8,6 @@ and a metallic flag from the capture's metallic mask checked against the instanc
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import cv2
@@ -18,6 +17,7 @@ from scipy import ndimage
 from graspctl.core.capture import Capture
 from graspctl.core.cuboid import Cuboid
 from graspctl.core.detection import Detection
+from graspctl.pipeline.timing import StageClock
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,7 @@ class Segmentation:
 
 
 def segment(capture: Capture, options: SegmentOptions = SegmentOptions()) -> Segmentation:
-    clock = _Clock()
+    clock = StageClock()
     points = capture.intrinsics.backproject(capture.depth)
     valid = np.isfinite(capture.depth)
     plane = fit_table_plane(points, valid, capture.T_world_camera, options)
@@ -308,15 +308,3 @@ def _flat_top(points: np.ndarray, heights: np.ndarray, top: float, options: Segm
     centered = band - band.mean(axis=0)
     residual = np.linalg.svd(centered, full_matrices=False)[1][2] / np.sqrt(len(band))
     return bool(residual < options.flat_rms_m)
-
-
-class _Clock:
-    def __init__(self) -> None:
-        self._start = self._last = time.perf_counter()
-        self.laps: dict[str, float] = {}
-
-    def lap(self, name: str) -> None:
-        now = time.perf_counter()
-        self.laps[name] = now - self._last
-        self.laps["total"] = now - self._start
-        self._last = now
