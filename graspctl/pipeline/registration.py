@@ -27,7 +27,7 @@ class RegistrationOptions:
     ransac_distance_m: float = 0.008
     ransac_iterations: int = 200_000
     icp_scales_m: tuple[float, ...] = (0.04, 0.015, 0.006)  # max correspondence distance per pass
-    icp_iterations: int = 20
+    icp_iterations: int = 15
     use_color: bool = True
     min_fitness: float = 0.3
     good_object_fit: float = 0.6  # an ICP schedule whose object points fit this well is not second-guessed
@@ -199,17 +199,13 @@ def _prepare(cloud: PointCloud, options: RegistrationOptions) -> _View:
     """The view cropped to `roi_radius_m` around what it looks at (the table far away adds cost and,
     for textured tables, repeated patterns), at each coarse scale and at the working resolution."""
     finite = np.isfinite(cloud.points).all(axis=1)
-    full = PointCloud(
-        cloud.points[finite], None if cloud.colors is None else cloud.colors[finite]
-    ).to_open3d()
-    if len(full.points) < 100:
+    points = cloud.points[finite]
+    if len(points) < 100:
         raise RegistrationFailed("a view holds fewer than 100 points")
-    full = full.voxel_down_sample(options.voxel_m / 2)
-    points = np.asarray(full.points)
-    center = np.median(points, axis=0)
-    full = full.select_by_index(
-        np.flatnonzero(np.linalg.norm(points - center, axis=1) < options.roi_radius_m)
-    )
+    center = np.median(points[:: max(1, len(points) // 20000)], axis=0)
+    keep = np.linalg.norm(points - center, axis=1) < options.roi_radius_m
+    colors = None if cloud.colors is None else cloud.colors[finite][keep]
+    full = PointCloud(points[keep], colors).to_open3d()
     coarse = [_level(full, max(options.voxel_m, scale / 4), options) for scale in options.icp_scales_m[:-1]]
     fine = _level(full, options.voxel_m, options)
     plane, _ = fine.segment_plane(options.table_threshold_m, 3, 500)
