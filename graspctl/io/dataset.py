@@ -47,11 +47,7 @@ class DatasetSource:
         from graspctl.io.sources import open_captures
 
         self.path = Path(path)
-        self.description = read_json_object(self.path / DATASET_FILE)
-        if self.description.get("schema") != DATASET_SCHEMA:
-            raise InputError(
-                self.path / DATASET_FILE, f"unknown dataset schema {self.description.get('schema')!r}"
-            )
+        self.description = read_json_object(self.path / DATASET_FILE, DATASET_SCHEMA)
         self.inner = open_captures(self.path / self.description["captures"])
         self.format = f"dataset ({self.inner.format})"
 

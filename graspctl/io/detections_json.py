@@ -65,11 +65,7 @@ def write_detections(folder: str | Path, result: DetectionSet) -> Path:
 
 def read_detections(path: str | Path) -> DetectionSet:
     path = Path(path)
-    data = read_json_object(path)
-    if data.get("schema") != SCHEMA:
-        raise InputError(
-            path, f"unknown detections schema {data.get('schema')!r}; this graspctl reads {SCHEMA!r}"
-        )
+    data = read_json_object(path, SCHEMA)
     label = None
     if data.get("masks"):
         label = cv2.imread(str(path.parent / data["masks"]), cv2.IMREAD_UNCHANGED)

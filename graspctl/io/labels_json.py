@@ -19,11 +19,7 @@ def write_labels(path: str | Path, labels: SceneLabels) -> None:
 
 def read_labels(path: str | Path) -> SceneLabels:
     path = Path(path)
-    data = read_json_object(path)
-    if data.get("schema") != SCHEMA:
-        raise InputError(
-            path, f"unknown labels schema {data.get('schema')!r}; this graspctl reads {SCHEMA!r}"
-        )
+    data = read_json_object(path, SCHEMA)
     try:
         return SceneLabels.from_dict(data)
     except (KeyError, TypeError, ValueError) as err:

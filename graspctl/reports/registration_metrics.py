@@ -3,14 +3,13 @@ reference view, and the mean distance of the object cloud to the labelled mesh."
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from graspctl.core.transforms import invert
-from graspctl.errors import InputError
+from graspctl.io.jsonfile import read_json_object
 from graspctl.io.mesh_files import read_mesh_ply
 from graspctl.io.pointcloud_files import read_ply
 from graspctl.io.registration_json import SCHEMA
@@ -35,9 +34,7 @@ class RegistrationScore:
 
 def score_registration(path: Path, truth: dict, mesh_root: Path | None) -> RegistrationScore | None:
     """None when the views of the result have no labels (then the result is not scored)."""
-    data = json.loads(path.read_text())
-    if data.get("schema") != SCHEMA:
-        raise InputError(path, f"unknown registration schema {data.get('schema')!r}")
+    data = read_json_object(path, SCHEMA)
     ids = [v["id"] for v in data["views"]]
     if not all(i in truth for i in ids):
         return None
