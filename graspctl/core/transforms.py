@@ -50,3 +50,11 @@ def matrix_from_quat_xyzw(quat: np.ndarray) -> np.ndarray:
 
 def transform_from_pose(translation: np.ndarray, quat_xyzw: np.ndarray) -> np.ndarray:
     return make_transform(matrix_from_quat_xyzw(quat_xyzw), translation)
+
+
+def plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors u, v with (u, v, normal) right-handed: coordinates within a plane."""
+    helper = np.array([1.0, 0, 0]) if abs(normal[0]) < 0.9 else np.array([0, 1.0, 0])
+    u = np.cross(normal, helper)
+    u /= np.linalg.norm(u)
+    return u, np.cross(normal, u)

@@ -83,10 +83,6 @@ class RegistrationResult:
     timing_s: dict[str, float]
     warnings: list[str] = field(default_factory=list)
 
-    @property
-    def poor_edges(self) -> list[Edge]:
-        return [e for e in self.edges if e.fitness < RegistrationOptions.min_fitness]
-
 
 def views_from_captures(name: str, captures, use_poses: bool = True) -> ViewSet:
     """Back-projected RGB-D captures; poses relative to the first capture when they all have one."""

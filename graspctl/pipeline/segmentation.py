@@ -17,6 +17,7 @@ from scipy import ndimage
 from graspctl.core.capture import Capture
 from graspctl.core.cuboid import Cuboid
 from graspctl.core.detection import Detection
+from graspctl.core.transforms import plane_basis
 from graspctl.pipeline.timing import StageClock
 
 
@@ -98,9 +99,8 @@ def fit_table_plane(
     normals[flip], offsets[flip] = -normals[flip], -offsets[flip]
     if T_world_camera is not None:
         up = np.asarray(T_world_camera)[2, :3]
-        normals, offsets = _keep(
-            normals @ up > np.cos(np.radians(options.plane_max_tilt_deg)), normals, offsets
-        )
+        level = normals @ up > np.cos(np.radians(options.plane_max_tilt_deg))
+        normals, offsets = normals[level], offsets[level]
     if len(normals) == 0:
         raise ValueError("no table plane found")
     inliers = np.abs(sample @ normals.T + offsets) < options.plane_threshold_m
@@ -127,10 +127,6 @@ def _table_noise(smooth: np.ndarray, valid: np.ndarray, options: SegmentOptions)
     if table.size == 0:
         return 0.0
     return float(1.4826 * np.median(np.abs(table - np.median(table))))
-
-
-def _keep(selection, normals, offsets):
-    return normals[selection], offsets[selection]
 
 
 def instance_labels(
@@ -263,10 +259,7 @@ def _merge_convex(
 
 def _detection(object_id, points, heights, mask, plane, capture, options) -> Detection | None:
     normal = plane[:3]
-    helper = np.array([1.0, 0, 0]) if abs(normal[0]) < 0.9 else np.array([0, 1.0, 0])
-    u = np.cross(normal, helper)
-    u /= np.linalg.norm(u)
-    v = np.cross(normal, u)
+    u, v = plane_basis(normal)
     flat = np.column_stack([points @ u, points @ v]).astype(np.float32)
     flat = _without_strays(flat)
     (cu, cv_), (width, depth), angle = cv2.minAreaRect(flat)

@@ -7,7 +7,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 from graspctl.core.cuboid import Cuboid
 from graspctl.core.labels import ObjectLabel, PlanarPatch, SceneLabels
-from graspctl.core.transforms import invert, transform_points
+from graspctl.core.transforms import invert, plane_basis, transform_points
 from graspctl.synth.catalog import mesh_file_name
 from graspctl.synth.meshes import Mesh
 from graspctl.synth.placement import Layout
@@ -43,10 +43,7 @@ def planar_patches(mesh: Mesh) -> list[tuple[np.ndarray, np.ndarray, float]]:
         normal = (normals[members] * weights[:, None]).sum(axis=0)
         normal /= np.linalg.norm(normal)
         points = mesh.vertices[np.unique(mesh.triangles[members])]
-        helper = np.array([1.0, 0, 0]) if abs(normal[0]) < 0.9 else np.array([0, 1.0, 0])
-        u = np.cross(normal, helper)
-        u /= np.linalg.norm(u)
-        v = np.cross(normal, u)
+        u, v = plane_basis(normal)
         offset = float(np.average(offsets[members], weights=weights))
         try:
             hull = ConvexHull(np.column_stack([points @ u, points @ v]))

@@ -16,6 +16,7 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 from scipy.spatial.transform import Rotation
 
+from graspctl.core.transforms import plane_basis
 from graspctl.synth.catalog import ObjectClass
 from graspctl.synth.meshes import Mesh
 
@@ -96,7 +97,7 @@ def stable_poses(mesh: Mesh) -> list[StablePose]:
     for facet in directions:
         normal = normals[facet]
         support = points[points @ normal + offsets[facet] > -SUPPORT_TOL_M]
-        u, v = _plane_basis(normal)
+        u, v = plane_basis(normal)
         try:
             polygon = ConvexHull(np.column_stack([support @ u, support @ v]))
         except QhullError:
@@ -124,13 +125,6 @@ def _flat_top(mesh: Mesh, up: np.ndarray) -> bool:
 def _facet_areas(hull: ConvexHull) -> np.ndarray:
     a, b, c = (hull.points[hull.simplices[:, k]] for k in range(3))
     return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
-
-
-def _plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    helper = np.array([1.0, 0, 0]) if abs(normal[0]) < 0.9 else np.array([0, 1.0, 0])
-    u = np.cross(normal, helper)
-    u /= np.linalg.norm(u)
-    return u, np.cross(normal, u)
 
 
 def yawed(pose: StablePose, yaw: float, xy: np.ndarray, mesh: Mesh) -> np.ndarray:
@@ -196,7 +190,7 @@ class CollisionWorld:
             return np.inf, np.zeros((0, 3))
         forward = self._cast(scene, moving.vertices, direction)
         # obstacle vertices that can meet the moving object: inside its shadow across the motion
-        across = np.column_stack(_plane_basis(direction))
+        across = np.column_stack(plane_basis(direction))
         shadow = moving.vertices @ across
         others = np.concatenate([b.vertices for b in bodies])
         projected = others @ across
