@@ -85,9 +85,9 @@ class DatasetSource:
             yield capture
 
     def close(self) -> None:
-        close = getattr(self.inner, "close", None)
-        if close:
-            close()
+        from graspctl.io.sources import close_source
+
+        close_source(self.inner)
 
 
 def _mask(path: Path, default):

@@ -84,6 +84,13 @@ def open_captures(path: str | Path, bag_options: BagOptions | None = None) -> Ca
     )
 
 
+def close_source(source: CaptureSource) -> None:
+    """Release a source's open files (bags and MCAP keep theirs open while iterating)."""
+    close = getattr(source, "close", None)
+    if close:
+        close()
+
+
 def describe(path: str | Path, bag_options: BagOptions | None = None) -> SourceSummary:
     path = Path(path)
     if not path.exists():
@@ -96,8 +103,7 @@ def describe(path: str | Path, bag_options: BagOptions | None = None) -> SourceS
     try:
         return _describe_captures(source)
     finally:
-        if isinstance(source, BagSource | DatasetSource):
-            source.close()
+        close_source(source)
 
 
 def _describe_captures(source: CaptureSource) -> SourceSummary:

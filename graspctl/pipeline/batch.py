@@ -9,7 +9,7 @@ from pathlib import Path
 
 from graspctl.core.capture import Capture
 from graspctl.errors import CaptureFailure
-from graspctl.io.sources import open_captures
+from graspctl.io.sources import close_source, open_captures
 
 
 @dataclass
@@ -44,9 +44,7 @@ def run_per_capture(
             if on_capture:
                 on_capture(capture.id)
     finally:
-        close = getattr(captures, "close", None)
-        if close:
-            close()
+        close_source(captures)
     return result
 
 
@@ -64,6 +62,4 @@ def count_captures(source: str | Path) -> int | None:
     except TypeError:
         return None
     finally:
-        close = getattr(captures, "close", None)
-        if close:
-            close()
+        close_source(captures)

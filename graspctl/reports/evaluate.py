@@ -19,7 +19,7 @@ from graspctl.io.dataset import DatasetSource, GroundTruth
 from graspctl.io.detections_json import SUFFIX as DETECTIONS_SUFFIX
 from graspctl.io.detections_json import read_detections
 from graspctl.io.registration_json import FILE as REGISTRATION_FILE
-from graspctl.io.sources import open_captures
+from graspctl.io.sources import close_source, open_captures
 from graspctl.reports.detection_metrics import CaptureResult, MatchOptions, evaluate_capture
 from graspctl.reports.registration_metrics import score_registration
 from graspctl.reports.report import Report
@@ -40,12 +40,16 @@ class Truth:
 def load_ground_truth(path: str | Path) -> Truth:
     """Ground truth by capture id from a labelled dataset or any labelled source."""
     source = open_captures(path)
-    if isinstance(source, DatasetSource):
-        truth = Truth(source.scenario, {g.capture_id: g for g in source.ground_truth()}, source.path)
-        source.close()
-    else:
-        captures = {c.id: GroundTruth(c.id, c.labels, c.instance_mask) for c in source.captures() if c.labels}
-        truth = Truth(source.format, captures, None)
+    try:
+        if isinstance(source, DatasetSource):
+            truth = Truth(source.scenario, {g.capture_id: g for g in source.ground_truth()}, source.path)
+        else:
+            labelled = {
+                c.id: GroundTruth(c.id, c.labels, c.instance_mask) for c in source.captures() if c.labels
+            }
+            truth = Truth(source.format, labelled, None)
+    finally:
+        close_source(source)
     if not truth.by_capture:
         raise InputError(path, "holds no labelled captures")
     return truth
