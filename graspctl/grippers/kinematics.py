@@ -19,6 +19,7 @@ class IkResult:
     feasible: bool
     error_m: float  # largest remaining fingertip distance to its target
     iterations: int
+    approach_offset_m: float = 0.0  # how far the base moved along its z axis (with free_approach)
 
 
 class GripperKinematics:
@@ -79,16 +80,20 @@ class GripperKinematics:
         tolerance_m: float = 5e-4,
         iterations: int = 200,
         damping: float = 1e-3,
+        free_approach: bool = False,
     ) -> IkResult:
         """Joint values that put each named frame at its target position (base frame), within the limits.
 
         Damped least squares on the stacked position Jacobians, clamping to the limits after every
-        step; `feasible` is false when the targets cannot be reached to `tolerance_m`.
+        step; `feasible` is false when the targets cannot be reached to `tolerance_m`. With
+        `free_approach` the base may also slide along its own z axis (the arm moves the hand along the
+        approach), so only the targets' relative heights are imposed.
         """
         pin = self._pin
         q = self.neutral if q0 is None else np.clip(np.asarray(q0, dtype=float), self.lower, self.upper)
         ids = [self.model.getFrameId(name) for name in targets]
         goals = [np.asarray(t, dtype=float) for t in targets.values()]
+        offset = 0.0
         error = np.inf
         for step in range(1, iterations + 1):
             pin.computeJointJacobians(self.model, self.data, q)
@@ -97,7 +102,7 @@ class GripperKinematics:
             residuals, jacobians = [], []
             for frame, goal in zip(ids, goals, strict=True):
                 placement = base.inverse() * self.data.oMf[frame]
-                residuals.append(goal - placement.translation)
+                residuals.append(goal - placement.translation - [0.0, 0.0, offset])
                 world = pin.getFrameJacobian(self.model, self.data, frame, pin.LOCAL_WORLD_ALIGNED)[:3]
                 base_frame = pin.getFrameJacobian(self.model, self.data, self._base, pin.LOCAL_WORLD_ALIGNED)[
                     :3
@@ -106,11 +111,15 @@ class GripperKinematics:
             residual = np.concatenate(residuals)
             error = float(max(np.linalg.norm(r) for r in residuals))
             if error < tolerance_m:
-                return IkResult(q, True, error, step)
+                return IkResult(q, True, error, step, offset)
             J = np.vstack(jacobians)
+            if free_approach:
+                J = np.hstack([J, np.tile([[0.0], [0.0], [1.0]], (len(goals), 1))])
             dq = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(len(residual)), residual)
-            q = np.clip(q + dq, self.lower, self.upper)
-        return IkResult(q, False, error, iterations)
+            q = np.clip(q + dq[: len(q)], self.lower, self.upper)
+            if free_approach:
+                offset += float(dq[-1])
+        return IkResult(q, False, error, iterations, offset)
 
 
 def package_dirs() -> list[str]:

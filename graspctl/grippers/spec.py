@@ -23,6 +23,9 @@ class GripperSpec:
     """A gripper described by numbers, so that any planner can take any gripper that fits its modality.
 
     Lengths in metres. `cup_layout` holds cup centres (N, 2) in the hand plane for multi-cup hands.
+    `fingertip_size_m` is (length along the grasp axis, thickness along the closing direction).
+    Kinematic grippers close their fingertip frames along the base frame's y axis and approach along
+    its z axis.
     """
 
     name: str
@@ -40,6 +43,7 @@ class GripperSpec:
     urdf: str | None = None
     base_frame: str | None = None
     fingertip_frames: list[str] = field(default_factory=list)
+    tip_frame_inset_m: float = 0.0  # from a fingertip frame to the finger's inner (contact) surface
     joints: list[str] | None = None  # the gripper's joints in a larger URDF; the others are locked
     collision: list[CollisionPrimitive] = field(default_factory=list)
     source: str | None = None  # the YAML file it came from

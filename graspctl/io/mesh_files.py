@@ -50,3 +50,22 @@ def read_mesh_ply(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         raise InputError(path, "faces must be triangles")
     vertices = np.frombuffer(content, dtype="<f8", count=vertices_n * 3, offset=body).reshape(-1, 3)
     return vertices.copy(), faces["v"].astype(np.int32)
+
+
+def read_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices and triangles of any mesh file: graspctl's own PLY directly, other formats (OBJ, STL,
+    other PLY layouts) through Open3D."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "mesh file not found")
+    if path.suffix.lower() == ".ply":
+        try:
+            return read_mesh_ply(path)
+        except InputError:
+            pass
+    import open3d as o3d
+
+    mesh = o3d.io.read_triangle_mesh(str(path))
+    if len(mesh.triangles) == 0:
+        raise InputError(path, "mesh has no triangles")
+    return np.asarray(mesh.vertices, dtype=float), np.asarray(mesh.triangles, dtype=np.int32)

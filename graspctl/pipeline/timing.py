@@ -6,7 +6,8 @@ import time
 
 
 class StageClock:
-    """`lap(name)` records the time since the previous lap under `name`, and the running `total`."""
+    """`lap(name)` adds the time since the previous lap to `name` (stages run in loops add up), and keeps
+    the running `total`."""
 
     def __init__(self) -> None:
         self._start = self._last = time.perf_counter()
@@ -14,6 +15,6 @@ class StageClock:
 
     def lap(self, name: str) -> None:
         now = time.perf_counter()
-        self.laps[name] = now - self._last
+        self.laps[name] = self.laps.get(name, 0.0) + now - self._last
         self.laps["total"] = now - self._start
         self._last = now

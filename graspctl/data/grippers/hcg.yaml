@@ -12,3 +12,4 @@ payload_kg: 1.5
 urdf: hcg.urdf
 base_frame: hcg_base
 fingertip_frames: [left_tip, right_tip]
+tip_frame_inset_m: 0.01

@@ -1,0 +1,90 @@
+"""Two-finger refinement on the CAD model (Fig. 2: "refined using the available CAD models"): close
+the fingertips on the model at its detected pose, find where they really touch, and keep the grasp only
+when the fingertips reach the contacts without touching the model on the way down and the contacts are
+antipodal within the friction cone."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+PAD_GRID = 3
+
+
+@dataclass
+class CadContacts:
+    ok: np.ndarray  # (N,) bool
+    contacts: np.ndarray  # (N, 2, 3): the +binormal finger's contact first
+    centres: np.ndarray  # (N, 3) midpoints of the contacts
+    openings: np.ndarray  # (N,) contact distance
+
+
+def close_on_model(
+    scene,
+    pose: np.ndarray,
+    centres: np.ndarray,
+    rotations: np.ndarray,
+    open_widths: np.ndarray,
+    fingertip_size_m: tuple[float, float],
+    friction: float,
+    descent_m: float = 0.3,
+) -> CadContacts:
+    """Fingertip pads (length x length, thickness along the binormal) start `open_widths` / 2 either
+    side of `centres`; the model is a ray-casting scene in its own frame, `pose` model-to-camera."""
+    import open3d as o3d
+
+    n = len(centres)
+    length, thickness = fingertip_size_m
+    rotation, translation = pose[:3, :3], pose[:3, 3]
+    to_model = (lambda p: (p - translation) @ rotation), (lambda d: d @ rotation)
+    axis, binormal, approach = rotations[:, :, 0], rotations[:, :, 1], rotations[:, :, 2]
+    grid = np.linspace(-0.5, 0.5, PAD_GRID)
+    ga, gh = (g.ravel() for g in np.meshgrid(grid * length, grid * length))
+    ok = np.ones(n, bool)
+    contacts = np.zeros((n, 2, 3))
+    cone = np.arctan(friction)
+    inward_normals = np.zeros((n, 2, 3))
+    for index, side in enumerate((1.0, -1.0)):
+        inner = centres + side * (open_widths / 2)[:, None] * binormal
+        # on the way down: the fingertip footprint swept along the approach must miss the model
+        bottom = inner + side * thickness / 2 * binormal + length / 2 * approach
+        footprint = (
+            bottom[:, None]
+            + ga[None, :, None] * axis[:, None]
+            + (gh / length * thickness)[None, :, None] * binormal[:, None]
+        )
+        start = footprint - descent_m * approach[:, None]
+        t_down = _cast(o3d, scene, to_model, start, np.repeat(approach[:, None], len(ga), axis=1))
+        ok &= ~np.any(t_down < descent_m, axis=1)
+        # closing: pads move towards the centre until they first touch the model
+        pads = inner[:, None] + ga[None, :, None] * axis[:, None] + gh[None, :, None] * approach[:, None]
+        direction = np.repeat((-side * binormal)[:, None], len(ga), axis=1)
+        t, normals = _cast(o3d, scene, to_model, pads, direction, with_normals=True)
+        t[t > open_widths[:, None]] = np.inf
+        first = t.min(axis=1)
+        ok &= np.isfinite(first)
+        touching = t <= first[:, None] + 0.001
+        weights = touching / np.maximum(touching.sum(axis=1, keepdims=True), 1)
+        hit_points = pads + direction * np.where(np.isfinite(t), t, 0.0)[..., None]
+        contacts[:, index] = np.einsum("ns,nsk->nk", weights, hit_points)
+        normal = np.einsum("ns,nsk->nk", weights, normals @ rotation.T)
+        inward_normals[:, index] = -normal / np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
+    line = contacts[:, 1] - contacts[:, 0]
+    distance = np.linalg.norm(line, axis=1)
+    unit = line / np.maximum(distance, 1e-12)[:, None]
+    first_angle = np.arccos(np.clip(np.einsum("nk,nk->n", unit, inward_normals[:, 0]), -1, 1))
+    second_angle = np.arccos(np.clip(np.einsum("nk,nk->n", -unit, inward_normals[:, 1]), -1, 1))
+    ok &= (distance > 1e-4) & (first_angle <= cone) & (second_angle <= cone)
+    return CadContacts(ok, contacts, contacts.mean(axis=1), distance)
+
+
+def _cast(o3d, scene, to_model, origins, directions, with_normals: bool = False):
+    to_point, to_direction = to_model
+    shape = origins.shape[:2]
+    rays = np.concatenate([to_point(origins.reshape(-1, 3)), to_direction(directions.reshape(-1, 3))], axis=1)
+    hits = scene.cast_rays(o3d.core.Tensor(rays.astype(np.float32)))
+    t = hits["t_hit"].numpy().astype(float).reshape(shape)
+    if not with_normals:
+        return t
+    return t, hits["primitive_normals"].numpy().astype(float).reshape(*shape, 3)

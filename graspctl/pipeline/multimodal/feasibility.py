@@ -1,0 +1,154 @@
+"""Feasibility tests on the depth image (section III-B): room for the fingertips beside the object,
+a suction cup that fits inside the visible silhouette, and a surface flat enough to seal."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+from graspctl.core.camera import CameraIntrinsics
+from graspctl.pipeline.multimodal.visibility import ObjectView
+
+RECTANGLE_GRID = 6  # samples per rectangle side: the rectangle's pixels, sampled evenly
+MIN_KNOWN_SHARE = 0.5  # below this share of valid depth the test cannot tell, and fails
+
+
+def measured_at(points: np.ndarray, intrinsics: CameraIntrinsics, where: np.ndarray) -> np.ndarray:
+    """Measured camera-frame points (..., 3) at the pixels the 3-D points `where` (..., 3) project to;
+    NaN outside the image or without depth."""
+    flat = where.reshape(-1, 3)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        pixels = np.rint(intrinsics.project(flat))
+    cols, rows = pixels[:, 0], pixels[:, 1]
+    inside = (
+        (flat[:, 2] > 0) & (cols >= 0) & (cols < intrinsics.width) & (rows >= 0) & (rows < intrinsics.height)
+    )
+    out = np.full(flat.shape, np.nan)
+    out[inside] = points[rows[inside].astype(int), cols[inside].astype(int)]
+    return out.reshape(where.shape)
+
+
+def fingertip_space(
+    surface: np.ndarray,
+    rotations: np.ndarray,
+    half_spans: np.ndarray,
+    affordance_depth: np.ndarray,
+    fingertip_size_m: tuple[float, float],
+    points: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    margin_m: float = 0.005,
+    free_share: float = 0.7,
+) -> np.ndarray:
+    """Whether both fingertips can descend `affordance_depth` below the face at each candidate.
+
+    Each fingertip is a rectangle `margin_m` larger than the fingertip (length along the axis, thickness
+    along the binormal), centred `half_spans` from the candidate's surface point along -/+ binormal; it
+    is feasible when at least `free_share` of its pixels with depth lie deeper along the approach than
+    the surface point by more than the affordance depth (neighbours and bin walls are obstacles).
+    """
+    n = len(surface)
+    if n == 0:
+        return np.zeros(0, bool)
+    axis, binormal, approach = rotations[:, :, 0], rotations[:, :, 1], rotations[:, :, 2]
+    grid = (np.arange(RECTANGLE_GRID) + 0.5) / RECTANGLE_GRID - 0.5
+    gu, gv = np.meshgrid(grid * (fingertip_size_m[0] + margin_m), grid * (fingertip_size_m[1] + margin_m))
+    gu, gv = gu.ravel(), gv.ravel()
+    ok = np.ones(n, bool)
+    for side in (-1.0, 1.0):
+        centre = surface + side * half_spans[:, None] * binormal
+        samples = centre[:, None] + gu[None, :, None] * axis[:, None] + gv[None, :, None] * binormal[:, None]
+        measured = measured_at(points, intrinsics, samples)
+        below = np.einsum("nsk,nk->ns", measured - surface[:, None], approach)
+        known = np.isfinite(below)
+        with np.errstate(invalid="ignore"):
+            free = (below > affordance_depth[:, None]) & known
+        count = known.sum(axis=1)
+        ok &= (count >= MIN_KNOWN_SHARE * len(gu)) & (free.sum(axis=1) >= free_share * np.maximum(count, 1))
+    return ok
+
+
+def face_region(view: ObjectView, center: np.ndarray, normal: np.ndarray, band_m: float) -> np.ndarray:
+    """The visible pixels on the plane of a face (within `band_m`), with pinholes of missing depth
+    closed: where a cup can sit. A bottle's neck top, not its shoulders below."""
+    with np.errstate(invalid="ignore"):
+        on_plane = view.visible & (np.abs((view.points - center) @ normal) < band_m)
+    closed = cv2.morphologyEx(on_plane.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+    return closed.astype(bool) & view.projected
+
+
+def cup_fits(view: ObjectView, region: np.ndarray, pixels: np.ndarray, radius_px: np.ndarray) -> np.ndarray:
+    """A circle of the cup's radius (in pixels at each candidate's depth) lies inside `region` (a
+    window-sized mask): the distance transform at the candidate pixel reaches the radius."""
+    if len(pixels) == 0:
+        return np.zeros(0, bool)
+    padded = np.pad(region.astype(np.uint8), 1)
+    distance = cv2.distanceTransform(padded, cv2.DIST_L2, 5)[1:-1, 1:-1]
+    return _lookup_values(view, distance, pixels) >= radius_px
+
+
+def _lookup_values(view: ObjectView, values: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+    r0, r1, c0, c1 = view.window
+    cols, rows = pixels[:, 0], pixels[:, 1]
+    inside = (rows >= r0) & (rows < r1) & (cols >= c0) & (cols < c1)
+    out = np.zeros(len(pixels))
+    out[inside] = values[rows[inside] - r0, cols[inside] - c0]
+    return out
+
+
+@lru_cache(maxsize=4)
+def _disc_pattern(rings: int = 3, per_ring: int = 8) -> np.ndarray:
+    """Unit-disc sample offsets (S, 2): the centre and `rings` rings of 8, 16, 24... points."""
+    offsets = [(0.0, 0.0)]
+    for ring in range(1, rings + 1):
+        angles = np.arange(per_ring * ring) * 2 * np.pi / (per_ring * ring)
+        offsets += [(ring / rings * np.cos(a), ring / rings * np.sin(a)) for a in angles]
+    return np.array(offsets)
+
+
+def seal_surface(
+    surface: np.ndarray,
+    rotations: np.ndarray,
+    cup_radius_m: float,
+    points: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    max_gap_m: float,
+    max_tilt_rad: float,
+    max_roughness_m: float,
+) -> np.ndarray:
+    """Whether the measured surface under the cup is flat enough to seal.
+
+    A quadratic height field is fitted (least squares over the cup's disc) in the cup's frame; the cup
+    seals when its bending lifts the rim by at most `max_gap_m`, its slope is within `max_tilt_rad` of
+    the approach, and the residual (noise, edges) stays below `max_roughness_m`. Curved tops (cans on
+    their side, bottles) fail the first test; fitting the whole disc averages the sensor noise.
+    """
+    n = len(surface)
+    if n == 0:
+        return np.zeros(0, bool)
+    axis, binormal, approach = rotations[:, :, 0], rotations[:, :, 1], rotations[:, :, 2]
+    disc = _disc_pattern() * cup_radius_m
+    samples = surface[:, None] + disc[None, :, :1] * axis[:, None] + disc[None, :, 1:] * binormal[:, None]
+    measured = measured_at(points, intrinsics, samples) - surface[:, None]
+    x = np.einsum("nsk,nk->ns", measured, axis)
+    y = np.einsum("nsk,nk->ns", measured, binormal)
+    h = -np.einsum("nsk,nk->ns", measured, approach)
+    known = np.isfinite(h)
+    x, y, h = (np.where(known, v, 0.0) for v in (x, y, h))
+    design = np.stack([x * x, x * y, y * y, x, y, np.ones_like(x)], axis=-1) * known[..., None]
+    normal_matrix = np.einsum("nsi,nsj->nij", design, design) + 1e-12 * np.eye(6)
+    coefficients = np.linalg.solve(normal_matrix, np.einsum("nsi,ns->ni", design, h)[..., None])[..., 0]
+    a, b, c, d, e = (coefficients[:, i] for i in range(5))
+    residual = h - np.einsum("nsi,ni->ns", design, coefficients)
+    count = known.sum(axis=1)
+    roughness = np.sqrt((residual**2 * known).sum(axis=1) / np.maximum(count, 1))
+    curvature = np.linalg.eigvalsh(np.stack([np.stack([a, b / 2], -1), np.stack([b / 2, c], -1)], -2))
+    rim_gap = np.abs(curvature).max(axis=1) * cup_radius_m**2
+    tilt = np.arctan(np.hypot(d, e))
+    return (
+        (count >= MIN_KNOWN_SHARE * disc.shape[0])
+        & (rim_gap <= max_gap_m)
+        & (tilt <= max_tilt_rad)
+        & (roughness <= max_roughness_m)
+    )

@@ -1,0 +1,603 @@
+"""The multimodal planner (section III of the hybrid-gripper paper), stage by stage:
+
+faces and upward faces -> two-finger and suction synthesis -> refinement on depth and silhouette ->
+visibility (eq. 2) -> fingertip-space and suction-seal feasibility -> object scores (eqs. 1-4) ->
+grasp scores (eqs. 5, 6) -> double suction, double-object suction and magnetic grasps -> kinematic
+feasibility -> the best grasp across modalities, falling back to the next object.
+
+Choices where the text is vague, each made so that the grasp succeeds on a real robot:
+- "up" is world +z when the capture knows its extrinsics, else the camera's -z;
+- a fingertip centre sits at max(d_aff - fingertip length / 2, d_aff / 2) below the top face, and
+  two-finger grasps need objects at least `min_finger_height_m` tall (flat low objects go to suction);
+- unknown depth inside a fingertip rectangle is left out of the 70 % count, and a rectangle with less
+  than half its pixels measured fails;
+- suction needs the cup's disc to be flat on the depth image (a fitted quadratic lifts the rim by at most
+  `seal_gap_m`), which is how curved tops are found; a detection marked `top_flat: false` gets none;
+- double suction is offered for big or heavy objects only (then preferred over single suction, as the
+  paper says), magnetic grasps for thin metallic objects only (then preferred);
+- an object with another resting on it is tried after the free ones, whatever its score.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from graspctl.core.capture import Capture
+from graspctl.core.detection import Detection
+from graspctl.core.grasp import Grasp, GraspPlan
+from graspctl.core.sat import cuboids_intersect
+from graspctl.grippers.spec import GripperSpec
+from graspctl.pipeline.multimodal.cad_contacts import close_on_model
+from graspctl.pipeline.multimodal.faces import Face, camera_up, gravity_aligned, upward_faces
+from graspctl.pipeline.multimodal.feasibility import cup_fits, face_region, fingertip_space, seal_surface
+from graspctl.pipeline.multimodal.finger_ik import FingerPlacement
+from graspctl.pipeline.multimodal.magnetic import MetalRegion, metal_regions
+from graspctl.pipeline.multimodal.refinement import (
+    corrected_face,
+    pixels_of,
+    refined_widths,
+    surface_points,
+)
+from graspctl.pipeline.multimodal.sampling import (
+    Candidates,
+    grasp_frame,
+    suction_candidates,
+    two_finger_candidates,
+)
+from graspctl.pipeline.multimodal.scoring import (
+    GraspWeights,
+    ObjectWeights,
+    barycenter_scores,
+    collision_scores,
+    depth_scores,
+    grasp_totals,
+    object_totals,
+)
+from graspctl.pipeline.multimodal.visibility import ModelScenes, ObjectView, object_view
+from graspctl.pipeline.timing import StageClock
+
+PLANNER_NAME = "multimodal"
+STACKED_HEIGHT_M = 0.005  # an object whose bottom is this much above another's, touching it, rests on it
+
+
+@dataclass(frozen=True)
+class MultimodalOptions:
+    up_angle_deg: float = 30.0  # eta
+    stride_m: float = 0.01  # lambda
+    ring_step_m: float = 0.01  # delta
+    visibility_tolerance_m: float = 0.01
+    rectangle_margin_m: float = 0.005
+    free_share: float = 0.7
+    friction: float = 0.5  # for the antipodal test on CAD models
+    finger_clearance_m: float = 0.005  # gap between an open fingertip and the object
+    min_finger_height_m: float = 0.012
+    seal_gap_m: float = 0.0015
+    seal_tilt_deg: float = 15.0
+    seal_roughness_m: float = 0.004
+    seal_band_m: float = 0.006  # measured points this close to a face's plane can carry the cup
+    big_object_m: float = 0.14  # a face side this long makes an object big (double suction)
+    assumed_density_kg_m3: float = 400.0  # for "heavy": cuboid volume x density against one cup's hold
+    pair_gap_m: float = 0.012  # double-object suction takes objects at most this far apart
+    prefer_double_object: bool = True
+    magnet_max_height_m: float = 0.02
+    magnet_max_size_m: float = 0.25
+    magnet_margin_m: float = 0.003
+    modalities: tuple[str, ...] | None = None  # restrict the gripper's modalities
+    max_grasps_per_object: int = 10  # per modality; 0 keeps every feasible candidate
+    object_weights: ObjectWeights = field(default_factory=ObjectWeights)
+    grasp_weights: GraspWeights = field(default_factory=GraspWeights)
+
+    def to_params(self) -> dict:
+        params = asdict(self)
+        params["modalities"] = None if self.modalities is None else list(self.modalities)
+        return params
+
+
+def gripper_modalities(spec: GripperSpec) -> list[str]:
+    """What a gripper can do, from its description alone."""
+    found = []
+    if spec.kind in ("hybrid", "parallel") and spec.max_opening_m > 0:
+        found.append("two_finger")
+    if spec.cup_diameters_m:
+        found.append("suction")
+    if spec.kind == "hybrid" and len(spec.cup_diameters_m) >= 2:
+        found += ["double_suction", "double_object_suction"]
+    if spec.magnet:
+        found.append("magnetic")
+    return found
+
+
+@dataclass
+class _ObjectResult:
+    detection: Detection
+    view: ObjectView
+    scores: dict[str, float]
+    free: bool
+    grasps: list[tuple[int, Grasp]] = field(default_factory=list)  # (tier, grasp): tier 0 preferred
+    counts: dict[str, int] = field(default_factory=dict)
+    best_suction: dict[int, Grasp] = field(default_factory=dict)  # per face index
+
+
+class MultimodalPlanner:
+    """Plans one capture at a time; model ray-casting scenes and IK solutions are reused across captures."""
+
+    def __init__(
+        self, gripper: GripperSpec, options: MultimodalOptions | None = None, mesh_root: Path | None = None
+    ) -> None:
+        self.gripper = gripper
+        self.options = options or MultimodalOptions()
+        allowed = gripper_modalities(gripper)
+        if self.options.modalities is not None:
+            allowed = [m for m in allowed if m in self.options.modalities]
+        self.modalities = allowed
+        self.scenes = ModelScenes(mesh_root)
+        self.fingers = FingerPlacement(gripper)
+
+    def plan(
+        self, capture: Capture, detections: list[Detection], metallic_mask: np.ndarray | None = None
+    ) -> GraspPlan:
+        clock = StageClock()
+        options, intrinsics = self.options, capture.intrinsics
+        points = intrinsics.backproject(capture.depth)
+        up = camera_up(capture.T_world_camera)
+        views = [
+            object_view(d, points, intrinsics, self.scenes, options.visibility_tolerance_m)
+            for d in detections
+        ]
+        clock.lap("visibility")
+        objects = self._score_objects(detections, views, up)
+        clock.lap("object_scores")
+        for result in objects:
+            self._object_grasps(result, points, capture, up, clock)
+        if "magnetic" in self.modalities:
+            mask = _metallic_mask(detections, metallic_mask, capture)
+            if mask is not None:
+                regions = metal_regions(mask, points, intrinsics, up, options.magnet_margin_m)
+                self._magnetic(objects, regions, capture, up)
+            clock.lap("magnetic")
+        pairs = self._double_object(objects) if "double_object_suction" in self.modalities else []
+        clock.lap("double_object")
+        grasps = _ranked(objects, pairs, options)
+        clock.lap("selection")
+        return GraspPlan(
+            capture=capture.id,
+            planner=PLANNER_NAME,
+            gripper=self.gripper.name,
+            grasps=grasps,
+            status="ok" if grasps else "no_feasible_grasp",
+            planner_params=options.to_params() | {"modalities_used": self.modalities},
+            source_path=capture.source_path,
+            source_index=capture.source_index,
+            stamp_ns=capture.stamp_ns,
+            T_world_camera=capture.T_world_camera,
+            timing_s=dict(clock.laps),
+            objects=[
+                {
+                    "object_id": r.detection.object_id,
+                    "score": r.scores["total"],
+                    "scores": r.scores | r.counts,
+                }
+                for r in objects
+            ],
+        )
+
+    def _score_objects(self, detections, views, up) -> list[_ObjectResult]:
+        n = len(detections)
+        heights = np.array([float((d.cuboid.corners @ up).max()) for d in detections])
+        bottoms = np.array([float((d.cuboid.corners @ up).min()) for d in detections])
+        touching = np.zeros((n, n), bool)
+        for i in range(n):
+            for j in range(i + 1, n):
+                touching[i, j] = touching[j, i] = cuboids_intersect(
+                    detections[i].cuboid, detections[j].cuboid
+                )
+        counts = touching.sum(axis=1)
+        visibility = np.array([v.fraction for v in views])
+        depth = depth_scores(heights) if n else np.zeros(0)
+        collisions = collision_scores(counts) if n else np.zeros(0)
+        totals = object_totals(depth, visibility, collisions, self.options.object_weights)
+        results = []
+        for i, (detection, view) in enumerate(zip(detections, views, strict=True)):
+            covered = bool(np.any(touching[i] & (bottoms > bottoms[i] + STACKED_HEIGHT_M)))
+            scores = {
+                "depth": float(depth[i]),
+                "visibility": float(visibility[i]),
+                "collisions": float(collisions[i]),
+                "collision_count": float(counts[i]),
+                "total": float(totals[i]),
+                "height_m": float(heights[i]),
+            }
+            results.append(_ObjectResult(detection, view, scores, not covered))
+        return results
+
+    def _object_grasps(self, result: _ObjectResult, points, capture: Capture, up, clock: StageClock) -> None:
+        options, spec = self.options, self.gripper
+        detection, view = result.detection, result.view
+        eta = np.radians(options.up_angle_deg)
+        faces = upward_faces(detection.cuboid, up, eta)
+        if not faces:
+            aligned = gravity_aligned(detection.cuboid, up, self.scenes.model_points(detection))
+            faces = upward_faces(aligned, up, eta)
+            result.counts["pose_adjusted"] = 1
+        faces = [corrected_face(f, view) for f in faces]
+        clock.lap("refinement")
+        for modality in ("two_finger", "suction"):
+            if modality not in self.modalities:
+                continue
+            parts = []
+            for face in faces:
+                if modality == "two_finger":
+                    if face.depth < options.min_finger_height_m:
+                        continue
+                    parts.append(
+                        two_finger_candidates(
+                            face, spec.max_opening_m, options.stride_m, spec.fingertip_size_m[0]
+                        )
+                    )
+                elif detection.top_flat is not False:
+                    parts.append(suction_candidates(face, options.ring_step_m))
+            candidates = Candidates.concatenate(modality, parts)
+            clock.lap("synthesis")
+            if modality == "two_finger":
+                grasps = self._two_finger(result, faces, candidates, points, capture, clock)
+            else:
+                grasps = self._suction(result, faces, candidates, points, capture, clock)
+            result.grasps += [(1, g) for g in grasps]
+        if "double_suction" in self.modalities and self._big_or_heavy(detection):
+            for face in faces:
+                grasp = self._double_suction(result, face, points, capture)
+                if grasp is not None:
+                    result.grasps.append((0, grasp))
+            clock.lap("double_suction")
+
+    def _big_or_heavy(self, detection: Detection) -> bool:
+        options, spec = self.options, self.gripper
+        mass = detection.cuboid.volume * options.assumed_density_kg_m3
+        one_cup_kg = spec.cup_force_n / 9.81 if spec.cup_force_n > 0 else np.inf
+        return bool(detection.cuboid.extents.max() >= options.big_object_m or mass > one_cup_kg)
+
+    def _two_finger(self, result, faces, candidates: Candidates, points, capture, clock) -> list[Grasp]:
+        options, spec, intrinsics = self.options, self.gripper, capture.intrinsics
+        view = result.view
+        normals = np.array([_face(faces, i).normal for i in candidates.face]).reshape(-1, 3)
+        pixels = pixels_of(intrinsics, candidates.points)
+        visible = view.lookup(view.visible, pixels)
+        result.counts["two_finger_candidates"] = len(candidates)
+        result.counts["two_finger_visible"] = int(visible.sum())
+        clock.lap("visibility")
+        candidates = candidates.subset(visible)
+        pixels, normals = pixels[visible], normals[visible]
+        surface = surface_points(candidates.points, normals, view, pixels)
+        affordance = np.minimum(spec.affordance_depth_m, 2 / 3 * candidates.face_depth)
+        widths, offsets = refined_widths(
+            surface, candidates.rotations, candidates.widths, affordance, view, intrinsics
+        )
+        surface = surface + offsets[:, None] * candidates.rotations[:, :, 1]
+        clock.lap("refinement")
+        half_spans = widths / 2 + spec.fingertip_size_m[1] / 2 + options.finger_clearance_m
+        room = fingertip_space(
+            surface,
+            candidates.rotations,
+            half_spans,
+            affordance,
+            spec.fingertip_size_m,
+            points,
+            intrinsics,
+            options.rectangle_margin_m,
+            options.free_share,
+        )
+        fits = widths + 2 * options.finger_clearance_m <= spec.max_opening_m
+        feasible = room & fits
+        result.counts["two_finger_feasible"] = int(feasible.sum())
+        clock.lap("feasibility")
+        grasp_depth = np.maximum(affordance - spec.fingertip_size_m[0] / 2, affordance / 2)
+        centres = surface + grasp_depth[:, None] * candidates.rotations[:, :, 2]
+        binormals = candidates.rotations[:, :, 1]
+        contacts = np.stack(
+            [centres + binormals * widths[:, None] / 2, centres - binormals * widths[:, None] / 2], axis=1
+        )
+        if result.detection.mesh is not None and result.detection.pose is not None and feasible.any():
+            feasible, centres, widths, contacts = self._on_model(
+                result.detection, feasible, centres, candidates.rotations, widths, contacts
+            )
+            result.counts["two_finger_on_model"] = int(feasible.sum())
+            clock.lap("cad_refinement")
+        numerosity = feasible.sum() / max(result.counts["two_finger_candidates"], 1)
+        barycenter = barycenter_scores(candidates.offsets, candidates.face_radius)
+        totals = grasp_totals(barycenter, numerosity, candidates.smaller_side, options.grasp_weights)
+        order = [i for i in np.argsort(-totals, kind="stable") if feasible[i]]
+        grasps = []
+        for i in order:
+            joints = None
+            if self.fingers.has_fingers:
+                joints = self.fingers.pinch(float(widths[i]))
+                if joints is None:
+                    continue
+            grasps.append(
+                Grasp(
+                    object_id=result.detection.object_id,
+                    object_class=result.detection.class_name,
+                    modality="two_finger",
+                    position=centres[i],
+                    rotation=candidates.rotations[i],
+                    score=float(totals[i]),
+                    opening_m=float(widths[i]),
+                    contacts=contacts[i],
+                    joints=joints,
+                    scores={
+                        "barycenter": float(barycenter[i]),
+                        "numerosity": float(numerosity),
+                        "smaller_side": float(candidates.smaller_side[i]),
+                        "affordance_depth_m": float(affordance[i]),
+                        "object_total": result.scores["total"],
+                    },
+                )
+            )
+            if options.max_grasps_per_object and len(grasps) >= options.max_grasps_per_object:
+                break
+        result.counts["two_finger_kinematic"] = len(grasps)
+        clock.lap("kinematics")
+        return grasps
+
+    def _on_model(self, detection, feasible, centres, rotations, widths, contacts):
+        """Close the fingertips on the CAD model: real contacts, antipodal within the friction cone,
+        and a way down at the opening the fingers will really have (contacts + clearance)."""
+        options, spec = self.options, self.gripper
+        scene, pose = self.scenes.model(detection)
+        index = np.flatnonzero(feasible)
+        clearance = 2 * options.finger_clearance_m
+        first = close_on_model(
+            scene,
+            pose,
+            centres[index],
+            rotations[index],
+            widths[index] + clearance,
+            spec.fingertip_size_m,
+            options.friction,
+        )
+        second = close_on_model(
+            scene,
+            pose,
+            first.centres,
+            rotations[index],
+            first.openings + clearance,
+            spec.fingertip_size_m,
+            options.friction,
+        )
+        keep = first.ok & second.ok & (first.openings + clearance <= spec.max_opening_m)
+        feasible = np.zeros(len(feasible), bool)
+        feasible[index[keep]] = True
+        centres, widths, contacts = centres.copy(), widths.copy(), contacts.copy()
+        centres[index], widths[index], contacts[index] = first.centres, first.openings, first.contacts
+        return feasible, centres, widths, contacts
+
+    def _suction_checks(
+        self, view: ObjectView, faces: list[Face], face_of: np.ndarray, surface, rotations, capture, points
+    ) -> np.ndarray:
+        options, intrinsics = self.options, capture.intrinsics
+        radius = self.gripper.cup_diameters_m[0] / 2
+        pixels = pixels_of(intrinsics, surface)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            radius_px = intrinsics.fx * radius / surface[:, 2]
+        fits = np.zeros(len(surface), bool)
+        for face in faces:
+            on_face = face_of == face.index
+            if on_face.any():
+                region = face_region(view, face.center, face.normal, options.seal_band_m)
+                fits[on_face] = cup_fits(view, region, pixels[on_face], radius_px[on_face])
+        flat = np.zeros(len(surface), bool)
+        if fits.any():
+            flat[fits] = seal_surface(
+                surface[fits],
+                rotations[fits],
+                radius,
+                points,
+                intrinsics,
+                options.seal_gap_m,
+                np.radians(options.seal_tilt_deg),
+                options.seal_roughness_m,
+            )
+        return fits & flat
+
+    def _suction(self, result, faces, candidates: Candidates, points, capture, clock) -> list[Grasp]:
+        options, intrinsics = self.options, capture.intrinsics
+        view = result.view
+        pixels = pixels_of(intrinsics, candidates.points)
+        visible = view.lookup(view.visible, pixels)
+        result.counts["suction_candidates"] = len(candidates)
+        result.counts["suction_visible"] = int(visible.sum())
+        clock.lap("visibility")
+        candidates, pixels = candidates.subset(visible), pixels[visible]
+        normals = np.array([_face(faces, i).normal for i in candidates.face]).reshape(-1, 3)
+        surface = surface_points(candidates.points, normals, view, pixels)
+        clock.lap("refinement")
+        feasible = self._suction_checks(
+            view, faces, candidates.face, surface, candidates.rotations, capture, points
+        )
+        result.counts["suction_feasible"] = int(feasible.sum())
+        clock.lap("feasibility")
+        numerosity = feasible.sum() / max(result.counts["suction_candidates"], 1)
+        barycenter = barycenter_scores(candidates.offsets, candidates.face_radius)
+        totals = grasp_totals(barycenter, numerosity, None, options.grasp_weights)
+        grasps = []
+        for i in [i for i in np.argsort(-totals, kind="stable") if feasible[i]]:
+            grasp = Grasp(
+                object_id=result.detection.object_id,
+                object_class=result.detection.class_name,
+                modality="suction",
+                position=surface[i],
+                rotation=candidates.rotations[i],
+                score=float(totals[i]),
+                contacts=surface[i][None],
+                joints=self.fingers.neutral_joints(),
+                scores={
+                    "barycenter": float(barycenter[i]),
+                    "numerosity": float(numerosity),
+                    "object_total": result.scores["total"],
+                },
+            )
+            result.best_suction.setdefault(int(candidates.face[i]), grasp)
+            grasps.append(grasp)
+            if options.max_grasps_per_object and len(grasps) >= options.max_grasps_per_object:
+                break
+        return grasps
+
+    def _double_suction(self, result: _ObjectResult, face: Face, points, capture) -> Grasp | None:
+        """Both cups on the face's major axis, dim / 4 either side of the centre (Fig. 7)."""
+        view, intrinsics = result.view, capture.intrinsics
+        major = face.major_axis
+        quarter = max(face.dims) / 4
+        planned = np.array([face.center + quarter * major, face.center - quarter * major])
+        pixels = pixels_of(intrinsics, planned)
+        if not view.lookup(view.visible, pixels).all():
+            return None
+        cups = surface_points(planned, np.repeat(face.normal[None], 2, axis=0), view, pixels)
+        approach = -face.normal
+        rotation = grasp_frame(np.cross(major, approach), approach)
+        rotations = np.repeat(rotation[None], 2, axis=0)
+        if not self._suction_checks(
+            view, [face], np.full(2, face.index), cups, rotations, capture, points
+        ).all():
+            return None
+        joints = None
+        if self.fingers.has_fingers:
+            joints = self.fingers.cups(
+                float(np.linalg.norm(cups[0] - cups[1])), float((cups[0] - cups[1]) @ approach)
+            )
+            if joints is None:
+                return None
+        return Grasp(
+            object_id=result.detection.object_id,
+            object_class=result.detection.class_name,
+            modality="double_suction",
+            position=cups.mean(axis=0),
+            rotation=rotation,
+            score=1.0,
+            contacts=cups,
+            cup_pattern=[1, 1],
+            joints=joints,
+            scores={"barycenter": 1.0, "numerosity": 1.0, "object_total": result.scores["total"]},
+        )
+
+    def _magnetic(self, objects: list[_ObjectResult], regions: list[MetalRegion], capture, up) -> None:
+        options = self.options
+        approach = -up
+        for region in regions:
+            if region.thickness_m > options.magnet_max_height_m or region.size_m > options.magnet_max_size_m:
+                continue
+            owner = next(
+                (
+                    r
+                    for r in objects
+                    if r.view.lookup(r.view.silhouette, np.array([region.pixel]))[0]
+                    or r.detection.cuboid.contains(region.point[None], tol=0.01)[0]
+                ),
+                None,
+            )
+            if owner is None:
+                continue
+            axis = region.direction - (region.direction @ approach) * approach
+            rotation = grasp_frame(axis / np.linalg.norm(axis), approach)
+            owner.grasps.append(
+                (
+                    0,
+                    Grasp(
+                        object_id=owner.detection.object_id,
+                        object_class=owner.detection.class_name,
+                        modality="magnetic",
+                        position=region.point,
+                        rotation=rotation,
+                        score=1.0,
+                        contacts=region.point[None],
+                        joints=self.fingers.neutral_joints(),
+                        scores={
+                            "thickness_m": region.thickness_m,
+                            "size_m": region.size_m,
+                            "object_total": owner.scores["total"],
+                        },
+                    ),
+                )
+            )
+            owner.counts["magnetic_regions"] = owner.counts.get("magnetic_regions", 0) + 1
+
+    def _double_object(self, objects: list[_ObjectResult]) -> list[Grasp]:
+        """Two free objects side by side, one cup on each upward face; IK absorbs the height difference."""
+        options = self.options
+        pairs = []
+        free = [r for r in objects if r.free and r.best_suction]
+        for a_index, a in enumerate(free):
+            for b in free[a_index + 1 :]:
+                if not cuboids_intersect(
+                    a.detection.cuboid, b.detection.cuboid, tolerance=options.pair_gap_m
+                ):
+                    continue
+                cup_a = max(a.best_suction.values(), key=lambda g: g.scores["barycenter"])
+                cup_b = max(b.best_suction.values(), key=lambda g: g.scores["barycenter"])
+                pa, pb = cup_a.position, cup_b.position
+                approach = cup_a.approach
+                across = (pb - pa) - ((pb - pa) @ approach) * approach
+                separation = float(np.linalg.norm(across))
+                if separation > self.gripper.max_opening_m or separation < 1e-6:
+                    continue
+                # the binormal lies across the approach, so the fingers, not a tilt, take up the height
+                binormal = across / separation
+                axis = np.cross(binormal, approach)
+                joints = self.fingers.cups(separation, float((pb - pa) @ approach))
+                if joints is None:
+                    continue
+                pairs.append(
+                    Grasp(
+                        object_id=f"{a.detection.object_id}+{b.detection.object_id}",
+                        object_class=f"{a.detection.class_name}+{b.detection.class_name}",
+                        modality="double_object_suction",
+                        position=(pa + pb) / 2,
+                        rotation=np.column_stack([axis, binormal, approach]),
+                        score=(cup_a.score + cup_b.score) / 2,
+                        contacts=np.array([pa, pb]),
+                        cup_pattern=[1, 1],
+                        joints=joints,
+                        scores={
+                            "object_total": (a.scores["total"] + b.scores["total"]) / 2,
+                            "height_difference_m": float(abs((pb - pa) @ approach)),
+                        },
+                    )
+                )
+        return sorted(pairs, key=lambda g: (-g.scores["object_total"], -g.score))
+
+
+def _face(faces: list[Face], index: int) -> Face:
+    return next(f for f in faces if f.index == index)
+
+
+def _metallic_mask(
+    detections: list[Detection], given: np.ndarray | None, capture: Capture
+) -> np.ndarray | None:
+    """The material mask: given explicitly, else the union of metallic detections' masks, else the
+    capture's own (a material segmentation stored with the recording)."""
+    if given is not None:
+        return np.asarray(given, bool)
+    masked = [d for d in detections if d.mask is not None]
+    if masked:
+        union = np.zeros(capture.depth.shape, bool)
+        for detection in masked:
+            if detection.metallic:
+                union |= np.asarray(detection.mask, bool)
+        return union
+    return capture.metallic_mask
+
+
+def _ranked(objects: list[_ObjectResult], pairs: list[Grasp], options: MultimodalOptions) -> list[Grasp]:
+    """Best first: a double-object pick when preferred, then objects free-first by total score, each
+    object's grasps by preference tier and score (the target's best grasp is rank 0)."""
+    ordered = sorted(objects, key=lambda r: (not r.free, -r.scores["total"]))
+    grasps = list(pairs) if options.prefer_double_object else []
+    for result in ordered:
+        grasps += [g for _, g in sorted(result.grasps, key=lambda tg: (tg[0], -tg[1].score))]
+    if not options.prefer_double_object:
+        grasps += pairs
+    for rank, grasp in enumerate(grasps):
+        grasp.rank = rank
+    return grasps

@@ -1,0 +1,106 @@
+"""Refinement with the depth image and the object's silhouette (section III-B): each face is moved to
+the measured surface (the detector's z corrected), each candidate onto the real surface, and each
+two-finger candidate gets the object's real width and a centre between its real contacts."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from graspctl.core.camera import CameraIntrinsics
+from graspctl.pipeline.multimodal.faces import Face
+from graspctl.pipeline.multimodal.visibility import ObjectView
+
+FACE_BAND_M = 0.02  # measured points this close to a face's plane count as that face
+MIN_FACE_POINTS = 10
+WIDTH_STEP_M = 0.001
+WIDTH_MARGIN_M = 0.015
+
+
+def pixels_of(intrinsics: CameraIntrinsics, points: np.ndarray) -> np.ndarray:
+    """Integer pixels (N, 2) as (column, row) of camera-frame points."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        projected = intrinsics.project(np.asarray(points, dtype=float).reshape(-1, 3))
+    return np.nan_to_num(np.rint(projected), nan=-1, posinf=-1, neginf=-1).astype(int)
+
+
+def corrected_face(face: Face, view: ObjectView) -> Face:
+    """The face moved along its normal to the median of the visible points that lie on it."""
+    points = view.points[view.visible]
+    points = points[np.isfinite(points).all(axis=1)]
+    if len(points) < MIN_FACE_POINTS:
+        return face
+    relative = points - face.center
+    (u1, u2), (d1, d2) = face.units, face.dims
+    on_face = (
+        (np.abs(relative @ u1) <= d1 / 2)
+        & (np.abs(relative @ u2) <= d2 / 2)
+        & (np.abs(relative @ face.normal) < FACE_BAND_M)
+    )
+    if on_face.sum() < MIN_FACE_POINTS:
+        return face
+    shift = float(np.median(relative[on_face] @ face.normal)) * face.normal
+    return replace(face, corners=face.corners + shift, center=face.center + shift)
+
+
+def surface_points(
+    candidates_points: np.ndarray, normals: np.ndarray, view: ObjectView, pixels: np.ndarray
+) -> np.ndarray:
+    """The measured point under each candidate where it is visible and on the face's plane (within
+    FACE_BAND_M), else the candidate itself."""
+    measured = np.full(candidates_points.shape, np.nan)
+    r0, r1, c0, c1 = view.window
+    cols, rows = pixels[:, 0], pixels[:, 1]
+    inside = (rows >= r0) & (rows < r1) & (cols >= c0) & (cols < c1)
+    measured[inside] = view.points[rows[inside] - r0, cols[inside] - c0]
+    with np.errstate(invalid="ignore"):
+        usable = (
+            np.isfinite(measured).all(axis=1)
+            & view.lookup(view.visible, pixels)
+            & (np.abs(np.einsum("nk,nk->n", measured - candidates_points, normals)) < FACE_BAND_M)
+        )
+    return np.where(usable[:, None], measured, candidates_points)
+
+
+def refined_widths(
+    surface: np.ndarray,
+    rotations: np.ndarray,
+    widths: np.ndarray,
+    band_m: np.ndarray,
+    view: ObjectView,
+    intrinsics: CameraIntrinsics,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The object's extent along each candidate's binormal and the offset of its middle.
+
+    Points along the binormal line through the surface point are looked up in the silhouette; those
+    whose measured depth lies more than `band_m` below the surface belong to lower parts (a bottle's
+    shoulders under its neck) and do not count. The run of object pixels through the centre, joined
+    with the cuboid's own extent, is what the open fingers must clear: depth only ever widens the
+    cuboid (a short run is more often occlusion than a narrower object).
+    """
+    n = len(surface)
+    if n == 0:
+        return np.zeros(0), np.zeros(0)
+    half = widths.max() / 2 + WIDTH_MARGIN_M
+    steps = np.arange(-half, half + 1e-12, WIDTH_STEP_M)
+    binormal, approach = rotations[:, :, 1], rotations[:, :, 2]
+    samples = surface[:, None] + steps[None, :, None] * binormal[:, None]
+    pixels = pixels_of(intrinsics, samples).reshape(n, len(steps), 2)
+    on_object = view.lookup(view.silhouette, pixels)
+    r0, r1, c0, c1 = view.window
+    cols, rows = pixels[..., 0], pixels[..., 1]
+    inside = (rows >= r0) & (rows < r1) & (cols >= c0) & (cols < c1)
+    measured = np.full((*pixels.shape[:2], 3), np.nan)
+    measured[inside] = view.points[rows[inside] - r0, cols[inside] - c0]
+    below = np.einsum("nsk,nk->ns", measured - surface[:, None], approach)
+    with np.errstate(invalid="ignore"):
+        on_object &= ~(below > band_m[:, None])
+    on_object &= np.abs(steps)[None, :] <= widths[:, None] / 2 + 2 * WIDTH_STEP_M
+    centre = len(steps) // 2
+    right = np.cumprod(on_object[:, centre:], axis=1).sum(axis=1) * WIDTH_STEP_M
+    left = np.cumprod(on_object[:, centre::-1], axis=1).sum(axis=1) * WIDTH_STEP_M
+    # the fingers must clear both the cuboid and what the depth shows beyond it
+    high = np.maximum(widths / 2, right)
+    low = np.maximum(widths / 2, left)
+    return high + low, (high - low) / 2

@@ -1,0 +1,286 @@
+"""Whether a planned grasp would succeed, judged on the ground-truth scene (meshes at their labelled
+poses, the table plane, bin walls), never on the planner's own inputs.
+
+- two-finger: both fingers, opened a little wider than the planned opening, descend along the approach
+  without touching anything (the target included); closed along the binormal, each first touches the
+  target, and the line between the contacts lies within the friction cone (mu) of both contact normals;
+- suction: the cup rim, tilting to the surface, is within `cup_gap_m` of it all round (the rim's points
+  on the surface lie that close to one plane), on the target only, with the surface normal within
+  `cup_angle_deg` of the approach, and the planned point is within `reach_m` of the surface along the
+  approach (the arm's compliance absorbs smaller errors);
+- double suction: both cups valid on the target; double-object suction: each cup valid on its own object;
+- magnetic: the magnet point lies on a metallic target;
+- and the target must be free: no other object rests on it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from graspctl.core.cuboid import Cuboid
+from graspctl.core.grasp import Grasp
+from graspctl.core.labels import ObjectLabel, SceneLabels
+from graspctl.core.transforms import plane_basis
+from graspctl.grippers.spec import GripperSpec
+from graspctl.io.mesh_files import read_mesh
+from graspctl.synth.meshes import box
+
+TABLE_ID = "table"
+STATIC_ID = "static"
+
+
+@dataclass(frozen=True)
+class CheckOptions:
+    friction: float = 0.5
+    cup_gap_m: float = 0.002
+    cup_angle_deg: float = 15.0
+    reach_m: float = 0.01
+    open_margin_m: float = 0.005
+    descent_m: float = 0.3
+    rest_distance_m: float = 0.002
+    rest_height_m: float = 0.005
+    ring_points: int = 16
+
+
+@dataclass
+class Verdict:
+    valid: bool
+    reason: str
+    target: str | None = None  # ground-truth object id the grasp acts on
+
+
+class GroundTruthScene:
+    """The labelled bodies of one capture, in the camera frame, in one ray-casting scene."""
+
+    def __init__(self, labels: SceneLabels, mesh_root: Path | None, mesh_cache: dict | None = None) -> None:
+        import open3d as o3d
+
+        self._o3d = o3d
+        self.labels = labels
+        self.scene = o3d.t.geometry.RaycastingScene()
+        self.ids: list[str] = []
+        self.meshes: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        cache = mesh_cache if mesh_cache is not None else {}
+        for obj in labels.objects:
+            vertices, triangles = _object_mesh(obj, mesh_root, cache)
+            moved = vertices @ obj.pose[:3, :3].T + obj.pose[:3, 3]
+            self._add(obj.object_id, moved, triangles)
+            self.meshes[obj.object_id] = (moved, triangles)
+        if labels.table_plane is not None:
+            self._add(TABLE_ID, *_table_slab(np.asarray(labels.table_plane, dtype=float)))
+        for static in labels.extras.get("static", []):
+            cuboid = Cuboid.from_dict(static["cuboid"])
+            mesh = box(tuple(cuboid.extents), spacing=1.0)
+            self._add(STATIC_ID, mesh.vertices @ cuboid.axes.T + cuboid.centroid, mesh.triangles)
+        self.up = (
+            np.asarray(labels.table_plane[:3], dtype=float)
+            if labels.table_plane is not None
+            else np.array([0, 0, -1.0])
+        )
+
+    def _add(self, name: str, vertices: np.ndarray, triangles: np.ndarray) -> None:
+        self.scene.add_triangles(vertices.astype(np.float32), np.asarray(triangles, dtype=np.uint32))
+        self.ids.append(name)
+
+    def cast(self, origins: np.ndarray, direction: np.ndarray, length: float):
+        """First hits of rays from `origins` (N, 3) along the unit `direction`(s): distance (inf when
+        nothing within `length`), body id per ray (None for no hit), unit normals (N, 3)."""
+        o3d = self._o3d
+        origins = np.asarray(origins, dtype=float).reshape(-1, 3)
+        directions = np.broadcast_to(np.asarray(direction, dtype=float), origins.shape)
+        rays = np.hstack([origins, directions]).astype(np.float32)
+        hits = self.scene.cast_rays(o3d.core.Tensor(rays))
+        t = hits["t_hit"].numpy().astype(float)
+        geometry = hits["geometry_ids"].numpy().astype(np.int64)
+        t[t > length] = np.inf
+        names = [self.ids[g] if np.isfinite(d) else None for g, d in zip(geometry, t, strict=True)]
+        return t, names, hits["primitive_normals"].numpy().astype(float)
+
+    def is_free(self, object_id: str, options: CheckOptions) -> bool:
+        """No other object touches this one from above (rests on it)."""
+        o3d = self._o3d
+        vertices, triangles = self.meshes[object_id]
+        scene = o3d.t.geometry.RaycastingScene()
+        scene.add_triangles(vertices.astype(np.float32), np.asarray(triangles, dtype=np.uint32))
+        bottom = float((vertices @ self.up).min())
+        for other, (points, _) in self.meshes.items():
+            if other == object_id or float((points @ self.up).min()) < bottom + options.rest_height_m:
+                continue
+            distance = scene.compute_distance(o3d.core.Tensor(points.astype(np.float32))).numpy()
+            if distance.min() < options.rest_distance_m:
+                return False
+        return True
+
+    def label(self, object_id: str) -> ObjectLabel:
+        return self.labels.by_id(object_id)
+
+
+def _object_mesh(obj: ObjectLabel, mesh_root: Path | None, cache: dict):
+    if obj.mesh is None:
+        if obj.cuboid is None:
+            raise ValueError(f"object {obj.object_id} has neither a mesh nor a cuboid")
+        local = Cuboid.from_pose_extents(np.eye(3), np.zeros(3), obj.cuboid.extents)
+        mesh = box(tuple(local.extents), spacing=1.0)
+        return mesh.vertices, mesh.triangles
+    path = Path(obj.mesh)
+    if not path.is_absolute() and mesh_root is not None:
+        path = mesh_root / path
+    if str(path) not in cache:
+        cache[str(path)] = read_mesh(path)
+    return cache[str(path)]
+
+
+def _table_slab(plane: np.ndarray, size: float = 4.0, thickness: float = 0.05):
+    normal = plane[:3] / np.linalg.norm(plane[:3])
+    origin = -plane[3] * normal
+    u, v = plane_basis(normal)
+    mesh = box((size, size, thickness), spacing=size)
+    frame = np.column_stack([u, v, normal])
+    return mesh.vertices @ frame.T + origin - normal * thickness / 2, mesh.triangles
+
+
+def check_grasp(
+    grasp: Grasp, scene: GroundTruthScene, gripper: GripperSpec, options: CheckOptions
+) -> Verdict:
+    if grasp.modality == "two_finger":
+        verdict = _two_finger(grasp, scene, gripper, options)
+    elif grasp.modality in ("suction", "double_suction", "double_object_suction"):
+        verdict = _cups(grasp, scene, gripper, options)
+    elif grasp.modality == "magnetic":
+        verdict = _magnetic(grasp, scene, options)
+    else:
+        return Verdict(False, f"modality {grasp.modality} is not checked here")
+    if verdict.valid:
+        for target in (verdict.target or "").split("+"):
+            if not scene.is_free(target, options):
+                return Verdict(False, "target is not free (an object rests on it)", verdict.target)
+    return verdict
+
+
+def _two_finger(grasp: Grasp, scene, gripper: GripperSpec, options: CheckOptions) -> Verdict:
+    axis, binormal, approach = grasp.rotation.T
+    length, thickness = gripper.fingertip_size_m
+    height = length  # square pads: the planner centres them `length / 2` above their lowest point
+    opening = grasp.opening_m if grasp.opening_m is not None else gripper.max_opening_m
+    open_width = min(opening + 2 * options.open_margin_m, gripper.max_opening_m)
+    if opening > gripper.max_opening_m:
+        return Verdict(False, "opening beyond the gripper's clearance")
+    grid_a = np.linspace(-length / 2, length / 2, 5)
+    grid_h = np.linspace(-height / 2, height / 2, 5)
+    grid_t = np.linspace(-thickness / 2, thickness / 2, 3)
+    contacts, normals, targets = [], [], []
+    for side in (1.0, -1.0):
+        inner = grasp.position + side * binormal * open_width / 2
+        # descent: the fingertip's footprint swept from above to its final place
+        centre = inner + side * binormal * thickness / 2
+        bottom = centre + approach * height / 2
+        footprint = bottom + grid_a[:, None, None] * axis + grid_t[None, :, None] * binormal
+        start = footprint.reshape(-1, 3) - approach * options.descent_m
+        t, names, _ = scene.cast(start, approach, options.descent_m)
+        if np.isfinite(t).any():
+            hit = next(n for n, d in zip(names, t, strict=True) if np.isfinite(d))
+            return Verdict(False, f"fingertip hits {hit} on the way down")
+        # closing: the pad moves along -side * binormal until it first touches something
+        pad = inner + grid_a[:, None, None] * axis + grid_h[None, :, None] * approach
+        t, names, hit_normals = scene.cast(pad.reshape(-1, 3), -side * binormal, open_width)
+        if not np.isfinite(t).any():
+            return Verdict(False, "a finger closes on nothing")
+        first = t.min()
+        touching = np.flatnonzero(t <= first + 0.001)
+        bodies = {names[i] for i in touching}
+        if len(bodies) != 1 or next(iter(bodies)) in (TABLE_ID, STATIC_ID):
+            return Verdict(False, f"a finger first touches {', '.join(sorted(map(str, bodies)))}")
+        points = pad.reshape(-1, 3)[touching] - side * binormal * t[touching, None]
+        normal = hit_normals[touching].mean(axis=0)
+        contacts.append(points.mean(axis=0))
+        normals.append(normal / np.linalg.norm(normal))
+        targets.append(next(iter(bodies)))
+    if targets[0] != targets[1]:
+        return Verdict(False, f"the fingers touch different objects ({targets[0]}, {targets[1]})")
+    line = contacts[1] - contacts[0]
+    distance = np.linalg.norm(line)
+    if distance < 1e-6:
+        return Verdict(False, "the fingers meet", targets[0])
+    line /= distance
+    cone = np.arctan(options.friction)
+    angle_first = np.arccos(np.clip(line @ -normals[0], -1, 1))
+    angle_second = np.arccos(np.clip(-line @ -normals[1], -1, 1))
+    if max(angle_first, angle_second) > cone:
+        return Verdict(
+            False,
+            f"contacts outside the friction cone ({np.degrees(max(angle_first, angle_second)):.0f} deg)",
+            targets[0],
+        )
+    return Verdict(True, "antipodal", targets[0])
+
+
+def _cups(grasp: Grasp, scene, gripper: GripperSpec, options: CheckOptions) -> Verdict:
+    radius = gripper.cup_diameters_m[0] / 2 if gripper.cup_diameters_m else 0.01
+    cups = grasp.contacts if len(grasp.contacts) else grasp.position[None]
+    if grasp.modality in ("double_suction", "double_object_suction") and len(cups) != 2:
+        return Verdict(False, "a double suction grasp needs two cup contacts")
+    targets = []
+    for cup in cups:
+        verdict = _cup(cup, grasp.rotation, radius, scene, options)
+        if not verdict.valid:
+            return verdict
+        targets.append(verdict.target)
+    if grasp.modality == "double_object_suction":
+        if targets[0] == targets[1]:
+            return Verdict(False, "both cups on the same object", targets[0])
+        return Verdict(True, "both cups seal", "+".join(targets))
+    if len(set(targets)) != 1:
+        return Verdict(False, "the cups are on different objects")
+    return Verdict(True, "cup seals" if len(cups) == 1 else "both cups seal", targets[0])
+
+
+def _cup(centre: np.ndarray, rotation: np.ndarray, radius: float, scene, options: CheckOptions) -> Verdict:
+    axis, binormal, approach = rotation.T
+    angles = np.arange(options.ring_points) * 2 * np.pi / options.ring_points
+    ring = centre + radius * (np.cos(angles)[:, None] * axis + np.sin(angles)[:, None] * binormal)
+    back = 0.05
+    t, names, normals = scene.cast(np.vstack([centre, ring]) - approach * back, approach, 2 * back)
+    if not np.isfinite(t[0]):
+        return Verdict(False, "nothing under the cup")
+    target = names[0]
+    if target in (TABLE_ID, STATIC_ID):
+        return Verdict(False, f"cup on the {target}")
+    if abs(t[0] - back) > options.reach_m:
+        return Verdict(False, f"cup {abs(t[0] - back) * 1000:.0f} mm off the surface", target)
+    if any(n != target for n in names):
+        return Verdict(False, "cup rim off the target", target)
+    rim = ring + approach * (t[1:, None] - back)
+    gap = _plane_spread(rim)
+    if gap > options.cup_gap_m:
+        return Verdict(False, f"cup rim gap {gap * 1000:.1f} mm", target)
+    tilt = np.degrees(np.arccos(np.clip(normals[0] @ -approach, -1, 1)))
+    if tilt > options.cup_angle_deg:
+        return Verdict(False, f"surface {tilt:.0f} deg from the approach", target)
+    return Verdict(True, "cup seals", target)
+
+
+def _plane_spread(points: np.ndarray) -> float:
+    """Peak-to-peak distance of points from their least-squares plane: how far a cup rim that tilts
+    to the surface stays from sealing all round."""
+    centred = points - points.mean(axis=0)
+    normal = np.linalg.svd(centred, full_matrices=False)[2][-1]
+    return float(np.ptp(centred @ normal))
+
+
+def _magnetic(grasp: Grasp, scene, options: CheckOptions) -> Verdict:
+    approach = grasp.approach
+    back = 0.05
+    t, names, _ = scene.cast(grasp.position[None] - approach * back, approach, 2 * back)
+    if not np.isfinite(t[0]):
+        return Verdict(False, "nothing under the magnet")
+    target = names[0]
+    if target in (TABLE_ID, STATIC_ID):
+        return Verdict(False, f"magnet on the {target}")
+    if abs(t[0] - back) > options.reach_m:
+        return Verdict(False, "magnet off the surface", target)
+    if not scene.label(target).metallic:
+        return Verdict(False, "magnet on a non-metallic object", target)
+    return Verdict(True, "magnet on metal", target)
