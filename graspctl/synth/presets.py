@@ -104,13 +104,19 @@ def _separated(layout: Layout, rng, classes, area, margin=0.015, reach=0.05) -> 
                 break
 
 
-def _piled(layout: Layout, rng, classes, area, inside_bin: bool, slide_together: bool) -> None:
-    """Objects dropped into an area in turn, resting on the table, the bin floor or each other."""
+def _piled(
+    layout: Layout, rng, classes, area, inside_bin: bool, slide_together: bool, settle: int = 1
+) -> None:
+    """Objects dropped into an area in turn, resting on the table, the bin floor or each other.
+
+    With `settle` > 1 each object takes the lowest of that many rests, as objects poured into a bin
+    settle into gaps instead of towering."""
     half = np.asarray(area) / 2
     for cls in classes:
         poses = stable_poses(cls.mesh)
         world = CollisionWorld(layout)
         top = max((b.vertices[:, 2].max() for b in world.bodies), default=0.0)
+        rests = []
         for _ in range(ATTEMPTS):
             pose = poses[rng.choice(len(poses), p=_weights(poses))]
             xy = rng.uniform(-1, 1, 2) * half
@@ -130,8 +136,11 @@ def _piled(layout: Layout, rng, classes, area, inside_bin: bool, slide_together:
                 if np.linalg.norm(towards) > 1e-6:
                     direction = np.append(towards / np.linalg.norm(towards), 0.0)
                     rested = slide(world, rested, direction, limit=float(np.linalg.norm(towards)))
-            layout.objects.append(rested)
-            break
+            rests.append(rested)
+            if len(rests) >= settle:
+                break
+        if rests:
+            layout.objects.append(min(rests, key=lambda r: r.world_mesh.vertices[:, 2].max()))
 
 
 def _pairs(layout: Layout, rng, classes: list[ObjectClass], pairs: int, area) -> None:
@@ -198,12 +207,12 @@ def build_layout(
     if preset == "tabletop":
         _separated(layout, rng, _pick(rng, everyday, int(rng.integers(6, 8))), (0.6, 0.4))
     elif preset == "dense":
-        _piled(layout, rng, _pick(rng, everyday, 6), (0.16, 0.12), inside_bin=False, slide_together=True)
+        _piled(layout, rng, _pick(rng, everyday, 6), (0.30, 0.22), inside_bin=False, slide_together=True)
         rig = CameraRig(distance=(0.5, 0.65), tilt_deg=(0, 25))
     elif preset in ("bin", "msc-bin"):
         layout.static += bin_walls()
         if preset == "bin":
-            chosen = _pick(rng, everyday, int(rng.integers(8, 13)))
+            chosen = _pick(rng, everyday, int(rng.integers(6, 10)))
         else:
             msc_set = _classes(
                 ycb,
@@ -219,7 +228,9 @@ def build_layout(
                 "gelatin_box",
             )
             chosen = _pick(rng, msc_set, int(rng.integers(8, 13)))
-        _piled(layout, rng, chosen, np.asarray(BIN_INNER) - 0.02, inside_bin=True, slide_together=False)
+        _piled(
+            layout, rng, chosen, np.asarray(BIN_INNER) - 0.02, inside_bin=True, slide_together=False, settle=6
+        )
         rig = CameraRig(distance=(0.65, 0.8), tilt_deg=(0, 10))
     elif preset == "double":
         _pairs(layout, rng, everyday, int(rng.integers(2, 4)), (0.55, 0.35))

@@ -30,7 +30,7 @@ from graspctl.core.detection import Detection
 from graspctl.core.grasp import Grasp, GraspPlan
 from graspctl.core.sat import cuboids_intersect
 from graspctl.grippers.spec import GripperSpec
-from graspctl.pipeline.multimodal.cad_contacts import close_on_model
+from graspctl.pipeline.multimodal.cad_checks import close_on_model, seal_on_model
 from graspctl.pipeline.multimodal.faces import Face, camera_up, gravity_aligned, upward_faces
 from graspctl.pipeline.multimodal.feasibility import cup_fits, face_region, fingertip_space, seal_surface
 from graspctl.pipeline.multimodal.finger_ik import FingerPlacement
@@ -80,6 +80,7 @@ class MultimodalOptions:
     seal_band_m: float = 0.006  # measured points this close to a face's plane can carry the cup
     big_object_m: float = 0.14  # a face side this long makes an object big (double suction)
     assumed_density_kg_m3: float = 400.0  # for "heavy": cuboid volume x density against one cup's hold
+    contact_tolerance_m: float = 0.003  # cuboids this close touch (collisions, objects resting on others)
     pair_gap_m: float = 0.012  # double-object suction takes objects at most this far apart
     prefer_double_object: bool = True
     magnet_max_height_m: float = 0.02
@@ -192,7 +193,7 @@ class MultimodalPlanner:
         for i in range(n):
             for j in range(i + 1, n):
                 touching[i, j] = touching[j, i] = cuboids_intersect(
-                    detections[i].cuboid, detections[j].cuboid
+                    detections[i].cuboid, detections[j].cuboid, self.options.contact_tolerance_m
                 )
         counts = touching.sum(axis=1)
         visibility = np.array([v.fraction for v in views])
@@ -375,9 +376,18 @@ class MultimodalPlanner:
         return feasible, centres, widths, contacts
 
     def _suction_checks(
-        self, view: ObjectView, faces: list[Face], face_of: np.ndarray, surface, rotations, capture, points
+        self,
+        result: _ObjectResult,
+        faces: list[Face],
+        face_of: np.ndarray,
+        surface,
+        rotations,
+        capture,
+        points,
     ) -> np.ndarray:
-        options, intrinsics = self.options, capture.intrinsics
+        """Cup inside the face's visible region, flat on the depth image and, with a CAD model, sealing
+        on the model."""
+        options, intrinsics, view = self.options, capture.intrinsics, result.view
         radius = self.gripper.cup_diameters_m[0] / 2
         pixels = pixels_of(intrinsics, surface)
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -400,6 +410,18 @@ class MultimodalPlanner:
                 np.radians(options.seal_tilt_deg),
                 options.seal_roughness_m,
             )
+        detection = result.detection
+        if detection.mesh is not None and detection.pose is not None and flat.any():
+            scene, pose = self.scenes.model(detection)
+            flat[flat] = seal_on_model(
+                scene,
+                pose,
+                surface[flat],
+                rotations[flat],
+                radius,
+                options.seal_gap_m,
+                np.radians(options.seal_tilt_deg),
+            )
         return fits & flat
 
     def _suction(self, result, faces, candidates: Candidates, points, capture, clock) -> list[Grasp]:
@@ -415,7 +437,7 @@ class MultimodalPlanner:
         surface = surface_points(candidates.points, normals, view, pixels)
         clock.lap("refinement")
         feasible = self._suction_checks(
-            view, faces, candidates.face, surface, candidates.rotations, capture, points
+            result, faces, candidates.face, surface, candidates.rotations, capture, points
         )
         result.counts["suction_feasible"] = int(feasible.sum())
         clock.lap("feasibility")
@@ -459,7 +481,7 @@ class MultimodalPlanner:
         rotation = grasp_frame(np.cross(major, approach), approach)
         rotations = np.repeat(rotation[None], 2, axis=0)
         if not self._suction_checks(
-            view, [face], np.full(2, face.index), cups, rotations, capture, points
+            result, [face], np.full(2, face.index), cups, rotations, capture, points
         ).all():
             return None
         joints = None
@@ -537,7 +559,11 @@ class MultimodalPlanner:
                 cup_a = max(a.best_suction.values(), key=lambda g: g.scores["barycenter"])
                 cup_b = max(b.best_suction.values(), key=lambda g: g.scores["barycenter"])
                 pa, pb = cup_a.position, cup_b.position
-                approach = cup_a.approach
+                approach = cup_a.approach + cup_b.approach
+                approach /= np.linalg.norm(approach)
+                tilts = [np.arccos(np.clip(c.approach @ approach, -1, 1)) for c in (cup_a, cup_b)]
+                if max(tilts) > np.radians(options.seal_tilt_deg) / 2:
+                    continue  # one approach cannot suit both faces
                 across = (pb - pa) - ((pb - pa) @ approach) * approach
                 separation = float(np.linalg.norm(across))
                 if separation > self.gripper.max_opening_m or separation < 1e-6:

@@ -1,7 +1,7 @@
-"""Two-finger refinement on the CAD model (Fig. 2: "refined using the available CAD models"): close
-the fingertips on the model at its detected pose, find where they really touch, and keep the grasp only
-when the fingertips reach the contacts without touching the model on the way down and the contacts are
-antipodal within the friction cone."""
+"""Checks on the CAD model at its detected pose (Fig. 2: grasps "refined using the available CAD
+models"). Two-finger: close the fingertips on the model, find where they really touch, and keep the
+grasp only when the fingertips get down without touching the model and the contacts are antipodal
+within the friction cone. Suction: the cup's rim must lie on the model's surface all round."""
 
 from __future__ import annotations
 
@@ -88,3 +88,45 @@ def _cast(o3d, scene, to_model, origins, directions, with_normals: bool = False)
     if not with_normals:
         return t
     return t, hits["primitive_normals"].numpy().astype(float).reshape(*shape, 3)
+
+
+def seal_on_model(
+    scene,
+    pose: np.ndarray,
+    centres: np.ndarray,
+    rotations: np.ndarray,
+    radius: float,
+    max_gap_m: float,
+    max_tilt_rad: float,
+    ring_points: int = 16,
+) -> np.ndarray:
+    """Whether a cup of `radius` at each centre, tilting to the surface, seals on the model: every rim
+    ray meets the model, the rim's points lie within `max_gap_m` of one plane, and the surface normal
+    under the centre is within `max_tilt_rad` of the approach."""
+    import open3d as o3d
+
+    n = len(centres)
+    if n == 0:
+        return np.zeros(0, bool)
+    rotation, translation = pose[:3, :3], pose[:3, 3]
+    to_model = (lambda p: (p - translation) @ rotation), (lambda d: d @ rotation)
+    axis, binormal, approach = rotations[:, :, 0], rotations[:, :, 1], rotations[:, :, 2]
+    angles = np.arange(ring_points) * 2 * np.pi / ring_points
+    offsets = np.concatenate([[[0.0, 0.0]], np.column_stack([np.cos(angles), np.sin(angles)]) * radius])
+    points = (
+        centres[:, None] + offsets[None, :, :1] * axis[:, None] + offsets[None, :, 1:] * binormal[:, None]
+    )
+    back = 0.05
+    directions = np.repeat(approach[:, None], len(offsets), axis=1)
+    t, normals = _cast(o3d, scene, to_model, points - back * directions, directions, with_normals=True)
+    ok = np.all(np.isfinite(t) & (t < 2 * back), axis=1)
+    rim = (
+        points[:, 1:]
+        + directions[:, 1:] * (np.where(np.isfinite(t[:, 1:]), t[:, 1:], back) - back)[..., None]
+    )
+    centred = rim - rim.mean(axis=1, keepdims=True)
+    plane_normal = np.linalg.svd(centred, full_matrices=False)[2][:, -1]
+    spread = np.ptp(np.einsum("nsk,nk->ns", centred, plane_normal), axis=1)
+    surface_normal = normals[:, 0] @ rotation.T
+    tilt = np.arccos(np.clip(np.einsum("nk,nk->n", surface_normal, -approach), -1, 1))
+    return ok & (spread <= max_gap_m) & (tilt <= max_tilt_rad)
