@@ -11,6 +11,7 @@ from graspctl import __version__
 from graspctl.cli import evaluate as evaluate_command
 from graspctl.cli import gripper as gripper_command
 from graspctl.cli import inspect as inspect_command
+from graspctl.cli import plan as plan_command
 from graspctl.cli import register as register_command
 from graspctl.cli import segment as segment_command
 from graspctl.cli import synth as synth_command
@@ -27,6 +28,7 @@ app.command("inspect")(inspect_command.inspect)
 app.command("synth")(synth_command.synth)
 app.command("segment")(segment_command.segment_command)
 app.command("register-views")(register_command.register_views)
+app.command("plan")(plan_command.plan_command)
 app.command("evaluate")(evaluate_command.evaluate_command)
 app.add_typer(gripper_command.app, name="gripper")
 

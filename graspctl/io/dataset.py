@@ -51,6 +51,9 @@ class DatasetSource:
         self.inner = open_captures(self.path / self.description["captures"])
         self.format = f"dataset ({self.inner.format})"
 
+    def __len__(self) -> int:
+        return len(self.inner)  # type: ignore[arg-type]  (TypeError when the container cannot tell)
+
     @property
     def scenario(self) -> str:
         return str(self.description.get("preset", "dataset"))

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from graspctl.core.capture import Capture
-from graspctl.errors import CaptureFailure
+from graspctl.errors import CaptureFailure, InputError
 from graspctl.io.sources import close_source, open_captures
 
 
@@ -23,8 +23,8 @@ def run_per_capture(
     process: Callable[[Capture], Path],
     on_capture: Callable[[str], None] | None = None,
 ) -> BatchResult:
-    """`process` turns a capture into a written output file; unreadable captures and ValueErrors of
-    `process` are recorded per capture and the batch goes on."""
+    """`process` turns a capture into a written output file; unreadable captures, and ValueErrors or
+    InputErrors of `process` (a capture's own bad data), are recorded per capture and the batch goes on."""
     result = BatchResult()
     captures = open_captures(source)
     try:
@@ -37,7 +37,7 @@ def run_per_capture(
                 continue
             try:
                 result.written.append(process(capture))
-            except ValueError as err:
+            except (ValueError, InputError) as err:
                 result.failed.append(
                     (capture.id, str(err).splitlines()[0] if str(err) else type(err).__name__)
                 )

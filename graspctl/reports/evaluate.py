@@ -1,7 +1,7 @@
 """`graspctl evaluate`: match result files to ground truth by capture id and build the report.
 
-Result kinds found in the results folder (searched recursively): detections (`*.detections.json`) and
-registrations (`registration.json` folders of `register-views`).
+Result kinds found in the results folder (searched recursively): detections (`*.detections.json`),
+registrations (`registration.json` folders of `register-views`) and grasps (`*.grasps.json`).
 Each kind contributes its rows; planners add theirs as they land.
 """
 
@@ -20,7 +20,10 @@ from graspctl.io.detections_json import SUFFIX as DETECTIONS_SUFFIX
 from graspctl.io.detections_json import read_detections
 from graspctl.io.registration_json import FILE as REGISTRATION_FILE
 from graspctl.io.sources import close_source, open_captures
+from graspctl.pipeline.planning import GRASPS_SUFFIX
 from graspctl.reports.detection_metrics import CaptureResult, MatchOptions, evaluate_capture
+from graspctl.reports.grasp_checks import CheckOptions
+from graspctl.reports.grasp_metrics import score_grasps
 from graspctl.reports.registration_metrics import score_registration
 from graspctl.reports.report import Report
 
@@ -28,6 +31,7 @@ from graspctl.reports.report import Report
 @dataclass(frozen=True)
 class EvaluateOptions:
     match: MatchOptions = field(default_factory=MatchOptions)
+    checks: CheckOptions = field(default_factory=CheckOptions)
 
 
 @dataclass
@@ -68,6 +72,10 @@ def evaluate(results: str | Path, labels: str | Path, options: EvaluateOptions =
     registration_files = sorted(results.rglob(REGISTRATION_FILE)) if results.is_dir() else []
     if registration_files:
         _registrations(report, registration_files, truth)
+    grasp_files = sorted(results.rglob(f"*{GRASPS_SUFFIX}")) if results.is_dir() else [results]
+    grasp_files = [f for f in grasp_files if f.name.endswith(GRASPS_SUFFIX)]
+    if grasp_files:
+        score_grasps(report, grasp_files, truth, options.checks)
     if not report.rows:
         raise InputError(results, "holds no result files this graspctl can evaluate")
     return report

@@ -1,0 +1,63 @@
+"""`graspctl plan`: grasps for every capture of a source, one grasp file per capture."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from graspctl.cli.progress import progress_bar
+from graspctl.errors import InputError
+from graspctl.grippers.registry import load_gripper
+from graspctl.io.grasp_json import read_grasps
+from graspctl.pipeline.batch import count_captures
+from graspctl.pipeline.planning import GROUND_TRUTH, PlanRequest, plan_source
+
+
+def plan_command(
+    source: Annotated[Path, typer.Argument(help="Any capture source (folder, bag, MCAP, dataset).")],
+    out: Annotated[Path, typer.Option("-o", "--out", help="Folder for <capture>.grasps.json files.")],
+    planner: Annotated[str, typer.Option(help="Planner: multimodal.")] = "multimodal",
+    gripper: Annotated[str, typer.Option(help="Built-in gripper name or a gripper YAML file.")] = "hcg",
+    detections: Annotated[
+        Path | None, typer.Option(help="Folder of <capture>.detections.json (from segment or an estimator).")
+    ] = None,
+    gt_detections: Annotated[
+        bool, typer.Option("--gt-detections", help="Use the labelled objects as detections.")
+    ] = False,
+    param: Annotated[
+        list[str] | None,
+        typer.Option("--param", help="Planner option KEY=VALUE (repeatable), e.g. free_share=0.9."),
+    ] = None,
+    require_grasp: Annotated[
+        bool, typer.Option("--require-grasp", help="Exit 1 when any capture gets no feasible grasp.")
+    ] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+) -> None:
+    """Plan grasps on each capture from its detections and write grasp JSON (graspctl.grasps/1).
+
+    Example: graspctl plan data/tabletop --planner multimodal --gripper hcg --gt-detections -o out/grasps
+    """
+    if (detections is None) == (not gt_detections):
+        raise InputError(source, "give exactly one of --detections DIR and --gt-detections")
+    params = {}
+    for item in param or []:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise InputError(Path(item), "a --param must look like KEY=VALUE")
+        params[key.strip()] = value.strip()
+    request = PlanRequest(
+        planner, load_gripper(gripper), GROUND_TRUTH if gt_detections else detections, params
+    )
+    with progress_bar("plan", count_captures(source), quiet) as advance:
+        result = plan_source(source, request, out, on_capture=advance)
+    for capture, reason in result.failed:
+        typer.echo(f"graspctl: capture {capture} of {source} failed: {reason}", err=True)
+    empty = [p for p in result.written if read_grasps(p).status != "ok"]
+    if not quiet:
+        typer.echo(
+            f"wrote {len(result.written)} grasp files to {out} ({len(empty)} without a feasible grasp)"
+        )
+    if require_grasp and (empty or result.failed):
+        raise typer.Exit(1)

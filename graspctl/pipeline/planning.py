@@ -1,0 +1,101 @@
+"""Planning over a whole capture source: detections in (from files or ground truth), grasp files out,
+one per capture; a capture that fails is reported and the rest go on."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+from graspctl.core.capture import Capture
+from graspctl.errors import InputError
+from graspctl.grippers.spec import GripperSpec
+from graspctl.io.dataset import DatasetSource
+from graspctl.io.detections_json import detections_path, read_detections
+from graspctl.io.grasp_json import write_grasps
+from graspctl.io.sources import close_source, open_captures
+from graspctl.pipeline.batch import BatchResult, run_per_capture
+from graspctl.pipeline.gt_detections import detections_from_labels
+from graspctl.pipeline.multimodal import MultimodalOptions, MultimodalPlanner
+
+PLANNERS = ("multimodal",)
+GRASPS_SUFFIX = ".grasps.json"
+GROUND_TRUTH = "ground_truth"
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """What to plan with: `detections` is a folder of detection files, or GROUND_TRUTH for the labels."""
+
+    planner: str
+    gripper: GripperSpec
+    detections: str | Path = GROUND_TRUTH
+    params: dict = field(default_factory=dict)
+
+
+def grasps_path(folder: str | Path, capture: str) -> Path:
+    return Path(folder) / f"{capture}{GRASPS_SUFFIX}"
+
+
+def planner_options(planner: str, params: dict) -> MultimodalOptions:
+    """Planner options from `key=value` settings, naming an unknown key or a bad value."""
+    if planner not in PLANNERS:
+        raise InputError(Path(planner), f"unknown planner; choose one of {', '.join(PLANNERS)}")
+    known = {f.name: f for f in fields(MultimodalOptions)}
+    values = {}
+    for key, text in params.items():
+        if key not in known or key in ("object_weights", "grasp_weights"):
+            raise InputError(Path(key), f"not a {planner} option ({', '.join(sorted(known))})")
+        default = getattr(MultimodalOptions(), key)
+        try:
+            if isinstance(default, bool):
+                if str(text).lower() not in ("true", "false", "1", "0"):
+                    raise ValueError(text)
+                values[key] = str(text).lower() in ("true", "1")
+            elif isinstance(default, int):
+                values[key] = int(text)
+            elif isinstance(default, float):
+                values[key] = float(text)
+            else:
+                values[key] = tuple(v for v in str(text).split(",") if v)
+        except ValueError:
+            raise InputError(Path(key), f"bad value {text!r}") from None
+    return MultimodalOptions(**values)
+
+
+def plan_source(
+    source: str | Path,
+    request: PlanRequest,
+    out: str | Path,
+    on_capture: Callable[[str], None] | None = None,
+) -> BatchResult:
+    """Plan every capture of `source` and write `<capture>.grasps.json` files into `out`."""
+    source, out = Path(source), Path(out)
+    options = planner_options(request.planner, request.params)
+    opened = open_captures(source)
+    mesh_root = opened.path if isinstance(opened, DatasetSource) else None
+    close_source(opened)
+    from_labels = str(request.detections) == GROUND_TRUTH
+    if not from_labels:
+        folder = Path(request.detections)
+        if not folder.is_dir():
+            raise InputError(folder, "detections folder not found")
+        mesh_root = folder
+    planner = MultimodalPlanner(request.gripper, options, mesh_root)
+    out.mkdir(parents=True, exist_ok=True)
+
+    def process(capture: Capture) -> Path:
+        if from_labels:
+            if capture.labels is None:
+                raise InputError(source, f"capture {capture.id} has no labels for --gt-detections")
+            detections, detector = detections_from_labels(capture.labels, capture.instance_mask), GROUND_TRUTH
+        else:
+            found = read_detections(detections_path(request.detections, capture.id))
+            detections, detector = found.detections, found.detector
+        plan = planner.plan(capture, detections)
+        plan.planner_params["detections"] = detector
+        path = grasps_path(out, capture.id)
+        write_grasps(path, plan)
+        return path
+
+    return run_per_capture(source, process, on_capture=on_capture)

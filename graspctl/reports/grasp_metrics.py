@@ -1,0 +1,126 @@
+"""Scoring grasp files against ground truth: whether each capture's chosen grasp (rank 0) succeeds,
+which modality it uses (the columns of the multimodal paper's Table I), planning times, and the same
+per object (each object's first grasp in the ranking, as a pick-everything sequence would use it).
+`object_coverage` (labelled visible objects with a valid grasp) is what compares grippers: the paper's
+Panda and Schmalz results count the objects each could pick."""
+
+from __future__ import annotations
+
+from collections import Counter, defaultdict
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from graspctl.core.grasp import MODALITIES
+from graspctl.errors import InputError
+from graspctl.grippers.registry import load_gripper
+from graspctl.grippers.spec import GripperSpec
+from graspctl.io.grasp_json import read_grasps
+from graspctl.reports.grasp_checks import CheckOptions, GroundTruthScene, check_grasp
+from graspctl.reports.report import Report
+
+MIN_VISIBLE = 0.1  # objects less visible than this are not expected to be picked
+
+
+def score_grasps(
+    report: Report,
+    files: list[Path],
+    truth,
+    options: CheckOptions | None = None,
+    grippers: dict[str, GripperSpec] | None = None,
+) -> None:
+    """Add one row per planner x gripper x detections to `report`, and per-capture/per-object tables."""
+    options = options or CheckOptions()
+    grippers = dict(grippers or {})
+    meshes: dict = {}
+    groups: dict[tuple[str, str, str], list[dict]] = defaultdict(list)
+    object_rows = []
+    for path in files:
+        plan = read_grasps(path)
+        ground = truth.by_capture.get(plan.capture)
+        if ground is None:
+            report.notes.append(f"{path}: capture {plan.capture} has no labels; not scored")
+            continue
+        if plan.gripper not in grippers:
+            try:
+                grippers[plan.gripper] = load_gripper(plan.gripper)
+            except InputError as err:
+                raise InputError(path, f"gripper {plan.gripper!r} is not known ({err.problem})") from None
+        gripper = grippers[plan.gripper]
+        scene = GroundTruthScene(ground.labels, truth.mesh_root, meshes)
+        detections = str(plan.planner_params.get("detections", "-"))
+        key = (plan.planner, plan.gripper, detections)
+        row = {"capture": plan.capture, "planner": plan.planner, "gripper": plan.gripper}
+        row |= {"detections": detections, "time_s": plan.timing_s.get("total")}
+        row["labelled_objects"] = sum(
+            o.visible_fraction is None or o.visible_fraction >= MIN_VISIBLE for o in ground.labels.objects
+        )
+        picked: set[str] = set()
+        if plan.best is None:
+            groups[key].append(row | {"modality": None, "valid": False, "reason": "no feasible grasp"})
+        else:
+            verdict = check_grasp(plan.best, scene, gripper, options)
+            groups[key].append(
+                row
+                | {"modality": plan.best.modality, "valid": verdict.valid, "reason": verdict.reason}
+                | {"target": verdict.target, "object_id": plan.best.object_id}
+            )
+        seen: set[str] = set()
+        for grasp in plan.grasps:
+            if grasp.object_id in seen:
+                continue
+            seen.add(grasp.object_id)
+            verdict = check_grasp(grasp, scene, gripper, options)
+            if verdict.valid:
+                picked |= set(verdict.target.split("+"))
+            object_rows.append(
+                row
+                | {
+                    "object_id": grasp.object_id,
+                    "object_class": grasp.object_class,
+                    "modality": grasp.modality,
+                }
+                | {"valid": verdict.valid, "reason": verdict.reason, "target": verdict.target}
+            )
+        groups[key][-1]["objects_picked"] = len(picked)
+    captures = []
+    objects = pd.DataFrame(object_rows)
+    for (planner, gripper, detections), rows in sorted(groups.items()):
+        times = np.array([r["time_s"] for r in rows if r["time_s"] is not None], dtype=float)
+        chosen = Counter(r["modality"] for r in rows if r["modality"])
+        mine = (
+            objects[
+                (objects.planner == planner)
+                & (objects.gripper == gripper)
+                & (objects.detections == detections)
+            ]
+            if len(objects)
+            else objects
+        )
+        per_object = Counter(mine.modality) if len(mine) else Counter()
+        failures = Counter(r["reason"] for r in rows if not r["valid"])
+        record = {
+            "kind": "grasps",
+            "planner": planner,
+            "gripper": gripper,
+            "scenario": truth.scenario,
+            "detections": detections,
+            "n": len(rows),
+            "success_rate": float(np.mean([r["valid"] for r in rows])),
+            "time_median_s": float(np.median(times)) if times.size else float("nan"),
+            "time_p95_s": float(np.percentile(times, 95)) if times.size else float("nan"),
+            "no_grasp": sum(r["modality"] is None for r in rows),
+            "object_success_rate": float(mine.valid.mean()) if len(mine) else float("nan"),
+            "objects_planned": len(mine),
+            # labelled objects (visible) that have a valid grasp: what a gripper can pick at all
+            "object_coverage": sum(r["objects_picked"] for r in rows)
+            / max(sum(r["labelled_objects"] for r in rows), 1),
+            "main_failure": failures.most_common(1)[0][0] if failures else None,
+        }
+        record |= {f"n_{m}": chosen.get(m, 0) for m in MODALITIES if m not in ("multi_cup", "hand")}
+        record |= {f"objects_{m}": per_object.get(m, 0) for m in MODALITIES if m not in ("multi_cup", "hand")}
+        report.rows.append(record)
+        captures += rows
+    report.tables["grasp_captures"] = pd.DataFrame(captures)
+    report.tables["grasp_objects"] = objects
