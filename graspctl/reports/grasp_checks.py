@@ -39,7 +39,7 @@ class CheckOptions:
     cup_angle_deg: float = 15.0
     reach_m: float = 0.01
     open_margin_m: float = 0.005
-    descent_m: float = 0.3
+    descent_m: float = 0.2  # how far above its final place a fingertip's way down is checked
     rest_distance_m: float = 0.002
     rest_height_m: float = 0.005
     ring_points: int = 16

@@ -30,6 +30,16 @@ def measured_at(points: np.ndarray, intrinsics: CameraIntrinsics, where: np.ndar
     return out.reshape(where.shape)
 
 
+def holes_closed(depth: np.ndarray, size: int = 15) -> np.ndarray:
+    """Depth with each missing pixel given the nearest surface of its neighbourhood (a min filter).
+
+    Sensors drop pixels at depth edges, which is where the fingertips go; for the free-space test a
+    missing pixel beside an object is taken as that object, never as free space."""
+    known = np.isfinite(depth)
+    nearest = cv2.erode(np.where(known, depth, np.inf).astype(np.float32), np.ones((size, size), np.uint8))
+    return np.where(known, depth, np.where(np.isfinite(nearest), nearest, np.nan)).astype(np.float32)
+
+
 def fingertip_space(
     surface: np.ndarray,
     rotations: np.ndarray,
@@ -40,13 +50,20 @@ def fingertip_space(
     intrinsics: CameraIntrinsics,
     margin_m: float = 0.005,
     free_share: float = 0.7,
+    noise_m: float = 0.003,
+    descent_m: float = 0.0,
+    descent_free_share: float = 0.95,
 ) -> np.ndarray:
     """Whether both fingertips can descend `affordance_depth` below the face at each candidate.
 
     Each fingertip is a rectangle `margin_m` larger than the fingertip (length along the axis, thickness
-    along the binormal), centred `half_spans` from the candidate's surface point along -/+ binormal; it
-    is feasible when at least `free_share` of its pixels with depth lie deeper along the approach than
-    the surface point by more than the affordance depth (neighbours and bin walls are obstacles).
+    along the binormal), centred `half_spans` from the candidate's surface point along -/+ binormal,
+    put at the affordance depth. A sample of that rectangle is free when the camera sees past it: the
+    measured depth on its pixel lies behind it (nothing stands in front of it). For a camera looking
+    down the approach this is the paper's test (the surface under the rectangle lies deeper than the
+    face by more than d_aff); for an oblique camera it does not mistake the object's own side face,
+    seen past the fingertip, for an obstacle. A fingertip is feasible when at least `free_share` of its
+    samples with depth are free; neighbours and bin walls are the obstacles.
     """
     n = len(surface)
     if n == 0:
@@ -58,14 +75,24 @@ def fingertip_space(
     ok = np.ones(n, bool)
     for side in (-1.0, 1.0):
         centre = surface + side * half_spans[:, None] * binormal
-        samples = centre[:, None] + gu[None, :, None] * axis[:, None] + gv[None, :, None] * binormal[:, None]
-        measured = measured_at(points, intrinsics, samples)
-        below = np.einsum("nsk,nk->ns", measured - surface[:, None], approach)
-        known = np.isfinite(below)
-        with np.errstate(invalid="ignore"):
-            free = (below > affordance_depth[:, None]) & known
-        count = known.sum(axis=1)
-        ok &= (count >= MIN_KNOWN_SHARE * len(gu)) & (free.sum(axis=1) >= free_share * np.maximum(count, 1))
+        rectangle = (
+            centre[:, None] + gu[None, :, None] * axis[:, None] + gv[None, :, None] * binormal[:, None]
+        )
+        heights = [-affordance_depth]  # the fingertip's lowest point: the paper's test
+        if descent_m > 0:
+            heights += [np.full(n, h) for h in np.linspace(0.0, descent_m, 8)]
+        for level, height in enumerate(heights):
+            samples = rectangle - height[:, None, None] * approach[:, None]
+            measured = measured_at(points, intrinsics, samples)[..., 2]
+            known = np.isfinite(measured)
+            with np.errstate(invalid="ignore"):
+                free = known & (measured >= samples[..., 2] - noise_m)
+            count = known.sum(axis=1)
+            seen = count >= MIN_KNOWN_SHARE * samples.shape[1]
+            share = free_share if level == 0 else descent_free_share
+            passes = free.sum(axis=1) >= share * np.maximum(count, 1)
+            # the lowest level must be seen; higher ones out of the camera's view are not held against it
+            ok &= (seen & passes) if level == 0 else (~seen | passes)
     return ok
 
 

@@ -6,7 +6,8 @@ grasp scores (eqs. 5, 6) -> double suction, double-object suction and magnetic g
 feasibility -> the best grasp across modalities, falling back to the next object.
 
 Choices where the text is vague, each made so that the grasp succeeds on a real robot:
-- "up" is world +z when the capture knows its extrinsics, else the camera's -z;
+- "up" is world +z when the capture knows its extrinsics, else the normal of the table plane fitted to
+  the depth, else the camera's -z;
 - a fingertip centre sits at max(d_aff - fingertip length / 2, d_aff / 2) below the top face, and
   two-finger grasps need objects at least `min_finger_height_m` tall (flat low objects go to suction);
 - unknown depth inside a fingertip rectangle is left out of the 70 % count, and a rectangle with less
@@ -32,7 +33,13 @@ from graspctl.core.sat import cuboids_intersect
 from graspctl.grippers.spec import GripperSpec
 from graspctl.pipeline.multimodal.cad_checks import close_on_model, seal_on_model
 from graspctl.pipeline.multimodal.faces import Face, camera_up, gravity_aligned, upward_faces
-from graspctl.pipeline.multimodal.feasibility import cup_fits, face_region, fingertip_space, seal_surface
+from graspctl.pipeline.multimodal.feasibility import (
+    cup_fits,
+    face_region,
+    fingertip_space,
+    holes_closed,
+    seal_surface,
+)
 from graspctl.pipeline.multimodal.finger_ik import FingerPlacement
 from graspctl.pipeline.multimodal.magnetic import MetalRegion, metal_regions
 from graspctl.pipeline.multimodal.refinement import (
@@ -57,6 +64,7 @@ from graspctl.pipeline.multimodal.scoring import (
     object_totals,
 )
 from graspctl.pipeline.multimodal.visibility import ModelScenes, ObjectView, object_view
+from graspctl.pipeline.segmentation import SegmentOptions, fit_table_plane
 from graspctl.pipeline.timing import StageClock
 
 PLANNER_NAME = "multimodal"
@@ -72,6 +80,7 @@ class MultimodalOptions:
     rectangle_margin_m: float = 0.005
     free_share: float = 0.7
     friction: float = 0.5  # for the antipodal test on CAD models
+    descent_m: float = 0.2  # the fingertips' way down along the approach must be free this far up
     finger_clearance_m: float = 0.005  # gap between an open fingertip and the object
     min_finger_height_m: float = 0.012
     seal_gap_m: float = 0.0015
@@ -112,6 +121,21 @@ def gripper_modalities(spec: GripperSpec) -> list[str]:
 
 
 @dataclass
+class _Frame:
+    """One capture as the stages see it: measured points, the same with depth holes closed (for
+    free-space tests) and the up direction."""
+
+    capture: Capture
+    points: np.ndarray
+    free_space: np.ndarray
+    up: np.ndarray
+
+    @property
+    def intrinsics(self):
+        return self.capture.intrinsics
+
+
+@dataclass
 class _ObjectResult:
     detection: Detection
     view: ObjectView
@@ -143,7 +167,8 @@ class MultimodalPlanner:
         clock = StageClock()
         options, intrinsics = self.options, capture.intrinsics
         points = intrinsics.backproject(capture.depth)
-        up = camera_up(capture.T_world_camera)
+        up, up_source = _up(capture, points)
+        frame = _Frame(capture, points, intrinsics.backproject(holes_closed(capture.depth)), up)
         views = [
             object_view(d, points, intrinsics, self.scenes, options.visibility_tolerance_m)
             for d in detections
@@ -152,12 +177,12 @@ class MultimodalPlanner:
         objects = self._score_objects(detections, views, up)
         clock.lap("object_scores")
         for result in objects:
-            self._object_grasps(result, points, capture, up, clock)
+            self._object_grasps(result, frame, clock)
         if "magnetic" in self.modalities:
             mask = _metallic_mask(detections, metallic_mask, capture)
             if mask is not None:
                 regions = metal_regions(mask, points, intrinsics, up, options.magnet_margin_m)
-                self._magnetic(objects, regions, capture, up)
+                self._magnetic(objects, regions, up)
             clock.lap("magnetic")
         pairs = self._double_object(objects) if "double_object_suction" in self.modalities else []
         clock.lap("double_object")
@@ -169,7 +194,7 @@ class MultimodalPlanner:
             gripper=self.gripper.name,
             grasps=grasps,
             status="ok" if grasps else "no_feasible_grasp",
-            planner_params=options.to_params() | {"modalities_used": self.modalities},
+            planner_params=options.to_params() | {"modalities_used": self.modalities, "up": up_source},
             source_path=capture.source_path,
             source_index=capture.source_index,
             stamp_ns=capture.stamp_ns,
@@ -214,14 +239,14 @@ class MultimodalPlanner:
             results.append(_ObjectResult(detection, view, scores, not covered))
         return results
 
-    def _object_grasps(self, result: _ObjectResult, points, capture: Capture, up, clock: StageClock) -> None:
+    def _object_grasps(self, result: _ObjectResult, frame: _Frame, clock: StageClock) -> None:
         options, spec = self.options, self.gripper
         detection, view = result.detection, result.view
         eta = np.radians(options.up_angle_deg)
-        faces = upward_faces(detection.cuboid, up, eta)
+        faces = upward_faces(detection.cuboid, frame.up, eta)
         if not faces:
-            aligned = gravity_aligned(detection.cuboid, up, self.scenes.model_points(detection))
-            faces = upward_faces(aligned, up, eta)
+            aligned = gravity_aligned(detection.cuboid, frame.up, self.scenes.model_points(detection))
+            faces = upward_faces(aligned, frame.up, eta)
             result.counts["pose_adjusted"] = 1
         faces = [corrected_face(f, view) for f in faces]
         clock.lap("refinement")
@@ -243,13 +268,13 @@ class MultimodalPlanner:
             candidates = Candidates.concatenate(modality, parts)
             clock.lap("synthesis")
             if modality == "two_finger":
-                grasps = self._two_finger(result, faces, candidates, points, capture, clock)
+                grasps = self._two_finger(result, faces, candidates, frame, clock)
             else:
-                grasps = self._suction(result, faces, candidates, points, capture, clock)
+                grasps = self._suction(result, faces, candidates, frame, clock)
             result.grasps += [(1, g) for g in grasps]
         if "double_suction" in self.modalities and self._big_or_heavy(detection):
             for face in faces:
-                grasp = self._double_suction(result, face, points, capture)
+                grasp = self._double_suction(result, face, frame)
                 if grasp is not None:
                     result.grasps.append((0, grasp))
             clock.lap("double_suction")
@@ -260,8 +285,8 @@ class MultimodalPlanner:
         one_cup_kg = spec.cup_force_n / 9.81 if spec.cup_force_n > 0 else np.inf
         return bool(detection.cuboid.extents.max() >= options.big_object_m or mass > one_cup_kg)
 
-    def _two_finger(self, result, faces, candidates: Candidates, points, capture, clock) -> list[Grasp]:
-        options, spec, intrinsics = self.options, self.gripper, capture.intrinsics
+    def _two_finger(self, result, faces, candidates: Candidates, frame: _Frame, clock) -> list[Grasp]:
+        options, spec, intrinsics = self.options, self.gripper, frame.intrinsics
         view = result.view
         normals = np.array([_face(faces, i).normal for i in candidates.face]).reshape(-1, 3)
         pixels = pixels_of(intrinsics, candidates.points)
@@ -285,10 +310,11 @@ class MultimodalPlanner:
             half_spans,
             affordance,
             spec.fingertip_size_m,
-            points,
+            frame.free_space,
             intrinsics,
             options.rectangle_margin_m,
             options.free_share,
+            descent_m=options.descent_m,
         )
         fits = widths + 2 * options.finger_clearance_m <= spec.max_opening_m
         feasible = room & fits
@@ -358,6 +384,7 @@ class MultimodalPlanner:
             widths[index] + clearance,
             spec.fingertip_size_m,
             options.friction,
+            options.descent_m,
         )
         second = close_on_model(
             scene,
@@ -367,6 +394,7 @@ class MultimodalPlanner:
             first.openings + clearance,
             spec.fingertip_size_m,
             options.friction,
+            options.descent_m,
         )
         keep = first.ok & second.ok & (first.openings + clearance <= spec.max_opening_m)
         feasible = np.zeros(len(feasible), bool)
@@ -382,12 +410,11 @@ class MultimodalPlanner:
         face_of: np.ndarray,
         surface,
         rotations,
-        capture,
-        points,
+        frame: _Frame,
     ) -> np.ndarray:
         """Cup inside the face's visible region, flat on the depth image and, with a CAD model, sealing
         on the model."""
-        options, intrinsics, view = self.options, capture.intrinsics, result.view
+        options, intrinsics, view = self.options, frame.intrinsics, result.view
         radius = self.gripper.cup_diameters_m[0] / 2
         pixels = pixels_of(intrinsics, surface)
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -404,7 +431,7 @@ class MultimodalPlanner:
                 surface[fits],
                 rotations[fits],
                 radius,
-                points,
+                frame.points,
                 intrinsics,
                 options.seal_gap_m,
                 np.radians(options.seal_tilt_deg),
@@ -424,8 +451,8 @@ class MultimodalPlanner:
             )
         return fits & flat
 
-    def _suction(self, result, faces, candidates: Candidates, points, capture, clock) -> list[Grasp]:
-        options, intrinsics = self.options, capture.intrinsics
+    def _suction(self, result, faces, candidates: Candidates, frame: _Frame, clock) -> list[Grasp]:
+        options, intrinsics = self.options, frame.intrinsics
         view = result.view
         pixels = pixels_of(intrinsics, candidates.points)
         visible = view.lookup(view.visible, pixels)
@@ -436,9 +463,7 @@ class MultimodalPlanner:
         normals = np.array([_face(faces, i).normal for i in candidates.face]).reshape(-1, 3)
         surface = surface_points(candidates.points, normals, view, pixels)
         clock.lap("refinement")
-        feasible = self._suction_checks(
-            result, faces, candidates.face, surface, candidates.rotations, capture, points
-        )
+        feasible = self._suction_checks(result, faces, candidates.face, surface, candidates.rotations, frame)
         result.counts["suction_feasible"] = int(feasible.sum())
         clock.lap("feasibility")
         numerosity = feasible.sum() / max(result.counts["suction_candidates"], 1)
@@ -467,9 +492,9 @@ class MultimodalPlanner:
                 break
         return grasps
 
-    def _double_suction(self, result: _ObjectResult, face: Face, points, capture) -> Grasp | None:
+    def _double_suction(self, result: _ObjectResult, face: Face, frame: _Frame) -> Grasp | None:
         """Both cups on the face's major axis, dim / 4 either side of the centre (Fig. 7)."""
-        view, intrinsics = result.view, capture.intrinsics
+        view, intrinsics = result.view, frame.intrinsics
         major = face.major_axis
         quarter = max(face.dims) / 4
         planned = np.array([face.center + quarter * major, face.center - quarter * major])
@@ -480,9 +505,7 @@ class MultimodalPlanner:
         approach = -face.normal
         rotation = grasp_frame(np.cross(major, approach), approach)
         rotations = np.repeat(rotation[None], 2, axis=0)
-        if not self._suction_checks(
-            result, [face], np.full(2, face.index), cups, rotations, capture, points
-        ).all():
+        if not self._suction_checks(result, [face], np.full(2, face.index), cups, rotations, frame).all():
             return None
         joints = None
         if self.fingers.has_fingers:
@@ -504,7 +527,7 @@ class MultimodalPlanner:
             scores={"barycenter": 1.0, "numerosity": 1.0, "object_total": result.scores["total"]},
         )
 
-    def _magnetic(self, objects: list[_ObjectResult], regions: list[MetalRegion], capture, up) -> None:
+    def _magnetic(self, objects: list[_ObjectResult], regions: list[MetalRegion], up: np.ndarray) -> None:
         options = self.options
         approach = -up
         for region in regions:
@@ -592,6 +615,18 @@ class MultimodalPlanner:
                     )
                 )
         return sorted(pairs, key=lambda g: (-g.scores["object_total"], -g.score))
+
+
+def _up(capture: Capture, points: np.ndarray) -> tuple[np.ndarray, str]:
+    """World +z when the capture knows its pose; else the normal of the table plane fitted to the
+    depth (a camera looking obliquely at a table, as in YCB-Video); else the camera's -z."""
+    if capture.T_world_camera is not None:
+        return camera_up(capture.T_world_camera), "world"
+    try:
+        plane = fit_table_plane(points, capture.valid_depth, None, SegmentOptions())
+    except ValueError:
+        return camera_up(None), "camera"
+    return plane[:3], "table_plane"
 
 
 def _face(faces: list[Face], index: int) -> Face:

@@ -4,6 +4,7 @@ two-finger candidate gets the object's real width and a centre between its real 
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import replace
 
 import numpy as np
@@ -26,29 +27,36 @@ def pixels_of(intrinsics: CameraIntrinsics, points: np.ndarray) -> np.ndarray:
 
 
 def corrected_face(face: Face, view: ObjectView) -> Face:
-    """The face moved along its normal to the median of the visible points that lie on it."""
+    """The face moved along its normal onto the measured surface: the densest offset of the visible
+    points over the face (a 2 mm histogram), refined by their median near it. The densest, not the
+    median of all: an oblique view also shows side faces, whose offsets spread over the band."""
     points = view.points[view.visible]
     points = points[np.isfinite(points).all(axis=1)]
     if len(points) < MIN_FACE_POINTS:
         return face
     relative = points - face.center
     (u1, u2), (d1, d2) = face.units, face.dims
+    offsets = relative @ face.normal
     on_face = (
         (np.abs(relative @ u1) <= d1 / 2)
         & (np.abs(relative @ u2) <= d2 / 2)
-        & (np.abs(relative @ face.normal) < FACE_BAND_M)
+        & (np.abs(offsets) < FACE_BAND_M)
     )
     if on_face.sum() < MIN_FACE_POINTS:
         return face
-    shift = float(np.median(relative[on_face] @ face.normal)) * face.normal
+    counts, edges = np.histogram(offsets[on_face], bins=np.arange(-FACE_BAND_M, FACE_BAND_M + 1e-9, 0.002))
+    mode = (edges[np.argmax(counts)] + edges[np.argmax(counts) + 1]) / 2
+    near = on_face & (np.abs(offsets - mode) < 0.003)
+    shift = float(np.median(offsets[near])) * face.normal
     return replace(face, corners=face.corners + shift, center=face.center + shift)
 
 
 def surface_points(
     candidates_points: np.ndarray, normals: np.ndarray, view: ObjectView, pixels: np.ndarray
 ) -> np.ndarray:
-    """The measured point under each candidate where it is visible and on the face's plane (within
-    FACE_BAND_M), else the candidate itself."""
+    """Each candidate moved along its face normal onto the measured surface, where the measurement
+    there is visible and on the face's plane (within FACE_BAND_M); only the height changes, so depth
+    noise along an oblique camera ray does not slide the grasp sideways."""
     measured = np.full(candidates_points.shape, np.nan)
     r0, r1, c0, c1 = view.window
     cols, rows = pixels[:, 0], pixels[:, 1]
@@ -60,7 +68,8 @@ def surface_points(
             & view.lookup(view.visible, pixels)
             & (np.abs(np.einsum("nk,nk->n", measured - candidates_points, normals)) < FACE_BAND_M)
         )
-    return np.where(usable[:, None], measured, candidates_points)
+    along = np.einsum("nk,nk->n", np.where(usable[:, None], measured - candidates_points, 0.0), normals)
+    return candidates_points + along[:, None] * normals
 
 
 def refined_widths(
@@ -98,8 +107,17 @@ def refined_widths(
         on_object &= ~(below > band_m[:, None])
     on_object &= np.abs(steps)[None, :] <= widths[:, None] / 2 + 2 * WIDTH_STEP_M
     centre = len(steps) // 2
-    right = np.cumprod(on_object[:, centre:], axis=1).sum(axis=1) * WIDTH_STEP_M
-    left = np.cumprod(on_object[:, centre::-1], axis=1).sum(axis=1) * WIDTH_STEP_M
+    run = np.zeros_like(on_object)
+    run[:, centre:] = np.cumprod(on_object[:, centre:], axis=1)
+    run[:, centre::-1] |= np.cumprod(on_object[:, centre::-1], axis=1).astype(bool)
+    # where the object's measured points lie across the binormal (an oblique view shows side faces
+    # beyond the top's edge in the image, but not beyond it in space)
+    lateral = np.einsum("nsk,nk->ns", measured - surface[:, None], binormal)
+    lateral = np.where(run & np.isfinite(lateral), lateral, np.nan)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows: no measured extent
+        right = np.nan_to_num(np.nanmax(lateral, axis=1), nan=0.0)
+        left = np.nan_to_num(-np.nanmin(lateral, axis=1), nan=0.0)
     # the fingers must clear both the cuboid and what the depth shows beyond it
     high = np.maximum(widths / 2, right)
     low = np.maximum(widths / 2, left)

@@ -1,0 +1,406 @@
+"""The multimodal planner stage by stage, each against answers derived by hand, then whole plans on
+crafted scenes whose right grasp is known."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from graspctl.core.camera import CameraIntrinsics
+from graspctl.core.capture import Capture
+from graspctl.core.cuboid import Cuboid
+from graspctl.core.detection import Detection
+from graspctl.core.labels import ObjectLabel, SceneLabels
+from graspctl.core.sat import collision_counts, cuboids_intersect
+from graspctl.core.transforms import make_transform
+from graspctl.grippers.registry import load_gripper
+from graspctl.pipeline.multimodal import MultimodalOptions, MultimodalPlanner, gripper_modalities
+from graspctl.pipeline.multimodal.faces import camera_up, cuboid_faces, gravity_aligned, upward_faces
+from graspctl.pipeline.multimodal.feasibility import cup_fits, fingertip_space, seal_surface
+from graspctl.pipeline.multimodal.finger_ik import FingerPlacement
+from graspctl.pipeline.multimodal.magnetic import metal_regions
+from graspctl.pipeline.multimodal.sampling import suction_candidates, two_finger_candidates
+from graspctl.pipeline.multimodal.scoring import (
+    GraspWeights,
+    ObjectWeights,
+    barycenter_scores,
+    collision_scores,
+    depth_scores,
+    grasp_totals,
+    object_totals,
+)
+from graspctl.pipeline.multimodal.visibility import ModelScenes, object_view
+from graspctl.reports.grasp_checks import CheckOptions, GroundTruthScene, check_grasp
+
+CAMERA = CameraIntrinsics.from_focal(640, 480, 600.0, 600.0, 320.0, 240.0)
+DOWN = np.array([0.0, 0.0, 1.0])  # the camera looks straight down: the approach from above is +z
+
+
+def _rotation_about_x(degrees: float) -> np.ndarray:
+    a = np.radians(degrees)
+    return np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+
+
+def _box(extents, centre, rotation=None) -> Cuboid:
+    rotation = np.eye(3) if rotation is None else rotation
+    return Cuboid.from_pose_extents(rotation, np.asarray(centre, float), np.asarray(extents, float))
+
+
+# --- faces -------------------------------------------------------------------------------------------
+
+
+def test_faces_of_a_known_cuboid_have_outward_normals_and_centres():
+    cuboid = _box((0.1, 0.2, 0.3), (0.0, 0.0, 1.0))
+    faces = cuboid_faces(cuboid)
+    centres = sorted(tuple(np.round(f.center, 6)) for f in faces)
+    expected = sorted([(0.05, 0, 1), (-0.05, 0, 1), (0, 0.1, 1), (0, -0.1, 1), (0, 0, 1.15), (0, 0, 0.85)])
+    assert np.allclose(centres, expected)
+    for face in faces:
+        outward = face.center - cuboid.centroid
+        assert np.allclose(face.normal, outward / np.linalg.norm(outward))
+        assert np.allclose(
+            face.normal, np.cross(face.v1, face.v2) / np.linalg.norm(np.cross(face.v1, face.v2))
+        )
+        assert face.depth == pytest.approx(2 * np.linalg.norm(outward))
+    top = next(f for f in faces if np.allclose(f.center, (0, 0, 0.85)))
+    assert sorted(top.dims) == pytest.approx([0.1, 0.2])
+
+
+def test_upward_faces_follow_eta_and_the_camera_up():
+    up = camera_up(None)
+    assert np.allclose(up, (0, 0, -1))
+    level = upward_faces(_box((0.1, 0.2, 0.3), (0, 0, 1)), up, np.radians(30))
+    assert len(level) == 1 and np.allclose(level[0].normal, up)
+    tilted = upward_faces(_box((0.1, 0.2, 0.3), (0, 0, 1), _rotation_about_x(20)), up, np.radians(30))
+    assert len(tilted) == 1 and np.degrees(np.arccos(tilted[0].normal @ up)) == pytest.approx(20)
+    rolled = _box((0.1, 0.2, 0.3), (0, 0, 1), _rotation_about_x(45))
+    assert upward_faces(rolled, up, np.radians(30)) == []
+    aligned = gravity_aligned(rolled, up)
+    top = upward_faces(aligned, up, np.radians(1))
+    assert len(top) == 1 and np.allclose(top[0].normal, up)
+    assert np.all(aligned.contains(rolled.corners, tol=1e-9))  # the new box still encloses the old
+
+
+def test_camera_up_is_world_z_in_the_camera_frame():
+    pose = make_transform(np.diag([1.0, -1.0, -1.0]), [0, 0, 1])  # camera 1 m above, looking down
+    assert np.allclose(camera_up(pose), (0, 0, -1))
+
+
+# --- synthesis ---------------------------------------------------------------------------------------
+
+
+def _top_face(extents=(0.06, 0.12, 0.05), centre=(0, 0, 0.9)):
+    return next(f for f in cuboid_faces(_box(extents, centre)) if f.normal @ [0, 0, -1] > 0.99)
+
+
+def test_two_finger_samples_close_across_the_narrow_side_in_lambda_steps():
+    face = _top_face()
+    candidates = two_finger_candidates(face, clearance_m=0.08, stride_m=0.01, fingertip_length_m=0.02)
+    # only the 0.06 side fits the 0.08 clearance; the grasp slides along the 0.12 side, keeping the
+    # 0.02 fingertip on the face: |d| <= 0.05 gives g = 0, +-1, ..., +-5
+    assert len(candidates) == 11
+    assert np.allclose(candidates.widths, 0.06)
+    assert sorted(np.round(candidates.points[:, 1], 6)) == pytest.approx(np.arange(-0.05, 0.051, 0.01))
+    assert np.allclose(candidates.points[:, [0, 2]], [0, 0.875])  # the face nearer the camera
+    for rotation in candidates.rotations:
+        assert np.linalg.det(rotation) == pytest.approx(1.0)
+        assert np.allclose(rotation[:, 2], DOWN)  # approach = -normal
+        assert abs(rotation[:, 1] @ [1, 0, 0]) == pytest.approx(1.0)  # binormal across the 0.06 side
+    wide = two_finger_candidates(face, clearance_m=0.26, stride_m=0.01, fingertip_length_m=0.02)
+    assert len(wide) == 11 + 5  # the other side: |d| <= 0.02 along the 0.06 side
+    assert sorted(set(np.round(wide.widths, 6))) == [0.06, 0.12]
+
+
+def test_suction_rings_are_homogeneous():
+    face = _top_face()
+    candidates = suction_candidates(face, ring_step_m=0.01)
+    assert len(candidates) == 1 + 6 + 12 + 18  # rings up to half the shorter side, 6 m per ring
+    radii = np.linalg.norm(candidates.points - face.center, axis=1)
+    assert sorted(set(np.round(radii, 6))) == pytest.approx([0, 0.01, 0.02, 0.03])
+    ring = candidates.points[np.isclose(radii, 0.02)]
+    gaps = np.linalg.norm(ring - np.roll(ring, 1, axis=0), axis=1)
+    assert np.allclose(gaps, 2 * 0.02 * np.sin(np.pi / 12))  # neighbours about delta apart
+    assert np.allclose(candidates.rotations[:, :, 2], DOWN)
+
+
+# --- separating axis theorem -------------------------------------------------------------------------
+
+
+def test_sat_on_touching_separated_and_rotated_boxes():
+    unit = (1.0, 1.0, 1.0)
+    a = _box(unit, (0, 0, 0))
+    assert cuboids_intersect(a, _box(unit, (1.0, 0, 0)))  # faces touch
+    assert not cuboids_intersect(a, _box(unit, (1.001, 0, 0)))
+    assert cuboids_intersect(a, _box(unit, (1.001, 0, 0)), tolerance=0.002)
+    yaw = np.array(
+        [[np.cos(np.pi / 4), -np.sin(np.pi / 4), 0], [np.sin(np.pi / 4), np.cos(np.pi / 4), 0], [0, 0, 1]]
+    )
+    reach = 0.5 + np.sqrt(2) / 2  # a 45-degree cube reaches sqrt(2)/2 along x
+    assert cuboids_intersect(a, _box(unit, (reach - 0.01, 0, 0), yaw))
+    assert not cuboids_intersect(a, _box(unit, (reach + 0.01, 0, 0), yaw))
+    # edge against edge: no face normal separates these two, only an edge cross product; sampling
+    # the unit cube finds points inside both at 1.36 and none at 1.42
+    turned = Rotation.from_euler("xyz", [45, 45, 0], degrees=True).as_matrix()
+    along = np.array([1.0, 0, 1.0]) / np.sqrt(2)
+    samples = np.random.default_rng(0).uniform(-0.5, 0.5, (400_000, 3))
+    for distance in (1.36, 1.42):
+        other = _box(unit, along * distance, turned)
+        assert cuboids_intersect(a, other) == bool(other.contains(samples).any())
+    assert not cuboids_intersect(a, _box(unit, along * 1.42, turned))
+    counts = collision_counts([a, _box(unit, (0.9, 0, 0)), _box(unit, (1.8, 0, 0)), _box(unit, (5, 0, 0))])
+    assert counts.tolist() == [1, 2, 1, 0]
+
+
+# --- scores ------------------------------------------------------------------------------------------
+
+
+def test_score_equations():
+    assert depth_scores(np.array([0.1, 0.3, 0.2])).tolist() == pytest.approx([0.0, 1.0, 0.5])
+    assert depth_scores(np.array([0.4])).tolist() == [1.0]  # one object: no division by zero
+    assert collision_scores(np.array([0, 2, 1])).tolist() == pytest.approx([1.0, 0.0, 0.5])
+    assert collision_scores(np.array([3, 3])).tolist() == [1.0, 1.0]
+    total = object_totals(np.array([1.0]), np.array([0.5]), np.array([0.0]), ObjectWeights(2, 1, 1))
+    assert total[0] == pytest.approx((2 * 1 + 0.5 + 0) / 4)
+    assert barycenter_scores(np.array([0.0, 0.05, 0.1]), np.array([0.1, 0.1, 0.1])).tolist() == pytest.approx(
+        [1.0, 0.5, 0.0]
+    )
+    assert grasp_totals(np.array([0.5]), 0.25, None, GraspWeights())[0] == pytest.approx(0.375)
+    side = grasp_totals(np.array([0.5]), 0.25, np.array([True]), GraspWeights(1, 1, 2))
+    assert side[0] == pytest.approx((0.5 + 0.25 + 2) / 4)
+
+
+# --- feasibility on crafted depth images -------------------------------------------------------------
+
+
+def _depth_scene(boxes: list[tuple[tuple[float, float, float, float], float]], table=1.0) -> np.ndarray:
+    """Depth image of a table at `table` m with axis-aligned blocks (x0, x1, y0, y1) at given depths."""
+    rows, cols = np.indices((CAMERA.height, CAMERA.width))
+    x = (cols - CAMERA.cx) / CAMERA.fx
+    y = (rows - CAMERA.cy) / CAMERA.fy
+    depth = np.full((CAMERA.height, CAMERA.width), table, np.float32)
+    for (x0, x1, y0, y1), z in boxes:
+        inside = (x * z >= x0) & (x * z <= x1) & (y * z >= y0) & (y * z <= y1)
+        depth[inside] = np.minimum(depth[inside], z)
+    return depth
+
+
+def _finger_room(depth) -> bool:
+    points = CAMERA.backproject(depth)
+    rotation = np.column_stack([[0, 1.0, 0], [-1.0, 0, 0], DOWN])  # binormal along x
+    return bool(
+        fingertip_space(
+            np.array([[0, 0, 0.9]]),
+            rotation[None],
+            np.array([0.03 + 0.01 + 0.005]),
+            np.array([0.035]),
+            (0.02, 0.02),
+            points,
+            CAMERA,
+        )[0]
+    )
+
+
+def test_fingertip_space_needs_seventy_percent_free_pixels():
+    box = ((-0.03, 0.03, -0.03, 0.03), 0.9)
+    assert _finger_room(_depth_scene([box]))
+    # a neighbour 2 cm below the top face beside the +x finger: too shallow for d_aff = 3.5 cm
+    rectangle = (0.0325, 0.0575, -0.0125, 0.0125)  # the fingertip rectangle, 5 mm larger
+    width = rectangle[1] - rectangle[0]
+    small = ((rectangle[0], rectangle[0] + 0.2 * width, -0.02, 0.02), 0.92)
+    large = ((rectangle[0], rectangle[0] + 0.5 * width, -0.02, 0.02), 0.92)
+    assert _finger_room(_depth_scene([box, small]))  # 20 % blocked
+    assert not _finger_room(_depth_scene([box, large]))  # 50 % blocked
+    deep = ((rectangle[0], rectangle[1], -0.02, 0.02), 0.95)  # 5 cm below the top: out of the way
+    assert _finger_room(_depth_scene([box, deep]))
+
+
+def test_cup_fits_by_distance_transform():
+    depth = _depth_scene([((-0.03, 0.03, -0.03, 0.03), 0.9)])
+    detection = Detection("0", "box", _box((0.06, 0.06, 0.1), (0, 0, 0.95)))
+    view = object_view(detection, CAMERA.backproject(depth), CAMERA, ModelScenes(), 0.01)
+    pixels = np.array([[320, 240], [320 + 20, 240]])  # the centre, and 2 cm off (x = 0.03 m at 0.9 m = 20 px)
+    radius_px = np.full(2, 600.0 * 0.01 / 0.9)  # a 20 mm cup
+    assert cup_fits(view, view.visible, pixels, radius_px).tolist() == [True, False]
+    big = np.full(2, 600.0 * 0.035 / 0.9)  # a 70 mm cup never fits on a 60 mm face
+    assert cup_fits(view, view.visible, pixels, big).tolist() == [False, False]
+
+
+def _seal(depth_of) -> bool:
+    cols = np.indices((CAMERA.height, CAMERA.width))[1]
+    x = (cols - CAMERA.cx) / CAMERA.fx
+    depth = np.full((CAMERA.height, CAMERA.width), np.nan, np.float32)
+    for _ in range(3):  # fixed point: depth depends on x = ray * depth
+        base = np.nan_to_num(depth, nan=0.9)
+        depth = depth_of(x * base).astype(np.float32)
+    points = CAMERA.backproject(depth)
+    rotation = np.column_stack([[1.0, 0, 0], [0, 1.0, 0], DOWN])
+    return bool(
+        seal_surface(
+            np.array([[0, 0, depth[240, 320]]]),
+            rotation[None],
+            0.01,
+            points,
+            CAMERA,
+            0.0015,
+            np.radians(15),
+            0.004,
+        )[0]
+    )
+
+
+def test_seal_needs_a_flat_surface_under_the_cup():
+    assert _seal(lambda x: np.full_like(x, 0.9))
+    assert _seal(lambda x: 0.9 + np.tan(np.radians(10)) * x)  # tilted 10 degrees: the cup tilts with it
+    assert not _seal(lambda x: 0.9 + np.tan(np.radians(25)) * x)
+    # a can of radius 2 cm on its side: the 1 cm cup's rim lifts r^2 / 2R = 2.5 mm off the surface
+    radius = 0.02
+    assert not _seal(lambda x: 0.9 + radius - np.sqrt(np.clip(radius**2 - x**2, 0, None)))
+    gentle = 0.2  # radius 20 cm: 0.25 mm, seals
+    assert _seal(lambda x: 0.9 + gentle - np.sqrt(np.clip(gentle**2 - x**2, 0, None)))
+
+
+# --- magnetic ----------------------------------------------------------------------------------------
+
+
+def test_magnet_goes_to_a_plate_centre_and_onto_a_washer_ring():
+    depth = _depth_scene([((-0.05, 0.01, -0.02, 0.02), 0.996), ((0.05, 0.1, -0.025, 0.025), 0.997)])
+    points = CAMERA.backproject(depth)
+    rows, cols = np.indices(depth.shape)
+    x, y = (cols - CAMERA.cx) / CAMERA.fx * depth, (rows - CAMERA.cy) / CAMERA.fy * depth
+    plate = (x >= -0.05) & (x <= 0.01) & (np.abs(y) <= 0.02)
+    ring = np.hypot(x - 0.075, y)
+    washer = (ring <= 0.025) & (ring >= 0.012)
+    depth[(x >= 0.05) & (x <= 0.1) & (np.abs(y) <= 0.025) & ~washer] = (
+        1.0  # the washer's hole shows the table
+    )
+    points = CAMERA.backproject(depth)
+    regions = metal_regions(plate | washer, points, CAMERA, np.array([0, 0, -1.0]), 0.003)
+    assert len(regions) == 2
+    plate_region = min(regions, key=lambda r: r.point[0])
+    assert plate_region.point[:2] == pytest.approx([-0.02, 0.0], abs=0.002)
+    assert plate_region.thickness_m == pytest.approx(0.004, abs=0.0005)
+    assert plate_region.size_m == pytest.approx(0.06, abs=0.004)
+    assert abs(plate_region.direction @ [1, 0, 0]) == pytest.approx(1, abs=1e-3)  # along the plate
+    washer_region = max(regions, key=lambda r: r.point[0])
+    distance = np.hypot(washer_region.point[0] - 0.075, washer_region.point[1])
+    assert 0.012 + 0.003 - 0.001 <= distance <= 0.025 - 0.003 + 0.001  # on the metal, not in the hole
+    assert washer_region.thickness_m == pytest.approx(0.003, abs=0.0005)
+
+
+# --- kinematics --------------------------------------------------------------------------------------
+
+
+def test_finger_ik_reaches_openings_and_height_differences():
+    spec = load_gripper("hcg")
+    fingers = FingerPlacement(spec)
+    joints = fingers.pinch(0.05)
+    tips = fingers.kinematics.forward(np.array([joints[n] for n in fingers.kinematics.joint_names]))
+    left, right = (tips[f][:3, 3] for f in spec.fingertip_frames)
+    assert np.linalg.norm(left - right) == pytest.approx(0.05 + 2 * spec.tip_frame_inset_m, abs=1e-3)
+    assert left[2] == pytest.approx(right[2], abs=1e-3)  # symmetric: both fingertips at one height
+    assert fingers.pinch(0.6) is None  # beyond any finger posture
+    joints = fingers.cups(0.1, 0.03)
+    tips = fingers.kinematics.forward(np.array([joints[n] for n in fingers.kinematics.joint_names]))
+    left, right = (tips[f][:3, 3] for f in spec.fingertip_frames)
+    assert left[1] - right[1] == pytest.approx(0.1, abs=1e-3)
+    assert left[2] - right[2] == pytest.approx(0.03, abs=1e-3)
+    assert FingerPlacement(load_gripper("schmalz")).pinch(0.05) is None  # no fingers to place
+
+
+def test_modalities_come_from_the_gripper():
+    assert gripper_modalities(load_gripper("hcg")) == [
+        "two_finger",
+        "suction",
+        "double_suction",
+        "double_object_suction",
+        "magnetic",
+    ]
+    assert gripper_modalities(load_gripper("panda")) == ["two_finger"]
+    assert gripper_modalities(load_gripper("schmalz")) == ["suction"]
+
+
+# --- whole plans on crafted scenes -------------------------------------------------------------------
+
+
+def _scene_capture(boxes: list[tuple[tuple[float, float, float], tuple[float, float, float]]]) -> tuple:
+    """Camera 1 m above a table, looking down; boxes (extents, centre) standing on the table."""
+    pose = make_transform(np.diag([1.0, -1.0, -1.0]), [0, 0, 1.0])  # world z up, camera z down
+    regions = []
+    detections, labels = [], []
+    for index, (extents, centre) in enumerate(boxes):
+        top = centre[2] - extents[2] / 2
+        regions.append(
+            (
+                (
+                    centre[0] - extents[0] / 2,
+                    centre[0] + extents[0] / 2,
+                    centre[1] - extents[1] / 2,
+                    centre[1] + extents[1] / 2,
+                ),
+                top,
+            )
+        )
+        cuboid = _box(extents, centre)
+        detections.append(Detection(str(index), "box", cuboid))
+        labels.append(ObjectLabel(str(index), "box", make_transform(np.eye(3), centre), cuboid=cuboid))
+    depth = _depth_scene(regions)
+    capture = Capture(
+        "scene",
+        0,
+        np.full((*depth.shape, 3), 128, np.uint8),
+        depth,
+        CAMERA,
+        T_world_camera=pose,
+        labels=SceneLabels(labels, table_plane=np.array([0, 0, -1.0, 1.0])),
+    )
+    return capture, detections
+
+
+def test_big_box_gets_double_suction_at_quarter_lengths():
+    capture, detections = _scene_capture([((0.2, 0.1, 0.05), (0.0, 0.0, 0.975))])
+    planner = MultimodalPlanner(load_gripper("hcg"))
+    plan = planner.plan(capture, detections)
+    best = plan.best
+    assert best.modality == "double_suction"
+    cups = sorted(best.contacts.tolist())
+    assert np.allclose(cups, [[-0.05, 0, 0.95], [0.05, 0, 0.95]], atol=1e-3)  # dim / 4 = 5 cm from the centre
+    assert abs(best.binormal @ [1, 0, 0]) == pytest.approx(1)  # along the major axis
+    assert best.joints is not None
+    scene = GroundTruthScene(capture.labels, None)
+    assert check_grasp(best, scene, load_gripper("hcg"), CheckOptions()).valid
+
+
+def test_small_box_is_pinched_across_and_the_top_object_goes_first():
+    capture, detections = _scene_capture(
+        [((0.05, 0.08, 0.04), (-0.12, 0.0, 0.98)), ((0.05, 0.08, 0.1), (0.12, 0.0, 0.95))]
+    )
+    panda = load_gripper("panda")
+    plan = MultimodalPlanner(panda).plan(capture, detections)
+    best = plan.best
+    assert best.object_id == "1"  # the taller box scores 1 on depth
+    assert best.modality == "two_finger"
+    assert best.opening_m == pytest.approx(0.05, abs=0.002)  # across the 5 cm side, within the 8 cm clearance
+    assert abs(best.binormal @ [1, 0, 0]) == pytest.approx(1)
+    depth = min(panda.affordance_depth_m, 2 / 3 * 0.1) - panda.fingertip_size_m[0] / 2
+    assert best.position[2] == pytest.approx(0.9 + depth, abs=0.002)  # fingertip centre below the top
+    scene = GroundTruthScene(capture.labels, None)
+    assert check_grasp(best, scene, panda, CheckOptions()).valid
+    scores = {o["object_id"]: o["scores"] for o in plan.objects}
+    assert scores["1"]["depth"] == 1.0 and scores["0"]["depth"] == 0.0
+
+
+def test_blocked_fingers_fall_back_to_another_modality():
+    # two boxes 8 mm apart: no room for a fingertip between them, but the top is fine for a cup
+    capture, detections = _scene_capture(
+        [((0.05, 0.05, 0.08), (-0.029, 0.0, 0.96)), ((0.05, 0.05, 0.08), (0.029, 0.0, 0.96))]
+    )
+    options = MultimodalOptions(modalities=("two_finger", "suction"))
+    plan = MultimodalPlanner(load_gripper("hcg"), options).plan(capture, detections)
+    assert plan.best.modality in ("suction", "two_finger")
+    for grasp in plan.grasps:
+        if grasp.modality == "two_finger":  # only across the free direction (y), never into the gap
+            assert abs(grasp.binormal @ [0, 1, 0]) == pytest.approx(1)
+    pair = MultimodalPlanner(load_gripper("hcg")).plan(capture, detections).best
+    assert pair.modality == "double_object_suction"  # side by side, 8 mm apart
+    assert sorted(np.round(pair.contacts[:, 0], 3).tolist()) == pytest.approx([-0.029, 0.029], abs=0.002)
