@@ -23,6 +23,10 @@ def synth(
     ] = "folder",
     objects: Annotated[str, typer.Option(help="'all' (YCB scans + parametric) or 'parametric'.")] = "all",
     noise: Annotated[bool, typer.Option(help="RealSense-like depth noise and dropouts.")] = True,
+    per_scene: Annotated[
+        int | None,
+        typer.Option(help="Objects per scene (tabletop, dense, bin, msc-bin); default: the preset's."),
+    ] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
 ) -> None:
     """Make a labelled dataset of one preset.
@@ -30,7 +34,9 @@ def synth(
     Example: graspctl synth --preset tabletop --count 50 --seed 1 --format mcap -o data/tabletop
     """
     try:
-        options = SynthOptions(preset, count, seed, fmt, objects, noise=DepthNoise(enabled=noise))
+        options = SynthOptions(
+            preset, count, seed, fmt, objects, noise=DepthNoise(enabled=noise), per_scene=per_scene
+        )
     except ValueError as err:
         raise typer.BadParameter(str(err)) from None
     with progress_bar(f"synth {preset}", count, quiet) as advance:

@@ -13,19 +13,17 @@ def cuboids_intersect(a: Cuboid, b: Cuboid, tolerance: float = 0.0) -> bool:
     Two convex boxes are disjoint exactly when their projections on one of 15 axes are disjoint:
     the 3 face normals of each box and the 9 cross products of their edge directions.
     """
-    axes_a, axes_b = a.axes, b.axes
-    candidates = [axes_a[:, i] for i in range(3)] + [axes_b[:, i] for i in range(3)]
-    for i in range(3):
-        for j in range(3):
-            cross = np.cross(axes_a[:, i], axes_b[:, j])
-            norm = np.linalg.norm(cross)
-            if norm > 1e-9:  # parallel edges give no new axis
-                candidates.append(cross / norm)
-    for axis in candidates:
-        pa, pb = a.corners @ axis, b.corners @ axis
-        if pa.max() + tolerance < pb.min() or pb.max() + tolerance < pa.min():
-            return False
-    return True
+    reach = (np.linalg.norm(a.extents) + np.linalg.norm(b.extents)) / 2 + tolerance
+    if np.linalg.norm(a.centroid - b.centroid) > reach:  # bounding spheres apart: nothing to test
+        return False
+    axes_a, axes_b = a.axes.T, b.axes.T
+    crosses = np.cross(axes_a[:, None, :], axes_b[None, :, :]).reshape(9, 3)
+    norms = np.linalg.norm(crosses, axis=1)
+    crosses = crosses[norms > 1e-9] / norms[norms > 1e-9, None]  # parallel edges give no new axis
+    axes = np.vstack([axes_a, axes_b, crosses]).T
+    pa, pb = a.corners @ axes, b.corners @ axes
+    separated = (pa.max(axis=0) + tolerance < pb.min(axis=0)) | (pb.max(axis=0) + tolerance < pa.min(axis=0))
+    return not bool(separated.any())
 
 
 def collision_counts(cuboids: list[Cuboid], tolerance: float = 0.0) -> np.ndarray:

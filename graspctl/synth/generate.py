@@ -44,6 +44,7 @@ class SynthOptions:
     intrinsics: CameraIntrinsics = D435_COLOR
     noise: DepthNoise = field(default_factory=DepthNoise)
     ycb_root: str | None = None
+    per_scene: int | None = None  # objects per scene (tabletop, dense, bin, msc-bin); None: the preset's
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -54,6 +55,8 @@ class SynthOptions:
             raise ValueError("objects must be 'all' or 'parametric'")
         if self.count < 1:
             raise ValueError("count must be at least 1")
+        if self.per_scene is not None and self.per_scene < 1:
+            raise ValueError("per-scene must be at least 1")
 
     def ycb(self) -> dict[str, ObjectClass]:
         if self.objects == "parametric":
@@ -64,7 +67,7 @@ class SynthOptions:
 def render_scene(options: SynthOptions, index: int, first_capture: int = 0) -> list[Capture]:
     """All captures of scene `index` (three for single-3view, one otherwise), labelled; deterministic."""
     rng = np.random.default_rng([options.seed, index])
-    layout, rig = build_layout(options.preset, rng, options.ycb())
+    layout, rig = build_layout(options.preset, rng, options.ycb(), options.per_scene)
     cameras = sample_cameras(rig, rng)
     bodies = [Body(s.mesh, s.color, 0) for s in layout.static] + [
         Body(
@@ -142,6 +145,7 @@ def write_dataset(
             "seed": options.seed,
             "format": options.format,
             "objects": options.objects,
+            "per_scene": options.per_scene,
             "captures": target.name,
             "views_per_scene": views_per_scene(options.preset),
             "intrinsics": options.intrinsics.to_dict(),

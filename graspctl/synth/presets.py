@@ -193,9 +193,16 @@ def _classes(ycb: dict[str, ObjectClass], *names: str) -> list[ObjectClass]:
 
 
 def build_layout(
-    preset: str, rng: np.random.Generator, ycb: dict[str, ObjectClass]
+    preset: str, rng: np.random.Generator, ycb: dict[str, ObjectClass], per_scene: int | None = None
 ) -> tuple[Layout, CameraRig]:
-    """Place the objects of one scene of `preset`; `ycb` may be empty (parametric objects only)."""
+    """Place the objects of one scene of `preset`; `ycb` may be empty (parametric objects only).
+
+    `per_scene` fixes how many objects tabletop, dense, bin and msc-bin scenes try to hold (as many as
+    fit are placed); otherwise each preset draws its own count."""
+
+    def how_many(low: int, high: int) -> int:
+        return per_scene if per_scene else int(rng.integers(low, high))
+
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
     everyday = [
@@ -205,14 +212,21 @@ def build_layout(
     layout = Layout([table()])
     rig = CameraRig(distance=(0.75, 0.85), tilt_deg=(0, 15))
     if preset == "tabletop":
-        _separated(layout, rng, _pick(rng, everyday, int(rng.integers(6, 8))), (0.6, 0.4))
+        _separated(layout, rng, _pick(rng, everyday, how_many(6, 8)), (0.6, 0.4))
     elif preset == "dense":
-        _piled(layout, rng, _pick(rng, everyday, 6), (0.30, 0.22), inside_bin=False, slide_together=True)
+        _piled(
+            layout,
+            rng,
+            _pick(rng, everyday, per_scene or 6),
+            (0.30, 0.22),
+            inside_bin=False,
+            slide_together=True,
+        )
         rig = CameraRig(distance=(0.5, 0.65), tilt_deg=(0, 25))
     elif preset in ("bin", "msc-bin"):
         layout.static += bin_walls()
         if preset == "bin":
-            chosen = _pick(rng, everyday, int(rng.integers(6, 10)))
+            chosen = _pick(rng, everyday, how_many(6, 10))
         else:
             msc_set = _classes(
                 ycb,
@@ -227,7 +241,7 @@ def build_layout(
                 "cracker_box",
                 "gelatin_box",
             )
-            chosen = _pick(rng, msc_set, int(rng.integers(8, 13)))
+            chosen = _pick(rng, msc_set, how_many(8, 13))
         _piled(
             layout, rng, chosen, np.asarray(BIN_INNER) - 0.02, inside_bin=True, slide_together=False, settle=6
         )
