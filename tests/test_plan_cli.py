@@ -96,8 +96,9 @@ def _aligned_mesh(mesh_path: Path, model_points: np.ndarray, out: Path) -> Path:
     mesh = o3d.geometry.TriangleMesh(
         o3d.utility.Vector3dVector(vertices), o3d.utility.Vector3iVector(triangles)
     )
-    target = mesh.sample_points_uniformly(20000)
-    target.estimate_normals()
+    mesh.compute_vertex_normals()
+    target = o3d.geometry.PointCloud(mesh.vertices)
+    target.normals = mesh.vertex_normals
     source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(model_points))
     target_points = np.asarray(target.points)
     source_axes = np.linalg.eigh(np.cov((model_points - model_points.mean(0)).T))[1]
@@ -110,7 +111,12 @@ def _aligned_mesh(mesh_path: Path, model_points: np.ndarray, out: Path) -> Path:
         start = np.eye(4)
         start[:3, :3], start[:3, 3] = rotation, target_points.mean(0) - rotation @ model_points.mean(0)
         fit = o3d.pipelines.registration.registration_icp(
-            source, target, 0.01, start, o3d.pipelines.registration.TransformationEstimationPointToPlane()
+            source,
+            target,
+            0.01,
+            start,
+            o3d.pipelines.registration.TransformationEstimationPointToPlane(),
+            o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=60),
         )
         if best is None or (fit.fitness, -fit.inlier_rmse) > (best.fitness, -best.inlier_rmse):
             best = fit

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-PAD_GRID = 3
+PAD_GRID = 5
 
 
 @dataclass

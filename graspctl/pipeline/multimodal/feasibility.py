@@ -50,20 +50,26 @@ def fingertip_space(
     intrinsics: CameraIntrinsics,
     margin_m: float = 0.005,
     free_share: float = 0.7,
-    noise_m: float = 0.003,
+    clearance_m: float = 0.003,
     descent_m: float = 0.0,
     descent_free_share: float = 0.95,
 ) -> np.ndarray:
     """Whether both fingertips can descend `affordance_depth` below the face at each candidate.
 
-    Each fingertip is a rectangle `margin_m` larger than the fingertip (length along the axis, thickness
-    along the binormal), centred `half_spans` from the candidate's surface point along -/+ binormal,
-    put at the affordance depth. A sample of that rectangle is free when the camera sees past it: the
-    measured depth on its pixel lies behind it (nothing stands in front of it). For a camera looking
+    Each fingertip is a rectangle `margin_m` larger than the fingertip (length along the axis,
+    thickness along the binormal), centred `half_spans` from the candidate's surface point along
+    -/+ binormal, put at the affordance depth. A sample of that rectangle is free when the camera sees
+    past it: the measured depth on its pixel lies at least `clearance_m` behind it. For a camera looking
     down the approach this is the paper's test (the surface under the rectangle lies deeper than the
     face by more than d_aff); for an oblique camera it does not mistake the object's own side face,
-    seen past the fingertip, for an obstacle. A fingertip is feasible when at least `free_share` of its
-    samples with depth are free; neighbours and bin walls are the obstacles.
+    seen past the fingertip, for an obstacle.
+
+    A fingertip is feasible when at least `free_share` of its samples with depth are free (the paper's
+    70 %), and `descent_free_share` of those inside the fingertip itself: the border absorbs noise,
+    but the fingertip must not land on anything. With `descent_m` the rectangle at the face's level
+    and up to that far above it along the approach must be free to `descent_free_share` as well: the
+    way down, where a tilted approach passes over neighbours. Samples out of the camera's view do not
+    count against the way down; neighbours and bin walls are the obstacles.
     """
     n = len(surface)
     if n == 0:
@@ -72,6 +78,7 @@ def fingertip_space(
     grid = (np.arange(RECTANGLE_GRID) + 0.5) / RECTANGLE_GRID - 0.5
     gu, gv = np.meshgrid(grid * (fingertip_size_m[0] + margin_m), grid * (fingertip_size_m[1] + margin_m))
     gu, gv = gu.ravel(), gv.ravel()
+    core = (np.abs(gu) <= fingertip_size_m[0] / 2) & (np.abs(gv) <= fingertip_size_m[1] / 2)
     ok = np.ones(n, bool)
     for side in (-1.0, 1.0):
         centre = surface + side * half_spans[:, None] * binormal
@@ -86,11 +93,14 @@ def fingertip_space(
             measured = measured_at(points, intrinsics, samples)[..., 2]
             known = np.isfinite(measured)
             with np.errstate(invalid="ignore"):
-                free = known & (measured >= samples[..., 2] - noise_m)
+                free = known & (measured >= samples[..., 2] + clearance_m)
             count = known.sum(axis=1)
             seen = count >= MIN_KNOWN_SHARE * samples.shape[1]
             share = free_share if level == 0 else descent_free_share
             passes = free.sum(axis=1) >= share * np.maximum(count, 1)
+            if level == 0:
+                core_count = known[:, core].sum(axis=1)
+                passes &= free[:, core].sum(axis=1) >= descent_free_share * np.maximum(core_count, 1)
             # the lowest level must be seen; higher ones out of the camera's view are not held against it
             ok &= (seen & passes) if level == 0 else (~seen | passes)
     return ok
@@ -98,10 +108,17 @@ def fingertip_space(
 
 def face_region(view: ObjectView, center: np.ndarray, normal: np.ndarray, band_m: float) -> np.ndarray:
     """The visible pixels on the plane of a face (within `band_m`), with pinholes of missing depth
-    closed: where a cup can sit. A bottle's neck top, not its shoulders below."""
+    closed: where a cup can sit. A bottle's neck top, not its shoulders below. The plane is refitted to
+    the points found on it, so a surface a few degrees off the detected cuboid still counts whole."""
     with np.errstate(invalid="ignore"):
         on_plane = view.visible & (np.abs((view.points - center) @ normal) < band_m)
-    closed = cv2.morphologyEx(on_plane.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+        members = view.points[on_plane]
+        if len(members) >= 10:
+            middle = members.mean(axis=0)
+            fitted = np.linalg.svd(members - middle, full_matrices=False)[2][2]
+            if abs(fitted @ normal) > np.cos(np.radians(20)):  # the same face, slightly tilted
+                on_plane = view.visible & (np.abs((view.points - middle) @ fitted) < band_m)
+    closed = cv2.morphologyEx(on_plane.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((7, 7), np.uint8))
     return closed.astype(bool) & view.projected
 
 

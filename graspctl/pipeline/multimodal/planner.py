@@ -8,8 +8,9 @@ feasibility -> the best grasp across modalities, falling back to the next object
 Choices where the text is vague, each made so that the grasp succeeds on a real robot:
 - "up" is world +z when the capture knows its extrinsics, else the normal of the table plane fitted to
   the depth, else the camera's -z;
-- a fingertip centre sits at max(d_aff - fingertip length / 2, d_aff / 2) below the top face, and
-  two-finger grasps need objects at least `min_finger_height_m` tall (flat low objects go to suction);
+- the fingertip pads (square, the fingertip's length on a side) end at d_aff below the top face, so
+  their centre sits at d_aff - length / 2; a face whose d_aff is shorter than the pad gets no two-finger
+  grasps (flat, low objects go to suction, as the paper's experiments advise);
 - unknown depth inside a fingertip rectangle is left out of the 70 % count, and a rectangle with less
   than half its pixels measured fails;
 - suction needs the cup's disc to be flat on the depth image (a fitted quadratic lifts the rim by at most
@@ -80,13 +81,14 @@ class MultimodalOptions:
     rectangle_margin_m: float = 0.005
     free_share: float = 0.7
     friction: float = 0.5  # for the antipodal test on CAD models
+    friction_margin: float = 0.9  # the planner tests friction x this: contacts move a little when executed
     descent_m: float = 0.2  # the fingertips' way down along the approach must be free this far up
     finger_clearance_m: float = 0.005  # gap between an open fingertip and the object
-    min_finger_height_m: float = 0.012
     seal_gap_m: float = 0.0015
     seal_tilt_deg: float = 15.0
     seal_roughness_m: float = 0.004
     seal_band_m: float = 0.006  # measured points this close to a face's plane can carry the cup
+    cup_margin_m: float = 0.002  # the cup's circle must fit this much inside the face's visible region
     big_object_m: float = 0.14  # a face side this long makes an object big (double suction)
     assumed_density_kg_m3: float = 400.0  # for "heavy": cuboid volume x density against one cup's hold
     contact_tolerance_m: float = 0.003  # cuboids this close touch (collisions, objects resting on others)
@@ -227,7 +229,8 @@ class MultimodalPlanner:
         totals = object_totals(depth, visibility, collisions, self.options.object_weights)
         results = []
         for i, (detection, view) in enumerate(zip(detections, views, strict=True)):
-            covered = bool(np.any(touching[i] & (bottoms > bottoms[i] + STACKED_HEIGHT_M)))
+            above = touching[i] & (bottoms > bottoms[i] + STACKED_HEIGHT_M)
+            covered = any(self._rests_on(detections[j], detection) for j in np.flatnonzero(above))
             scores = {
                 "depth": float(depth[i]),
                 "visibility": float(visibility[i]),
@@ -235,9 +238,23 @@ class MultimodalPlanner:
                 "collision_count": float(counts[i]),
                 "total": float(totals[i]),
                 "height_m": float(heights[i]),
+                "free": float(not covered),
             }
             results.append(_ObjectResult(detection, view, scores, not covered))
         return results
+
+    def _rests_on(self, upper: Detection, lower: Detection) -> bool:
+        """Whether `upper`, touching `lower`'s cuboid from above, really touches it: on the CAD models
+        when both have one (cuboids of leaning objects overlap without contact), else by the cuboids."""
+        upper_points = self.scenes.model_points(upper)
+        if upper_points is None or lower.mesh is None or lower.pose is None:
+            return True
+        import open3d as o3d
+
+        scene, pose = self.scenes.model(lower)
+        local = (upper_points - pose[:3, 3]) @ pose[:3, :3]
+        distance = scene.compute_distance(o3d.core.Tensor(local.astype(np.float32))).numpy()
+        return bool(distance.min() < self.options.contact_tolerance_m)
 
     def _object_grasps(self, result: _ObjectResult, frame: _Frame, clock: StageClock) -> None:
         options, spec = self.options, self.gripper
@@ -256,8 +273,8 @@ class MultimodalPlanner:
             parts = []
             for face in faces:
                 if modality == "two_finger":
-                    if face.depth < options.min_finger_height_m:
-                        continue
+                    if min(spec.affordance_depth_m, 2 / 3 * face.depth) < spec.fingertip_size_m[0]:
+                        continue  # the fingertip pad would not fit beside the object
                     parts.append(
                         two_finger_candidates(
                             face, spec.max_opening_m, options.stride_m, spec.fingertip_size_m[0]
@@ -303,24 +320,12 @@ class MultimodalPlanner:
         )
         surface = surface + offsets[:, None] * candidates.rotations[:, :, 1]
         clock.lap("refinement")
-        half_spans = widths / 2 + spec.fingertip_size_m[1] / 2 + options.finger_clearance_m
-        room = fingertip_space(
-            surface,
-            candidates.rotations,
-            half_spans,
-            affordance,
-            spec.fingertip_size_m,
-            frame.free_space,
-            intrinsics,
-            options.rectangle_margin_m,
-            options.free_share,
-            descent_m=options.descent_m,
-        )
+        room = self._finger_room(surface, candidates.rotations, widths, affordance, frame)
         fits = widths + 2 * options.finger_clearance_m <= spec.max_opening_m
         feasible = room & fits
         result.counts["two_finger_feasible"] = int(feasible.sum())
         clock.lap("feasibility")
-        grasp_depth = np.maximum(affordance - spec.fingertip_size_m[0] / 2, affordance / 2)
+        grasp_depth = affordance - spec.fingertip_size_m[0] / 2
         centres = surface + grasp_depth[:, None] * candidates.rotations[:, :, 2]
         binormals = candidates.rotations[:, :, 1]
         contacts = np.stack(
@@ -330,6 +335,9 @@ class MultimodalPlanner:
             feasible, centres, widths, contacts = self._on_model(
                 result.detection, feasible, centres, candidates.rotations, widths, contacts
             )
+            # the fingertips now go where the model's contacts put them: room for them there too
+            tops = centres - grasp_depth[:, None] * candidates.rotations[:, :, 2]
+            feasible &= self._finger_room(tops, candidates.rotations, widths, affordance, frame)
             result.counts["two_finger_on_model"] = int(feasible.sum())
             clock.lap("cad_refinement")
         numerosity = feasible.sum() / max(result.counts["two_finger_candidates"], 1)
@@ -369,6 +377,23 @@ class MultimodalPlanner:
         clock.lap("kinematics")
         return grasps
 
+    def _finger_room(self, surface, rotations, widths, affordance, frame: _Frame) -> np.ndarray:
+        """Room for both open fingertips (the planned opening plus clearance) beside the object."""
+        options, spec = self.options, self.gripper
+        half_spans = widths / 2 + spec.fingertip_size_m[1] / 2 + options.finger_clearance_m
+        return fingertip_space(
+            surface,
+            rotations,
+            half_spans,
+            affordance,
+            spec.fingertip_size_m,
+            frame.free_space,
+            frame.intrinsics,
+            options.rectangle_margin_m,
+            options.free_share,
+            descent_m=options.descent_m,
+        )
+
     def _on_model(self, detection, feasible, centres, rotations, widths, contacts):
         """Close the fingertips on the CAD model: real contacts, antipodal within the friction cone,
         and a way down at the opening the fingers will really have (contacts + clearance)."""
@@ -383,7 +408,7 @@ class MultimodalPlanner:
             rotations[index],
             widths[index] + clearance,
             spec.fingertip_size_m,
-            options.friction,
+            options.friction * options.friction_margin,
             options.descent_m,
         )
         second = close_on_model(
@@ -393,7 +418,7 @@ class MultimodalPlanner:
             rotations[index],
             first.openings + clearance,
             spec.fingertip_size_m,
-            options.friction,
+            options.friction * options.friction_margin,
             options.descent_m,
         )
         keep = first.ok & second.ok & (first.openings + clearance <= spec.max_opening_m)
@@ -418,7 +443,7 @@ class MultimodalPlanner:
         radius = self.gripper.cup_diameters_m[0] / 2
         pixels = pixels_of(intrinsics, surface)
         with np.errstate(invalid="ignore", divide="ignore"):
-            radius_px = intrinsics.fx * radius / surface[:, 2]
+            radius_px = intrinsics.fx * (radius + options.cup_margin_m) / surface[:, 2]
         fits = np.zeros(len(surface), bool)
         for face in faces:
             on_face = face_of == face.index
