@@ -50,7 +50,7 @@ def test_every_preset_has_objects_and_the_expected_views(datasets):
         expected = {
             "tabletop": (6, 7),
             "dense": (6, 6),
-            "bin": (8, 12),
+            "bin": (6, 9),
             "msc-bin": (8, 12),
             "single-3view": (1, 1),
             "metallic": (5, 7),
