@@ -29,6 +29,7 @@ from graspctl.io.mesh_files import read_mesh
 from graspctl.synth.meshes import box
 
 TABLE_ID = "table"
+BACK_M = 0.05  # cups and magnets are checked from this far behind their contact
 STATIC_ID = "static"
 
 
@@ -237,22 +238,32 @@ def _cups(grasp: Grasp, scene, gripper: GripperSpec, options: CheckOptions) -> V
     return Verdict(True, "cup seals" if len(cups) == 1 else "both cups seal", targets[0])
 
 
+def _landing(points: np.ndarray, approach: np.ndarray, scene, options: CheckOptions, tool: str):
+    """Rays from BACK_M behind each point along the approach. The first point must land on an object
+    (not the table or a wall) within `reach_m`: (a failure verdict or None, its target, distances,
+    bodies and normals of all rays)."""
+    t, names, normals = scene.cast(points - approach * BACK_M, approach, 2 * BACK_M)
+    target = names[0]
+    if not np.isfinite(t[0]):
+        return Verdict(False, f"nothing under the {tool}"), None, t, names, normals
+    if target in (TABLE_ID, STATIC_ID):
+        return Verdict(False, f"{tool} on the {target}"), None, t, names, normals
+    if abs(t[0] - BACK_M) > options.reach_m:
+        failure = Verdict(False, f"{tool} {abs(t[0] - BACK_M) * 1000:.0f} mm off the surface", target)
+        return failure, target, t, names, normals
+    return None, target, t, names, normals
+
+
 def _cup(centre: np.ndarray, rotation: np.ndarray, radius: float, scene, options: CheckOptions) -> Verdict:
     axis, binormal, approach = rotation.T
     angles = np.arange(options.ring_points) * 2 * np.pi / options.ring_points
     ring = centre + radius * (np.cos(angles)[:, None] * axis + np.sin(angles)[:, None] * binormal)
-    back = 0.05
-    t, names, normals = scene.cast(np.vstack([centre, ring]) - approach * back, approach, 2 * back)
-    if not np.isfinite(t[0]):
-        return Verdict(False, "nothing under the cup")
-    target = names[0]
-    if target in (TABLE_ID, STATIC_ID):
-        return Verdict(False, f"cup on the {target}")
-    if abs(t[0] - back) > options.reach_m:
-        return Verdict(False, f"cup {abs(t[0] - back) * 1000:.0f} mm off the surface", target)
+    failure, target, t, names, normals = _landing(np.vstack([centre, ring]), approach, scene, options, "cup")
+    if failure is not None:
+        return failure
     if any(n != target for n in names):
         return Verdict(False, "cup rim off the target", target)
-    rim = ring + approach * (t[1:, None] - back)
+    rim = ring + approach * (t[1:, None] - BACK_M)
     gap = _plane_spread(rim)
     if gap > options.cup_gap_m:
         return Verdict(False, f"cup rim gap {gap * 1000:.1f} mm", target)
@@ -271,16 +282,9 @@ def _plane_spread(points: np.ndarray) -> float:
 
 
 def _magnetic(grasp: Grasp, scene, options: CheckOptions) -> Verdict:
-    approach = grasp.approach
-    back = 0.05
-    t, names, _ = scene.cast(grasp.position[None] - approach * back, approach, 2 * back)
-    if not np.isfinite(t[0]):
-        return Verdict(False, "nothing under the magnet")
-    target = names[0]
-    if target in (TABLE_ID, STATIC_ID):
-        return Verdict(False, f"magnet on the {target}")
-    if abs(t[0] - back) > options.reach_m:
-        return Verdict(False, "magnet off the surface", target)
+    failure, target, *_ = _landing(grasp.position[None], grasp.approach, scene, options, "magnet")
+    if failure is not None:
+        return failure
     if not scene.label(target).metallic:
         return Verdict(False, "magnet on a non-metallic object", target)
     return Verdict(True, "magnet on metal", target)
