@@ -79,30 +79,30 @@ def fingertip_space(
     gu, gv = np.meshgrid(grid * (fingertip_size_m[0] + margin_m), grid * (fingertip_size_m[1] + margin_m))
     gu, gv = gu.ravel(), gv.ravel()
     core = (np.abs(gu) <= fingertip_size_m[0] / 2) & (np.abs(gv) <= fingertip_size_m[1] / 2)
+    # heights above the face: the fingertip's lowest point (the paper's test), then the way down
+    heights = [-affordance_depth] + [np.full(n, h) for h in np.linspace(0.0, descent_m, 8) if descent_m > 0]
+    heights = np.stack(heights)  # (levels, n)
     ok = np.ones(n, bool)
     for side in (-1.0, 1.0):
         centre = surface + side * half_spans[:, None] * binormal
         rectangle = (
             centre[:, None] + gu[None, :, None] * axis[:, None] + gv[None, :, None] * binormal[:, None]
         )
-        heights = [-affordance_depth]  # the fingertip's lowest point: the paper's test
-        if descent_m > 0:
-            heights += [np.full(n, h) for h in np.linspace(0.0, descent_m, 8)]
-        for level, height in enumerate(heights):
-            samples = rectangle - height[:, None, None] * approach[:, None]
-            measured = measured_at(points, intrinsics, samples)[..., 2]
-            known = np.isfinite(measured)
-            with np.errstate(invalid="ignore"):
-                free = known & (measured >= samples[..., 2] + clearance_m)
-            count = known.sum(axis=1)
-            seen = count >= MIN_KNOWN_SHARE * samples.shape[1]
-            share = free_share if level == 0 else descent_free_share
-            passes = free.sum(axis=1) >= share * np.maximum(count, 1)
-            if level == 0:
-                core_count = known[:, core].sum(axis=1)
-                passes &= free[:, core].sum(axis=1) >= descent_free_share * np.maximum(core_count, 1)
-            # the lowest level must be seen; higher ones out of the camera's view are not held against it
-            ok &= (seen & passes) if level == 0 else (~seen | passes)
+        samples = rectangle[None] - heights[:, :, None, None] * approach[None, :, None]  # (levels, n, s, 3)
+        measured = measured_at(points, intrinsics, samples)[..., 2]
+        known = np.isfinite(measured)
+        with np.errstate(invalid="ignore"):
+            free = known & (measured >= samples[..., 2] + clearance_m)
+        count = known.sum(axis=2)
+        seen = count >= MIN_KNOWN_SHARE * samples.shape[2]
+        landing = free[0].sum(axis=1) >= free_share * np.maximum(count[0], 1)
+        landing &= free[0][:, core].sum(axis=1) >= descent_free_share * np.maximum(
+            known[0][:, core].sum(axis=1), 1
+        )
+        ok &= seen[0] & landing
+        # the way down: levels out of the camera's view are not held against it
+        way = free[1:].sum(axis=2) >= descent_free_share * np.maximum(count[1:], 1)
+        ok &= np.all(~seen[1:] | way, axis=0)
     return ok
 
 

@@ -251,8 +251,11 @@ class MultimodalPlanner:
             return True
         import open3d as o3d
 
+        near = upper_points[lower.cuboid.contains(upper_points, tol=self.options.contact_tolerance_m)]
+        if len(near) == 0:
+            return False
         scene, pose = self.scenes.model(lower)
-        local = (upper_points - pose[:3, 3]) @ pose[:3, :3]
+        local = (near - pose[:3, 3]) @ pose[:3, :3]
         distance = scene.compute_distance(o3d.core.Tensor(local.astype(np.float32))).numpy()
         return bool(distance.min() < self.options.contact_tolerance_m)
 
