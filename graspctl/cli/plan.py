@@ -30,6 +30,12 @@ def plan_command(
         list[str] | None,
         typer.Option("--param", help="Planner option KEY=VALUE (repeatable), e.g. free_share=0.9."),
     ] = None,
+    jobs: Annotated[
+        int, typer.Option("--jobs", "-j", min=1, help="Processes planning captures in parallel.")
+    ] = 1,
+    resume: Annotated[
+        bool, typer.Option("--resume", help="Keep captures whose grasp file already exists and is valid.")
+    ] = False,
     require_grasp: Annotated[
         bool, typer.Option("--require-grasp", help="Exit 1 when any capture gets no feasible grasp.")
     ] = False,
@@ -51,13 +57,14 @@ def plan_command(
         planner, load_gripper(gripper), GROUND_TRUTH if gt_detections else detections, params
     )
     with progress_bar("plan", count_captures(source), quiet) as advance:
-        result = plan_source(source, request, out, on_capture=advance)
+        result = plan_source(source, request, out, on_capture=advance, jobs=jobs, resume=resume)
     for capture, reason in result.failed:
         typer.echo(f"graspctl: capture {capture} of {source} failed: {reason}", err=True)
     empty = [p for p in result.written if read_grasps(p).status != "ok"]
     if not quiet:
+        kept = f", kept {len(result.kept)} finished" if result.kept else ""
         typer.echo(
-            f"wrote {len(result.written)} grasp files to {out} ({len(empty)} without a feasible grasp)"
+            f"wrote {len(result.written)} grasp files to {out} ({len(empty)} without a feasible grasp{kept})"
         )
     if require_grasp and (empty or result.failed):
         raise typer.Exit(1)

@@ -8,9 +8,9 @@ from typing import Annotated
 import typer
 
 from graspctl.cli.progress import progress_bar
-from graspctl.io.detections_json import DetectionSet, write_detections
-from graspctl.pipeline.batch import count_captures, run_per_capture
-from graspctl.pipeline.segmentation import SegmentOptions, segment
+from graspctl.pipeline.batch import count_captures
+from graspctl.pipeline.segment_batch import segment_source
+from graspctl.pipeline.segmentation import SegmentOptions
 
 
 def segment_command(
@@ -19,6 +19,12 @@ def segment_command(
     min_height: Annotated[
         float, typer.Option(help="Height above the table that counts as object (m).")
     ] = 0.0022,
+    jobs: Annotated[
+        int, typer.Option("--jobs", "-j", min=1, help="Processes segmenting captures in parallel.")
+    ] = 1,
+    resume: Annotated[
+        bool, typer.Option("--resume", help="Keep captures whose detection file already exists and is valid.")
+    ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
 ) -> None:
     """Find the objects of tabletop and bin scenes: table plane, instances, cuboids, flat tops, metal.
@@ -26,16 +32,10 @@ def segment_command(
     Example: graspctl segment data/tabletop -o out/detections
     """
     options = SegmentOptions(min_height_m=min_height)
-    out.mkdir(parents=True, exist_ok=True)
-
-    def process(capture):
-        result = segment(capture, options)
-        return write_detections(out, DetectionSet(capture.id, "segment", result.detections, result.timing_s))
-
-    total = count_captures(source)
-    with progress_bar("segment", total, quiet) as advance:
-        result = run_per_capture(source, process, on_capture=advance)
+    with progress_bar("segment", count_captures(source), quiet) as advance:
+        result = segment_source(source, out, options, on_capture=advance, jobs=jobs, resume=resume)
     for capture, reason in result.failed:
         typer.echo(f"graspctl: capture {capture} of {source} failed: {reason}", err=True)
     if not quiet:
-        typer.echo(f"wrote {len(result.written)} detection files to {out}")
+        kept = f", kept {len(result.kept)} finished" if result.kept else ""
+        typer.echo(f"wrote {len(result.written)} detection files to {out}{kept}")

@@ -1,32 +1,62 @@
 """Running one stage over every capture of a source: a capture whose processing fails is reported and
-the rest go on."""
+the rest go on; finished outputs can be kept (`resume`), and captures can be spread over processes.
+
+A task is a picklable callable turning a capture into the path of the file it wrote; with `jobs` > 1
+each worker process gets its own copy (expensive state, such as a planner, is built there on first use).
+The captures are read in this process and handed out in order, so the outputs do not depend on `jobs`.
+"""
 
 from __future__ import annotations
 
+import json
+import multiprocessing
 from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from graspctl.core.capture import Capture
 from graspctl.errors import CaptureFailure, InputError
+from graspctl.io.atomic import write_text_atomic
+from graspctl.io.jsonfile import read_json_object
 from graspctl.io.sources import close_source, open_captures
+
+FAILURES_FILE = "failures.json"
+FAILURES_SCHEMA = "graspctl.failures/1"
 
 
 @dataclass
 class BatchResult:
     written: list[Path] = field(default_factory=list)
     failed: list[tuple[str, str]] = field(default_factory=list)  # (capture id, one-line reason)
+    kept: list[str] = field(default_factory=list)  # captures whose finished output was kept (resume)
 
 
 def run_per_capture(
     source: str | Path,
     process: Callable[[Capture], Path],
     on_capture: Callable[[str], None] | None = None,
+    jobs: int = 1,
+    finished: Callable[[str], bool] | None = None,
 ) -> BatchResult:
-    """`process` turns a capture into a written output file; unreadable captures, and ValueErrors or
-    InputErrors of `process` (a capture's own bad data), are recorded per capture and the batch goes on."""
+    """`process` every capture of `source`; unreadable captures, and ValueErrors or InputErrors of
+    `process` (a capture's own bad data), are recorded per capture and the batch goes on. Captures for
+    which `finished(capture_id)` holds are skipped (their output is kept)."""
     result = BatchResult()
     captures = open_captures(source)
+    pool = None
+    if jobs > 1:
+        pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork"))
+    pending: dict[Future, str] = {}
+
+    def settle() -> None:
+        done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
+        for future in done:
+            capture_id = pending.pop(future)
+            _record(result, capture_id, future.result())
+            if on_capture:
+                on_capture(capture_id)
+
     try:
         stream = captures.captures(skip_failures=True) if _can_skip(captures) else captures.captures()
         for capture in stream:
@@ -35,17 +65,66 @@ def run_per_capture(
                 if on_capture:
                     on_capture(capture.capture_id)
                 continue
-            try:
-                result.written.append(process(capture))
-            except (ValueError, InputError) as err:
-                result.failed.append(
-                    (capture.id, str(err).splitlines()[0] if str(err) else type(err).__name__)
-                )
-            if on_capture:
-                on_capture(capture.id)
+            if finished is not None and finished(capture.id):
+                result.kept.append(capture.id)
+                if on_capture:
+                    on_capture(capture.id)
+                continue
+            if pool is None:
+                _record(result, capture.id, _attempt(process, capture))
+                if on_capture:
+                    on_capture(capture.id)
+                continue
+            pending[pool.submit(_attempt, process, capture)] = capture.id
+            while len(pending) >= 2 * jobs:  # a few captures in flight, not the whole source in memory
+                settle()
+        while pending:
+            settle()
     finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
         close_source(captures)
+    result.written.sort()
     return result
+
+
+def _attempt(process: Callable[[Capture], Path], capture: Capture) -> Path | str:
+    """The written path, or the one-line reason the capture failed."""
+    try:
+        return process(capture)
+    except (ValueError, InputError) as err:
+        return str(err).splitlines()[0] if str(err) else type(err).__name__
+
+
+def _record(result: BatchResult, capture_id: str, outcome: Path | str) -> None:
+    if isinstance(outcome, Path):
+        result.written.append(outcome)
+    else:
+        result.failed.append((capture_id, outcome))
+
+
+def write_failures(folder: str | Path, result: BatchResult) -> Path | None:
+    """`failures.json` beside the outputs, naming each capture that failed and why (removed when none
+    did), so that evaluation counts them instead of silently scoring the rest."""
+    path = Path(folder) / FAILURES_FILE
+    if not result.failed:
+        path.unlink(missing_ok=True)
+        return None
+    data = {"schema": FAILURES_SCHEMA, "failures": [{"capture": c, "reason": r} for c, r in result.failed]}
+    write_text_atomic(path, json.dumps(data, indent=1) + "\n")
+    return path
+
+
+def read_failures(folder: str | Path) -> dict[str, str]:
+    """Capture id -> reason from a folder's `failures.json` (empty when there is none)."""
+    path = Path(folder) / FAILURES_FILE
+    if not path.exists():
+        return {}
+    data = read_json_object(path, FAILURES_SCHEMA)
+    try:
+        return {str(f["capture"]): str(f["reason"]) for f in data["failures"]}
+    except (KeyError, TypeError):
+        raise InputError(path, "failures must be a list of {capture, reason}") from None
 
 
 def _can_skip(source) -> bool:

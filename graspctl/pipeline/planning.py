@@ -12,9 +12,9 @@ from graspctl.errors import InputError
 from graspctl.grippers.spec import GripperSpec
 from graspctl.io.dataset import DatasetSource
 from graspctl.io.detections_json import detections_path, read_detections
-from graspctl.io.grasp_json import write_grasps
+from graspctl.io.grasp_json import read_grasps, write_grasps
 from graspctl.io.sources import close_source, open_captures
-from graspctl.pipeline.batch import BatchResult, run_per_capture
+from graspctl.pipeline.batch import BatchResult, run_per_capture, write_failures
 from graspctl.pipeline.gt_detections import detections_from_labels
 from graspctl.pipeline.multimodal import MultimodalOptions, MultimodalPlanner
 
@@ -63,39 +63,73 @@ def planner_options(planner: str, params: dict) -> MultimodalOptions:
     return MultimodalOptions(**values)
 
 
+class PlanTask:
+    """Plans one capture and writes its grasp file; picklable, so each worker process builds its own
+    planner on first use."""
+
+    def __init__(self, request: PlanRequest, out: Path, mesh_root: Path | None, source: Path) -> None:
+        self.request, self.out, self.mesh_root, self.source = request, out, mesh_root, source
+        self.options = planner_options(request.planner, request.params)
+        self._planner: MultimodalPlanner | None = None
+
+    def __getstate__(self) -> dict:
+        return self.__dict__ | {"_planner": None}
+
+    def __call__(self, capture: Capture) -> Path:
+        if self._planner is None:
+            self._planner = MultimodalPlanner(self.request.gripper, self.options, self.mesh_root)
+        if str(self.request.detections) == GROUND_TRUTH:
+            if capture.labels is None:
+                raise InputError(self.source, f"capture {capture.id} has no labels for --gt-detections")
+            detections, detector = detections_from_labels(capture.labels, capture.instance_mask), GROUND_TRUTH
+        else:
+            found = read_detections(detections_path(self.request.detections, capture.id))
+            detections, detector = found.detections, found.detector
+        plan = self._planner.plan(capture, detections)
+        plan.planner_params["detections"] = detector
+        path = grasps_path(self.out, capture.id)
+        write_grasps(path, plan)
+        return path
+
+
+def finished_plan(out: Path) -> Callable[[str], bool]:
+    """For `--resume`: a capture is done when its grasp file exists and reads back valid."""
+
+    def done(capture_id: str) -> bool:
+        path = grasps_path(out, capture_id)
+        if not path.exists():
+            return False
+        try:
+            return read_grasps(path).capture == capture_id
+        except InputError:
+            return False
+
+    return done
+
+
 def plan_source(
     source: str | Path,
     request: PlanRequest,
     out: str | Path,
     on_capture: Callable[[str], None] | None = None,
+    jobs: int = 1,
+    resume: bool = False,
 ) -> BatchResult:
-    """Plan every capture of `source` and write `<capture>.grasps.json` files into `out`."""
+    """Plan every capture of `source` and write `<capture>.grasps.json` files into `out` (and
+    `failures.json` when some capture failed)."""
     source, out = Path(source), Path(out)
-    options = planner_options(request.planner, request.params)
     opened = open_captures(source)
     mesh_root = opened.path if isinstance(opened, DatasetSource) else None
     close_source(opened)
-    from_labels = str(request.detections) == GROUND_TRUTH
-    if not from_labels:
+    if str(request.detections) != GROUND_TRUTH:
         folder = Path(request.detections)
         if not folder.is_dir():
             raise InputError(folder, "detections folder not found")
         mesh_root = folder
-    planner = MultimodalPlanner(request.gripper, options, mesh_root)
+    task = PlanTask(request, out, mesh_root, source)
     out.mkdir(parents=True, exist_ok=True)
-
-    def process(capture: Capture) -> Path:
-        if from_labels:
-            if capture.labels is None:
-                raise InputError(source, f"capture {capture.id} has no labels for --gt-detections")
-            detections, detector = detections_from_labels(capture.labels, capture.instance_mask), GROUND_TRUTH
-        else:
-            found = read_detections(detections_path(request.detections, capture.id))
-            detections, detector = found.detections, found.detector
-        plan = planner.plan(capture, detections)
-        plan.planner_params["detections"] = detector
-        path = grasps_path(out, capture.id)
-        write_grasps(path, plan)
-        return path
-
-    return run_per_capture(source, process, on_capture=on_capture)
+    result = run_per_capture(
+        source, task, on_capture=on_capture, jobs=jobs, finished=finished_plan(out) if resume else None
+    )
+    write_failures(out, result)
+    return result

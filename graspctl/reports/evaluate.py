@@ -24,6 +24,8 @@ from graspctl.pipeline.planning import GRASPS_SUFFIX
 from graspctl.reports.detection_metrics import CaptureResult, MatchOptions, evaluate_capture
 from graspctl.reports.grasp_checks import CheckOptions
 from graspctl.reports.grasp_metrics import score_grasps
+from graspctl.reports.overlays import best_and_worst
+from graspctl.reports.plots import summary_figures
 from graspctl.reports.registration_metrics import score_registration
 from graspctl.reports.report import Report
 
@@ -32,6 +34,7 @@ from graspctl.reports.report import Report
 class EvaluateOptions:
     match: MatchOptions = field(default_factory=MatchOptions)
     checks: CheckOptions = field(default_factory=CheckOptions)
+    figures: bool = True  # plots and overlays for report.html
 
 
 @dataclass
@@ -78,6 +81,10 @@ def evaluate(results: str | Path, labels: str | Path, options: EvaluateOptions =
         score_grasps(report, grasp_files, truth, options.checks)
     if not report.rows:
         raise InputError(results, "holds no result files this graspctl can evaluate")
+    if options.figures:
+        report.figures |= summary_figures(report)
+        if "grasp_captures" in report.tables and len(report.tables["grasp_captures"]):
+            report.figures |= best_and_worst(report.tables["grasp_captures"], labels)
     return report
 
 

@@ -17,6 +17,7 @@ from graspctl.errors import InputError
 from graspctl.grippers.registry import load_gripper
 from graspctl.grippers.spec import GripperSpec
 from graspctl.io.grasp_json import read_grasps
+from graspctl.pipeline.batch import read_failures
 from graspctl.reports.grasp_checks import CheckOptions, GroundTruthScene, check_grasp
 from graspctl.reports.report import Report
 
@@ -35,6 +36,7 @@ def score_grasps(
     grippers = dict(grippers or {})
     meshes: dict = {}
     groups: dict[tuple[str, str, str], list[dict]] = defaultdict(list)
+    folders: dict[Path, tuple[str, str, str]] = {}
     object_rows = []
     for path in files:
         plan = read_grasps(path)
@@ -51,20 +53,23 @@ def score_grasps(
         scene = GroundTruthScene(ground.labels, truth.mesh_root, meshes)
         detections = str(plan.planner_params.get("detections", "-"))
         key = (plan.planner, plan.gripper, detections)
-        row = {"capture": plan.capture, "planner": plan.planner, "gripper": plan.gripper}
+        folders[path.parent] = key
+        row = {"capture": plan.capture, "planner": plan.planner, "gripper": plan.gripper, "file": str(path)}
         row |= {"detections": detections, "time_s": plan.timing_s.get("total")}
         row["labelled_objects"] = sum(
             o.visible_fraction is None or o.visible_fraction >= MIN_VISIBLE for o in ground.labels.objects
         )
         picked: set[str] = set()
         if plan.best is None:
-            groups[key].append(row | {"modality": None, "valid": False, "reason": "no feasible grasp"})
+            groups[key].append(
+                row | {"modality": None, "valid": False, "reason": "no feasible grasp", "score": float("nan")}
+            )
         else:
             verdict = check_grasp(plan.best, scene, gripper, options)
             groups[key].append(
                 row
                 | {"modality": plan.best.modality, "valid": verdict.valid, "reason": verdict.reason}
-                | {"target": verdict.target, "object_id": plan.best.object_id}
+                | {"target": verdict.target, "object_id": plan.best.object_id, "score": plan.best.score}
             )
         seen: set[str] = set()
         for grasp in plan.grasps:
@@ -84,6 +89,16 @@ def score_grasps(
                 | {"valid": verdict.valid, "reason": verdict.reason, "target": verdict.target}
             )
         groups[key][-1]["objects_picked"] = len(picked)
+    for folder, key in folders.items():
+        for capture, reason in read_failures(folder).items():
+            labels = truth.by_capture.get(capture)
+            expected = len(labels.labels.objects) if labels is not None else 0
+            groups[key].append(
+                {"capture": capture, "planner": key[0], "gripper": key[1], "detections": key[2], "file": None}
+                | {"time_s": None, "labelled_objects": expected, "objects_picked": 0, "modality": None}
+                | {"valid": False, "reason": f"failed: {reason}"}
+            )
+            report.notes.append(f"{folder}: capture {capture} failed to plan ({reason}); scored as a failure")
     captures = []
     objects = pd.DataFrame(object_rows)
     for (planner, gripper, detections), rows in sorted(groups.items()):

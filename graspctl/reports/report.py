@@ -1,4 +1,5 @@
-"""The evaluation report: `report.json` (`graspctl.report/1`), CSV tables and `report.md`.
+"""The evaluation report: `report.json` (`graspctl.report/1`), CSV tables, `report.md`, `report.html`
+and its plots (`plots/*.png`).
 
 One row per planner x gripper x scenario with `n`, `success_rate`, `time_median_s`, `time_p95_s` and the
 metric columns of that kind of result; detail tables (one line per object, per grasp...) go to CSV.
@@ -24,6 +25,7 @@ class Report:
     tables: dict[str, pd.DataFrame] = field(default_factory=dict)
     inputs: dict[str, str] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    figures: dict[str, bytes] = field(default_factory=dict)  # PNG plots and overlays, by name
 
     def to_dict(self) -> dict:
         return {
@@ -47,6 +49,14 @@ def write_report(folder: str | Path, report: Report) -> Path:
     for name, table in report.tables.items():
         _write_csv(folder / f"{name}.csv", table)
     write_text_atomic(folder / "report.md", to_markdown(report))
+    if report.figures:
+        (folder / "plots").mkdir(exist_ok=True)
+        for name, png in report.figures.items():
+            with atomic_path(folder / "plots" / f"{name}.png") as tmp:
+                tmp.write_bytes(png)
+    from graspctl.reports.html import to_html
+
+    write_text_atomic(folder / "report.html", to_html(report))
     return folder
 
 

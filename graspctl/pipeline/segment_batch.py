@@ -1,0 +1,63 @@
+"""Segmentation over a whole capture source: one detection file per capture, failures reported."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from graspctl.core.capture import Capture
+from graspctl.errors import InputError
+from graspctl.io.detections_json import DetectionSet, detections_path, read_detections, write_detections
+from graspctl.pipeline.batch import BatchResult, run_per_capture, write_failures
+from graspctl.pipeline.segmentation import SegmentOptions, segment
+
+DETECTOR_NAME = "segment"
+
+
+@dataclass(frozen=True)
+class SegmentTask:
+    options: SegmentOptions
+    out: Path
+
+    def __call__(self, capture: Capture) -> Path:
+        result = segment(capture, self.options)
+        return write_detections(
+            self.out, DetectionSet(capture.id, DETECTOR_NAME, result.detections, result.timing_s)
+        )
+
+
+def finished_detections(out: Path) -> Callable[[str], bool]:
+    """For `--resume`: a capture is done when its detection file exists and reads back valid."""
+
+    def done(capture_id: str) -> bool:
+        path = detections_path(out, capture_id)
+        if not path.exists():
+            return False
+        try:
+            return read_detections(path).capture == capture_id
+        except InputError:
+            return False
+
+    return done
+
+
+def segment_source(
+    source: str | Path,
+    out: str | Path,
+    options: SegmentOptions,
+    on_capture: Callable[[str], None] | None = None,
+    jobs: int = 1,
+    resume: bool = False,
+) -> BatchResult:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    result = run_per_capture(
+        source,
+        SegmentTask(options, out),
+        on_capture=on_capture,
+        jobs=jobs,
+        finished=finished_detections(out) if resume else None,
+    )
+    write_failures(out, result)
+    return result
