@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from graspctl import __version__
+from graspctl.cli import demo as demo_command
 from graspctl.cli import evaluate as evaluate_command
 from graspctl.cli import gripper as gripper_command
 from graspctl.cli import inspect as inspect_command
@@ -30,6 +31,7 @@ app.command("segment")(segment_command.segment_command)
 app.command("register-views")(register_command.register_views)
 app.command("plan")(plan_command.plan_command)
 app.command("evaluate")(evaluate_command.evaluate_command)
+app.command("demo")(demo_command.demo_command)
 app.add_typer(gripper_command.app, name="gripper")
 
 
@@ -50,7 +52,7 @@ def _root(
 
 def main() -> None:
     try:
-        app(standalone_mode=False)
+        code = app(standalone_mode=False)  # a command's typer.Exit(n) comes back as n here
     except InputError as err:
         typer.echo(f"graspctl: error: {err}", err=True)
         sys.exit(2)
@@ -64,3 +66,4 @@ def main() -> None:
         if message:  # empty when the bare command printed its help
             typer.echo(f"graspctl: error: {message}", err=True)
         sys.exit(2)
+    sys.exit(code if isinstance(code, int) else 0)

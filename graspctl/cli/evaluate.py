@@ -12,6 +12,7 @@ from rich.table import Table
 
 from graspctl.reports.detection_metrics import MatchOptions
 from graspctl.reports.evaluate import EvaluateOptions, evaluate
+from graspctl.reports.gate import GateOptions, read_baseline, regressions
 from graspctl.reports.report import write_report
 
 
@@ -26,16 +27,33 @@ def evaluate_command(
     min_visible: Annotated[
         float, typer.Option(help="Objects less visible than this are not expected.")
     ] = 0.1,
+    baseline: Annotated[
+        Path | None, typer.Option(help="A report.json to gate against: exit 1 when a row regressed.")
+    ] = None,
+    max_drop: Annotated[float, typer.Option(help="Largest tolerated fall in success rate.")] = 0.02,
+    max_slowdown: Annotated[float, typer.Option(help="Largest tolerated growth of the median time.")] = 1.5,
 ) -> None:
     """Match results to labels by capture id and report accuracy and timing.
 
-    Example: graspctl evaluate out/detections --labels data/tabletop -o out/report
+    Example: graspctl evaluate out/grasps --labels data/tabletop -o out/report --baseline base/report.json
     """
+    previous = read_baseline(baseline) if baseline is not None else None
     report = evaluate(results, labels, EvaluateOptions(MatchOptions(min_iou, min_visible)))
     folder = write_report(out, report)
     if as_json:
         typer.echo(json.dumps(report.to_dict(), indent=1))
-        return
+    else:
+        _print(report, folder)
+    if previous is not None:
+        found = regressions(report.to_dict(), previous, GateOptions(max_drop, max_slowdown))
+        for line in found:
+            typer.echo(f"graspctl: regression: {line}", err=True)
+        if found:
+            raise typer.Exit(1)
+        typer.echo(f"no regression against {baseline}", err=as_json)
+
+
+def _print(report, folder: Path) -> None:
     console = Console()
     for kind in dict.fromkeys(r["kind"] for r in report.rows):
         rows = [r for r in report.rows if r["kind"] == kind]
@@ -47,7 +65,7 @@ def evaluate_command(
         console.print(table)
     for note in report.notes:
         console.print(f"note: {note}")
-    console.print(f"report written to {folder}")
+    console.print(f"report written to {folder} (open {folder / 'report.html'})")
 
 
 def _cell(value) -> str:

@@ -1,0 +1,61 @@
+"""`graspctl demo`: the whole job on the bundled demo datasets — segment, plan with every gripper that
+fits the scene (from ground-truth and from segmented detections), evaluate, and write the reports."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from graspctl.grippers.registry import load_gripper
+from graspctl.pipeline.planning import GROUND_TRUTH, PlanRequest, plan_source
+from graspctl.pipeline.segment_batch import segment_source
+from graspctl.pipeline.segmentation import SegmentOptions
+from graspctl.reports.evaluate import evaluate
+from graspctl.reports.report import Report, write_report
+
+DEMO_ROOT = Path(__file__).resolve().parents[1] / "data" / "demo"
+# which grippers each scene is planned for: the hybrid everywhere, the single-modality grippers on the
+# tabletop scenes of the paper's gripper comparison
+SCENES = {
+    "tabletop": ("hcg", "panda", "schmalz"),
+    "dense": ("hcg",),
+    "bin": ("hcg",),
+    "double": ("hcg",),
+    "metallic": ("hcg",),
+}
+
+
+@dataclass
+class DemoResult:
+    reports: dict[str, Path] = field(default_factory=dict)  # scene -> report folder
+    grasps: dict[str, list[Path]] = field(default_factory=dict)  # scene -> grasp folders
+    summaries: dict[str, Report] = field(default_factory=dict)
+
+
+def run_demo(out: str | Path, on_step: Callable[[str], None] | None = None) -> DemoResult:
+    out = Path(out)
+    result = DemoResult()
+    for scene, grippers in SCENES.items():
+        data = DEMO_ROOT / scene
+        folder = out / scene
+        if on_step:
+            on_step(f"{scene}: segment")
+        segment_source(data, folder / "detections", SegmentOptions())
+        runs = []
+        for gripper in grippers:
+            spec = load_gripper(gripper)
+            if on_step:
+                on_step(f"{scene}: plan multimodal / {gripper}")
+            runs.append(folder / f"grasps-{gripper}-ground-truth")
+            plan_source(data, PlanRequest("multimodal", spec, GROUND_TRUTH), runs[-1])
+            if gripper == "hcg":
+                runs.append(folder / f"grasps-{gripper}-segment")
+                plan_source(data, PlanRequest("multimodal", spec, folder / "detections"), runs[-1])
+        if on_step:
+            on_step(f"{scene}: evaluate")
+        report = evaluate(folder, data)
+        result.reports[scene] = write_report(folder / "report", report)
+        result.grasps[scene] = runs
+        result.summaries[scene] = report
+    return result

@@ -1,0 +1,54 @@
+"""Regression gating: a report compared with a baseline report row by row.
+
+Rows match on kind, planner, gripper, scenario and detections. A row regresses when its success rate
+fell by more than `max_drop`, its median time grew beyond `max_slowdown` times the baseline's, or it is
+missing altogether.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from graspctl.io.jsonfile import read_json_object
+from graspctl.reports.report import SCHEMA
+
+KEY_FIELDS = ("kind", "planner", "gripper", "scenario", "detections")
+
+
+@dataclass(frozen=True)
+class GateOptions:
+    max_drop: float = 0.02
+    max_slowdown: float = 1.5
+
+
+def _key(row: dict) -> tuple:
+    return tuple(row.get(k) for k in KEY_FIELDS)
+
+
+def _name(row: dict) -> str:
+    return " / ".join(str(row.get(k)) for k in KEY_FIELDS if row.get(k) is not None)
+
+
+def regressions(report: dict, baseline: dict, options: GateOptions) -> list[str]:
+    """One line per regressed row (empty when the report holds up against the baseline)."""
+    current = {_key(r): r for r in report["rows"]}
+    found = []
+    for old in baseline["rows"]:
+        new = current.get(_key(old))
+        if new is None:
+            found.append(f"{_name(old)}: missing from the report")
+            continue
+        before, after = old.get("success_rate"), new.get("success_rate")
+        if before is not None and (after is None or after < before - options.max_drop):
+            found.append(
+                f"{_name(old)}: success rate {before:.3f} -> {after if after is None else round(after, 3)}"
+            )
+        slow, fast = new.get("time_median_s"), old.get("time_median_s")
+        if fast and slow is not None and slow > fast * options.max_slowdown:
+            found.append(f"{_name(old)}: median time {fast:.3f} s -> {slow:.3f} s (x{slow / fast:.2f})")
+    return found
+
+
+def read_baseline(path: str | Path) -> dict:
+    return read_json_object(path, SCHEMA)

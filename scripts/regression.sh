@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# The CI regression benchmark: plan the bundled demo scenes (fixed seed) with the hybrid gripper from
+# ground-truth detections and gate each report against its committed baseline in benchmarks/baselines.
+# Exit 1 when a row lost more than 2 points of success rate or got more than 2x slower.
+# Refresh the baselines (after an intended change): bash scripts/regression.sh --update
+set -euo pipefail
+cd "$(dirname "$0")/.."
+G=.venv/bin/graspctl
+demo=$(.venv/bin/python -c "import graspctl, pathlib; print(pathlib.Path(graspctl.__file__).parent / 'data' / 'demo')")
+out=$(mktemp -d)
+trap 'rm -rf "$out"' EXIT
+status=0
+for preset in tabletop dense bin double metallic; do
+  $G plan "$demo/$preset" --gt-detections --gripper hcg -o "$out/$preset/grasps" -q
+  if [ "${1:-}" = "--update" ]; then
+    $G evaluate "$out/$preset" --labels "$demo/$preset" -o "$out/$preset/report" > /dev/null
+    cp "$out/$preset/report/report.json" "benchmarks/baselines/$preset.json"
+  else
+    $G evaluate "$out/$preset" --labels "$demo/$preset" -o "$out/$preset/report" --json \
+      --baseline "benchmarks/baselines/$preset.json" --max-drop 0.02 --max-slowdown 2.0 > /dev/null || status=1
+  fi
+done
+exit $status

@@ -1,0 +1,103 @@
+"""Batch runs that survive a bad capture, --resume, --jobs, the HTML report and regression gating."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import cv2
+
+from tests.test_cli import run
+
+DEMO = Path(__import__("graspctl").__file__).parent / "data" / "demo"
+
+
+def _without_timing(path: Path) -> dict:
+    data = json.loads(path.read_text())
+    data.pop("timing_s")
+    return data
+
+
+def test_one_corrupt_capture_is_reported_and_the_rest_are_planned_and_scored(tmp_path):
+    dataset = tmp_path / "tabletop"
+    shutil.copytree(DEMO / "tabletop", dataset)
+    (dataset / "captures" / "000001.depth.png").write_bytes(b"\x89PNG broken")
+    out = tmp_path / "grasps"
+    result = run("plan", dataset, "--gt-detections", "-o", out, "-q")
+    assert result.returncode == 0, result.stderr
+    assert "capture 000001" in result.stderr and "Traceback" not in result.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["000000.grasps.json", "failures.json"]
+    failures = json.loads((out / "failures.json").read_text())
+    assert [f["capture"] for f in failures["failures"]] == ["000001"]
+    report = run("evaluate", out, "--labels", dataset, "-o", tmp_path / "report", "--json")
+    assert report.returncode == 0, report.stderr
+    data = json.loads(report.stdout)
+    row = next(r for r in data["rows"] if r["kind"] == "grasps")
+    assert row["n"] == 2 and row["success_rate"] == 0.5  # the failed capture counts as a failure
+    assert any("000001" in note and "failed" in note for note in data["notes"])
+
+
+def test_resume_keeps_finished_captures_and_jobs_do_not_change_results(tmp_path):
+    serial, parallel = tmp_path / "serial", tmp_path / "parallel"
+    assert run("plan", DEMO / "tabletop", "--gt-detections", "-o", serial, "-q").returncode == 0
+    result = run("plan", DEMO / "tabletop", "--gt-detections", "-o", parallel, "-q", "--jobs", "2")
+    assert result.returncode == 0, result.stderr
+    for name in ("000000.grasps.json", "000001.grasps.json"):
+        assert _without_timing(serial / name) == _without_timing(parallel / name)
+    (serial / "000001.grasps.json").write_text("{ not json")  # an unfinished file is planned again
+    before = (serial / "000000.grasps.json").stat().st_mtime_ns
+    again = run("plan", DEMO / "tabletop", "--gt-detections", "-o", serial, "--resume")
+    assert again.returncode == 0, again.stderr
+    assert "wrote 1 grasp files" in again.stdout and "kept 1 finished" in again.stdout
+    assert (serial / "000000.grasps.json").stat().st_mtime_ns == before
+    assert _without_timing(serial / "000001.grasps.json") == _without_timing(parallel / "000001.grasps.json")
+
+
+def test_html_report_shows_every_plot_and_the_gate_catches_a_regression(tmp_path):
+    grasps = tmp_path / "grasps"
+    assert run("plan", DEMO / "double", "--gt-detections", "-o", grasps, "-q").returncode == 0
+    report_dir = tmp_path / "report"
+    assert run("evaluate", grasps, "--labels", DEMO / "double", "-o", report_dir).returncode == 0
+    page = (report_dir / "report.html").read_text()
+    plots = sorted((report_dir / "plots").glob("*.png"))
+    names = {p.stem for p in plots}
+    assert {"success_rate", "planning_time", "modalities"} <= names
+    assert any(n.startswith("overlay_") and n.endswith("_best") for n in names)
+    for plot in plots:
+        assert f'data-file="plots/{plot.name}"' in page
+        image = cv2.imread(str(plot))
+        assert image is not None and image.shape[0] > 50 and image.shape[1] > 50
+    baseline = report_dir / "report.json"
+    same = run(
+        "evaluate", grasps, "--labels", DEMO / "double", "-o", tmp_path / "again", "--baseline", baseline
+    )
+    assert same.returncode == 0, same.stderr
+    crafted = json.loads(baseline.read_text())
+    crafted["rows"][0]["success_rate"] = 1.0 + 0.5  # the baseline did better than anything can
+    crafted["rows"][0]["time_median_s"] /= 10  # and was ten times faster
+    (tmp_path / "better.json").write_text(json.dumps(crafted))
+    worse = run(
+        "evaluate",
+        grasps,
+        "--labels",
+        DEMO / "double",
+        "-o",
+        tmp_path / "gated",
+        "--baseline",
+        tmp_path / "better.json",
+    )
+    assert worse.returncode == 1
+    assert "success rate" in worse.stderr and "median time" in worse.stderr
+
+
+def test_demo_command_runs_the_whole_job(tmp_path):
+    result = run("demo", "-o", tmp_path / "demo", "-q")
+    assert result.returncode == 0, result.stderr
+    for scene in ("tabletop", "dense", "bin", "double", "metallic"):
+        assert (tmp_path / "demo" / scene / "report" / "report.html").exists()
+        assert f"HTML report ({scene})" in result.stdout
+    report = json.loads((tmp_path / "demo" / "tabletop" / "report" / "report.json").read_text())
+    kinds = {(r["kind"], r.get("gripper"), r.get("detections")) for r in report["rows"]}
+    assert ("detections", None, None) in {(k, None, None) for k, _, _ in kinds}
+    assert {("grasps", g, "ground_truth") for g in ("hcg", "panda", "schmalz")} <= kinds
