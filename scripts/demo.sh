@@ -1,14 +1,10 @@
 #!/usr/bin/env bash
-# The main job on the bundled demo data: inspect every dataset, then plan grasps on the tabletop,
-# double and metallic scenes with the hybrid gripper and evaluate them against the labels.
+# The main job on the bundled demo data: what each dataset holds, then `graspctl demo` (segment, plan,
+# evaluate; it prints where the grasp files and the HTML reports are).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 demo=$(.venv/bin/python -c "import graspctl, pathlib; print(pathlib.Path(graspctl.__file__).parent / 'data' / 'demo')")
-out=${DEMO_OUT:-out/demo}
 for dataset in "$demo"/*/; do
   .venv/bin/graspctl inspect "$dataset"
 done
-for preset in tabletop double metallic; do
-  .venv/bin/graspctl plan "$demo/$preset" --gt-detections --gripper hcg -o "$out/grasps/$preset" -q
-  .venv/bin/graspctl evaluate "$out/grasps/$preset" --labels "$demo/$preset" -o "$out/reports/$preset"
-done
+.venv/bin/graspctl demo -o "${DEMO_OUT:-out/demo}"

@@ -13,6 +13,7 @@ from rich.table import Table
 from graspctl.reports.detection_metrics import MatchOptions
 from graspctl.reports.evaluate import EvaluateOptions, evaluate
 from graspctl.reports.gate import GateOptions, read_baseline, regressions
+from graspctl.reports.html import row_title as _title
 from graspctl.reports.report import write_report
 
 
@@ -57,9 +58,7 @@ def _print(report, folder: Path) -> None:
     console = Console()
     for kind in dict.fromkeys(r["kind"] for r in report.rows):
         rows = [r for r in report.rows if r["kind"] == kind]
-        table = Table(
-            "metric", *[f"{r['planner']} / {r['gripper'] or '-'} / {r['scenario']}" for r in rows], title=kind
-        )
+        table = Table("metric", *[_title(r) for r in rows], title=kind)
         for key in [k for k in rows[0] if k not in ("kind", "planner", "gripper", "scenario")]:
             table.add_row(key, *[_cell(r.get(key)) for r in rows])
         console.print(table)

@@ -31,7 +31,7 @@ def _cell(value) -> str:
 def _table(rows: list[dict]) -> str:
     """Metrics down, rows across (reports have few rows and many metrics)."""
     keys = list(dict.fromkeys(k for r in rows for k in r if k not in ("kind",)))
-    head = "".join(f"<th>{html.escape(_title(r))}</th>" for r in rows)
+    head = "".join(f"<th>{html.escape(row_title(r))}</th>" for r in rows)
     body = "".join(
         f"<tr><td>{html.escape(k)}</td>" + "".join(f"<td>{_cell(r.get(k))}</td>" for r in rows) + "</tr>"
         for k in keys
@@ -39,8 +39,10 @@ def _table(rows: list[dict]) -> str:
     return f"<table><tr><th>metric</th>{head}</tr>{body}</table>"
 
 
-def _title(row: dict) -> str:
-    return " / ".join(str(row.get(k) or "-") for k in ("planner", "gripper", "scenario"))
+def row_title(row: dict) -> str:
+    """planner / gripper / scenario [/ detections]: how a report row is named in tables."""
+    keys = ("planner", "gripper", "scenario", "detections")
+    return " / ".join(str(row.get(k) or "-") for k in keys if k != "detections" or row.get(k))
 
 
 def _figure(name: str, png: bytes) -> str:

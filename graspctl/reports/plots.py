@@ -69,7 +69,7 @@ def summary_figures(report: Report) -> dict[str, bytes]:
             axes.barh(names, counts, left=left, label=modality.replace("_", " "), color=color)
             left += counts
         axes.set_xlabel("captures whose chosen grasp uses the modality")
-        axes.legend(loc="lower right", fontsize="small")
+        axes.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
         axes.invert_yaxis()
         figures["modalities"] = _png(figure)
     return figures
