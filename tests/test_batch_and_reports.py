@@ -101,3 +101,29 @@ def test_demo_command_runs_the_whole_job(tmp_path):
     kinds = {(r["kind"], r.get("gripper"), r.get("detections")) for r in report["rows"]}
     assert ("detections", None, None) in {(k, None, None) for k, _, _ in kinds}
     assert {("grasps", g, "ground_truth") for g in ("hcg", "panda", "schmalz")} <= kinds
+
+
+def test_cluster_run_matches_a_local_run(tmp_path):
+    from distributed import LocalCluster
+
+    local = tmp_path / "local"
+    assert run("plan", DEMO / "metallic", "--gt-detections", "-o", local, "-q").returncode == 0
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster:
+        remote = tmp_path / "cluster"
+        result = run(
+            "plan",
+            DEMO / "metallic",
+            "--gt-detections",
+            "-o",
+            remote,
+            "-q",
+            "--cluster",
+            cluster.scheduler_address,
+        )
+        assert result.returncode == 0, result.stderr
+    for name in ("000000.grasps.json", "000001.grasps.json"):
+        assert _without_timing(local / name) == _without_timing(remote / name)
+    unreachable = run(
+        "plan", DEMO / "metallic", "--gt-detections", "-o", remote, "--cluster", "tcp://127.0.0.1:9"
+    )
+    assert unreachable.returncode == 2 and "cannot reach the cluster" in unreachable.stderr

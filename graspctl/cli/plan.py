@@ -11,7 +11,7 @@ from graspctl.cli.progress import progress_bar
 from graspctl.errors import InputError
 from graspctl.grippers.registry import load_gripper
 from graspctl.io.grasp_json import read_grasps
-from graspctl.pipeline.batch import count_captures
+from graspctl.pipeline.batch import cluster_executor, count_captures
 from graspctl.pipeline.planning import GROUND_TRUTH, PlanRequest, plan_source
 
 
@@ -36,6 +36,9 @@ def plan_command(
     resume: Annotated[
         bool, typer.Option("--resume", help="Keep captures whose grasp file already exists and is valid.")
     ] = False,
+    cluster: Annotated[
+        str | None, typer.Option(help="Dask scheduler address (tcp://host:8786): plan on its workers.")
+    ] = None,
     require_grasp: Annotated[
         bool, typer.Option("--require-grasp", help="Exit 1 when any capture gets no feasible grasp.")
     ] = False,
@@ -57,7 +60,10 @@ def plan_command(
         planner, load_gripper(gripper), GROUND_TRUTH if gt_detections else detections, params
     )
     with progress_bar("plan", count_captures(source), quiet) as advance:
-        result = plan_source(source, request, out, on_capture=advance, jobs=jobs, resume=resume)
+        executor = cluster_executor(cluster) if cluster else None
+        result = plan_source(
+            source, request, out, on_capture=advance, jobs=jobs, resume=resume, executor=executor
+        )
     for capture, reason in result.failed:
         typer.echo(f"graspctl: capture {capture} of {source} failed: {reason}", err=True)
     empty = [p for p in result.written if read_grasps(p).status != "ok"]

@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from graspctl.cli.progress import progress_bar
-from graspctl.pipeline.batch import count_captures
+from graspctl.pipeline.batch import cluster_executor, count_captures
 from graspctl.pipeline.segment_batch import segment_source
 from graspctl.pipeline.segmentation import SegmentOptions
 
@@ -25,6 +25,9 @@ def segment_command(
     resume: Annotated[
         bool, typer.Option("--resume", help="Keep captures whose detection file already exists and is valid.")
     ] = False,
+    cluster: Annotated[
+        str | None, typer.Option(help="Dask scheduler address (tcp://host:8786): segment on its workers.")
+    ] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
 ) -> None:
     """Find the objects of tabletop and bin scenes: table plane, instances, cuboids, flat tops, metal.
@@ -33,7 +36,10 @@ def segment_command(
     """
     options = SegmentOptions(min_height_m=min_height)
     with progress_bar("segment", count_captures(source), quiet) as advance:
-        result = segment_source(source, out, options, on_capture=advance, jobs=jobs, resume=resume)
+        executor = cluster_executor(cluster) if cluster else None
+        result = segment_source(
+            source, out, options, on_capture=advance, jobs=jobs, resume=resume, executor=executor
+        )
     for capture, reason in result.failed:
         typer.echo(f"graspctl: capture {capture} of {source} failed: {reason}", err=True)
     if not quiet:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import multiprocessing
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -23,6 +23,20 @@ from graspctl.io.sources import close_source, open_captures
 
 FAILURES_FILE = "failures.json"
 FAILURES_SCHEMA = "graspctl.failures/1"
+
+
+def cluster_executor(address: str) -> Executor:
+    """A concurrent.futures executor over a running Dask distributed cluster (the scheduler's address,
+    e.g. tcp://10.0.0.5:8786): the same per-capture tasks as local processes, on the cluster's workers."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise InputError(Path(address), "running on a cluster needs the 'distributed' package") from None
+    try:
+        client = Client(address, timeout=10)
+    except (OSError, TimeoutError, ValueError) as err:
+        raise InputError(Path(address), f"cannot reach the cluster ({err})") from None
+    return client.get_executor()
 
 
 @dataclass
@@ -38,15 +52,18 @@ def run_per_capture(
     on_capture: Callable[[str], None] | None = None,
     jobs: int = 1,
     finished: Callable[[str], bool] | None = None,
+    executor: Executor | None = None,
 ) -> BatchResult:
     """`process` every capture of `source`; unreadable captures, and ValueErrors or InputErrors of
     `process` (a capture's own bad data), are recorded per capture and the batch goes on. Captures for
-    which `finished(capture_id)` holds are skipped (their output is kept)."""
+    which `finished(capture_id)` holds are skipped (their output is kept). The work goes to `executor`
+    when one is given (a cluster's), else to `jobs` local processes."""
     result = BatchResult()
     captures = open_captures(source)
-    pool = None
-    if jobs > 1:
-        pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork"))
+    pool, own_pool = executor, False
+    if pool is None and jobs > 1:
+        pool, own_pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork")), True
+    in_flight = 2 * (jobs if executor is None else max(jobs, 8))
     pending: dict[Future, str] = {}
 
     def settle() -> None:
@@ -76,12 +93,12 @@ def run_per_capture(
                     on_capture(capture.id)
                 continue
             pending[pool.submit(_attempt, process, capture)] = capture.id
-            while len(pending) >= 2 * jobs:  # a few captures in flight, not the whole source in memory
+            while len(pending) >= in_flight:  # a few captures in flight, not the whole source in memory
                 settle()
         while pending:
             settle()
     finally:
-        if pool is not None:
+        if own_pool:
             pool.shutdown(cancel_futures=True)
         close_source(captures)
     result.written.sort()

@@ -4,6 +4,7 @@ one per capture; a capture that fails is reported and the rest go on."""
 from __future__ import annotations
 
 from collections.abc import Callable
+from concurrent.futures import Executor
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
@@ -114,6 +115,7 @@ def plan_source(
     on_capture: Callable[[str], None] | None = None,
     jobs: int = 1,
     resume: bool = False,
+    executor: Executor | None = None,
 ) -> BatchResult:
     """Plan every capture of `source` and write `<capture>.grasps.json` files into `out` (and
     `failures.json` when some capture failed)."""
@@ -129,7 +131,12 @@ def plan_source(
     task = PlanTask(request, out, mesh_root, source)
     out.mkdir(parents=True, exist_ok=True)
     result = run_per_capture(
-        source, task, on_capture=on_capture, jobs=jobs, finished=finished_plan(out) if resume else None
+        source,
+        task,
+        on_capture=on_capture,
+        jobs=jobs,
+        finished=finished_plan(out) if resume else None,
+        executor=executor,
     )
     write_failures(out, result)
     return result

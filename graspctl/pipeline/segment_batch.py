@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from concurrent.futures import Executor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -49,6 +50,7 @@ def segment_source(
     on_capture: Callable[[str], None] | None = None,
     jobs: int = 1,
     resume: bool = False,
+    executor: Executor | None = None,
 ) -> BatchResult:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -58,6 +60,7 @@ def segment_source(
         on_capture=on_capture,
         jobs=jobs,
         finished=finished_detections(out) if resume else None,
+        executor=executor,
     )
     write_failures(out, result)
     return result
