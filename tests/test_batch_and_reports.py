@@ -127,3 +127,27 @@ def test_cluster_run_matches_a_local_run(tmp_path):
         "plan", DEMO / "metallic", "--gt-detections", "-o", remote, "--cluster", "tcp://127.0.0.1:9"
     )
     assert unreachable.returncode == 2 and "cannot reach the cluster" in unreachable.stderr
+
+
+def test_evaluate_jobs_give_the_same_report(tmp_path):
+    grasps = tmp_path / "grasps"
+    assert run("plan", DEMO / "tabletop", "--gt-detections", "-o", grasps, "-q").returncode == 0
+    reports = []
+    for jobs in ("1", "2"):
+        result = run(
+            "evaluate",
+            grasps,
+            "--labels",
+            DEMO / "tabletop",
+            "-o",
+            tmp_path / f"r{jobs}",
+            "--json",
+            "--jobs",
+            jobs,
+        )
+        assert result.returncode == 0, result.stderr
+        reports.append(json.loads(result.stdout)["rows"])
+    assert reports[0] == reports[1]
+    assert (tmp_path / "r1" / "grasp_objects.csv").read_text() == (
+        tmp_path / "r2" / "grasp_objects.csv"
+    ).read_text()

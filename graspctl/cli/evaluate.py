@@ -28,6 +28,7 @@ def evaluate_command(
     min_visible: Annotated[
         float, typer.Option(help="Objects less visible than this are not expected.")
     ] = 0.1,
+    jobs: Annotated[int, typer.Option("--jobs", "-j", min=1, help="Processes checking grasp files.")] = 1,
     baseline: Annotated[
         Path | None, typer.Option(help="A report.json to gate against: exit 1 when a row regressed.")
     ] = None,
@@ -39,7 +40,7 @@ def evaluate_command(
     Example: graspctl evaluate out/grasps --labels data/tabletop -o out/report --baseline base/report.json
     """
     previous = read_baseline(baseline) if baseline is not None else None
-    report = evaluate(results, labels, EvaluateOptions(MatchOptions(min_iou, min_visible)))
+    report = evaluate(results, labels, EvaluateOptions(MatchOptions(min_iou, min_visible), jobs=jobs))
     folder = write_report(out, report)
     if as_json:
         typer.echo(json.dumps(report.to_dict(), indent=1))

@@ -35,6 +35,7 @@ class EvaluateOptions:
     match: MatchOptions = field(default_factory=MatchOptions)
     checks: CheckOptions = field(default_factory=CheckOptions)
     figures: bool = True  # plots and overlays for report.html
+    jobs: int = 1  # processes checking grasp files
 
 
 @dataclass
@@ -78,7 +79,7 @@ def evaluate(results: str | Path, labels: str | Path, options: EvaluateOptions =
     grasp_files = sorted(results.rglob(f"*{GRASPS_SUFFIX}")) if results.is_dir() else [results]
     grasp_files = [f for f in grasp_files if f.name.endswith(GRASPS_SUFFIX)]
     if grasp_files:
-        score_grasps(report, grasp_files, truth, options.checks)
+        score_grasps(report, grasp_files, truth, options.checks, jobs=options.jobs)
     if not report.rows:
         raise InputError(results, "holds no result files this graspctl can evaluate")
     if options.figures:

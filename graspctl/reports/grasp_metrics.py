@@ -6,7 +6,9 @@ Panda and Schmalz results count the objects each could pick."""
 
 from __future__ import annotations
 
+import multiprocessing
 from collections import Counter, defaultdict
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -24,20 +26,69 @@ from graspctl.reports.report import Report
 MIN_VISIBLE = 0.1  # objects less visible than this are not expected to be picked
 
 
+def _score_file(path: Path, ground, mesh_root, gripper: GripperSpec, options: CheckOptions):
+    """One grasp file against its capture's ground truth: (group key, capture row, object rows)."""
+    plan = read_grasps(path)
+    scene = GroundTruthScene(ground.labels, mesh_root, _MESHES)
+    detections = str(plan.planner_params.get("detections", "-"))
+    key = (plan.planner, plan.gripper, detections)
+    row = {"capture": plan.capture, "planner": plan.planner, "gripper": plan.gripper, "file": str(path)}
+    row |= {"detections": detections, "time_s": plan.timing_s.get("total")}
+    row["labelled_objects"] = sum(
+        o.visible_fraction is None or o.visible_fraction >= MIN_VISIBLE for o in ground.labels.objects
+    )
+    if plan.best is None:
+        capture_row = row | {
+            "modality": None,
+            "valid": False,
+            "reason": "no feasible grasp",
+            "score": float("nan"),
+        }
+    else:
+        verdict = check_grasp(plan.best, scene, gripper, options)
+        capture_row = (
+            row
+            | {"modality": plan.best.modality, "valid": verdict.valid, "reason": verdict.reason}
+            | {"target": verdict.target, "object_id": plan.best.object_id, "score": plan.best.score}
+        )
+    picked: set[str] = set()
+    seen: set[str] = set()
+    object_rows = []
+    for grasp in plan.grasps:
+        if grasp.object_id in seen:
+            continue
+        seen.add(grasp.object_id)
+        verdict = check_grasp(grasp, scene, gripper, options)
+        if verdict.valid:
+            picked |= set(verdict.target.split("+"))
+        object_rows.append(
+            row
+            | {"object_id": grasp.object_id, "object_class": grasp.object_class, "modality": grasp.modality}
+            | {"valid": verdict.valid, "reason": verdict.reason, "target": verdict.target}
+        )
+    capture_row["objects_picked"] = len(picked)
+    return key, capture_row, object_rows
+
+
+_MESHES: dict = {}  # ground-truth meshes read so far, per process
+
+
 def score_grasps(
     report: Report,
     files: list[Path],
     truth,
     options: CheckOptions | None = None,
     grippers: dict[str, GripperSpec] | None = None,
+    jobs: int = 1,
 ) -> None:
-    """Add one row per planner x gripper x detections to `report`, and per-capture/per-object tables."""
+    """Add one row per planner x gripper x detections to `report`, and per-capture/per-object tables;
+    with `jobs` > 1 the files are checked in that many processes (the same rows)."""
     options = options or CheckOptions()
     grippers = dict(grippers or {})
-    meshes: dict = {}
     groups: dict[tuple[str, str, str], list[dict]] = defaultdict(list)
     folders: dict[Path, tuple[str, str, str]] = {}
     object_rows = []
+    work = []
     for path in files:
         plan = read_grasps(path)
         ground = truth.by_capture.get(plan.capture)
@@ -49,46 +100,16 @@ def score_grasps(
                 grippers[plan.gripper] = load_gripper(plan.gripper)
             except InputError as err:
                 raise InputError(path, f"gripper {plan.gripper!r} is not known ({err.problem})") from None
-        gripper = grippers[plan.gripper]
-        scene = GroundTruthScene(ground.labels, truth.mesh_root, meshes)
-        detections = str(plan.planner_params.get("detections", "-"))
-        key = (plan.planner, plan.gripper, detections)
+        work.append((path, ground, truth.mesh_root, grippers[plan.gripper], options))
+    if jobs > 1 and len(work) > 1:
+        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork")) as pool:
+            scored = list(pool.map(_score_file, *zip(*work, strict=True)))
+    else:
+        scored = [_score_file(*item) for item in work]
+    for (path, *_), (key, capture_row, rows) in zip(work, scored, strict=True):
         folders[path.parent] = key
-        row = {"capture": plan.capture, "planner": plan.planner, "gripper": plan.gripper, "file": str(path)}
-        row |= {"detections": detections, "time_s": plan.timing_s.get("total")}
-        row["labelled_objects"] = sum(
-            o.visible_fraction is None or o.visible_fraction >= MIN_VISIBLE for o in ground.labels.objects
-        )
-        picked: set[str] = set()
-        if plan.best is None:
-            groups[key].append(
-                row | {"modality": None, "valid": False, "reason": "no feasible grasp", "score": float("nan")}
-            )
-        else:
-            verdict = check_grasp(plan.best, scene, gripper, options)
-            groups[key].append(
-                row
-                | {"modality": plan.best.modality, "valid": verdict.valid, "reason": verdict.reason}
-                | {"target": verdict.target, "object_id": plan.best.object_id, "score": plan.best.score}
-            )
-        seen: set[str] = set()
-        for grasp in plan.grasps:
-            if grasp.object_id in seen:
-                continue
-            seen.add(grasp.object_id)
-            verdict = check_grasp(grasp, scene, gripper, options)
-            if verdict.valid:
-                picked |= set(verdict.target.split("+"))
-            object_rows.append(
-                row
-                | {
-                    "object_id": grasp.object_id,
-                    "object_class": grasp.object_class,
-                    "modality": grasp.modality,
-                }
-                | {"valid": verdict.valid, "reason": verdict.reason, "target": verdict.target}
-            )
-        groups[key][-1]["objects_picked"] = len(picked)
+        groups[key].append(capture_row)
+        object_rows += rows
     for folder, key in folders.items():
         for capture, reason in read_failures(folder).items():
             labels = truth.by_capture.get(capture)
