@@ -81,7 +81,7 @@ def test_plan_from_detection_files_and_bad_input(tmp_path):
     (detections / "000001.detections.json").unlink()  # one capture without detections: reported, skipped
     result = run("plan", DEMO / "tabletop", "--detections", detections, "-o", tmp_path / "partial", "-q")
     assert result.returncode == 0 and "capture 000001" in result.stderr
-    assert sorted(p.name for p in (tmp_path / "partial").iterdir()) == ["000000.grasps.json"]
+    assert sorted(p.name for p in (tmp_path / "partial").iterdir()) == ["000000.grasps.json", "failures.json"]
     assert_input_error(run("plan", DEMO / "tabletop", "-o", out), DEMO / "tabletop", "--gt-detections")
     bad = run("plan", DEMO / "tabletop", "--gt-detections", "--param", "free_share=lots", "-o", out)
     assert_input_error(bad, Path("free_share"), "bad value")

@@ -112,5 +112,8 @@ def test_a_corrupt_capture_is_reported_and_the_others_are_segmented(tmp_path):
     assert sorted(p.name for p in (tmp_path / "det").glob("*.json")) == [
         "000000.detections.json",
         "000002.detections.json",
+        "failures.json",
     ]
     assert "capture 000001" in run.stderr and "000001.depth.png" in run.stderr
+    failures = json.loads((tmp_path / "det" / "failures.json").read_text())["failures"]
+    assert [f["capture"] for f in failures] == ["000001"] and "000001.depth.png" in failures[0]["reason"]
