@@ -1,0 +1,71 @@
+"""Parts of the gripper-workspace-spheres planner against hand-derived answers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from graspctl.pipeline.spheres.metrics import (
+    MetricWeights,
+    centroid_metric,
+    encapsulation_metric,
+    points_in_spheres,
+    sphere_metric,
+    support_metric,
+    total_metric,
+)
+from graspctl.pipeline.spheres.orientations import grid_rotations, uniform_rotations
+from graspctl.pipeline.spheres.special_ellipsoid import SpecialEllipsoids, enclosing
+
+
+def test_special_ellipsoid_inside_outside_and_on_the_surface():
+    se = SpecialEllipsoids.axis_aligned([[1.0, 2.0, 3.0]], [[0.1, 0.2, 0.3]])
+    points = np.array([[1, 2, 3], [1.1, 2, 3], [1.0999, 2, 3], [1.1001, 2, 3], [1, 2.0, 3.31]])
+    values = se.values(points, power=10)[0]
+    assert values[0] == 0.0 and values[1] == pytest.approx(1.0)  # the centre, a vertex of the axes
+    assert se.inside(points).tolist() == [[True, False, True, False, False]]
+    corner = np.array([[1.09, 2.18, 3.27]])  # 90 % out along every axis: 3 * 0.9^10 = 1.05, outside
+    assert se.values(corner)[0, 0] == pytest.approx(3 * 0.9**10)
+    assert not se.inside(corner)[0, 0]
+    assert se.inside(corner, power=40)[0, 0]  # a higher power comes closer to the box: 3 * 0.9^40 = 0.04
+    assert se.inside(np.array([[1.08, 2.16, 3.24]]))[0, 0]  # 3 * 0.8^10 = 0.32
+    turned = se.transformed(np.array([[0, -1, 0, 0], [1, 0, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]]))
+    # turned 90 degrees about z: the centre moves to (-2, 1, 3) and the 0.2 axis now runs along x
+    assert turned.inside(np.array([[-2.15, 1.0, 3.0], [-2.0, 1.15, 3.0]]))[0].tolist() == [True, False]
+
+
+def test_enclosing_ellipsoid_holds_every_point_and_no_more_than_needed():
+    rng = np.random.default_rng(1)
+    box = rng.uniform([-0.02, -0.05, 0.0], [0.02, 0.05, 0.08], (2000, 3))
+    se = enclosing(box)
+    assert se.inside(box).all()
+    assert np.allclose(se.offsets[0], [0, 0, 0.04], atol=2e-3)
+    assert np.all(se.semi_axes[0] <= np.array([0.02, 0.05, 0.04]) * 3 ** (1 / 10) + 1e-6)
+    assert not se.inside(np.array([[0.0, 0.0, 0.095]]))[0, 0]
+
+
+def test_orientation_grids_and_their_distinct_rotations():
+    assert len(grid_rotations(4)) == 24  # the paper's 64 samples
+    assert len(grid_rotations(18)) == 2916  # the paper's 5832 samples
+    for rotations in (grid_rotations(4), uniform_rotations(100)):
+        assert np.allclose(np.einsum("nij,nik->njk", rotations, rotations), np.eye(3), atol=1e-9)
+        assert np.allclose(np.linalg.det(rotations), 1.0)
+    assert np.allclose(uniform_rotations(5, seed=3), uniform_rotations(5, seed=3))
+
+
+def test_metrics_on_a_hand_built_configuration():
+    weights = MetricWeights()
+    assert centroid_metric(np.array([0.0, 0.01]), weights).tolist() == pytest.approx([1e5, 1 / (0.01 + 1e-5)])
+    # two fingers, two spheres each; one candidate, three object points
+    centres = np.array([[[0, 0, 0], [0, 0, 1]], [[5, 0, 0], [5, 0, 1]]], dtype=float)
+    radii = np.full((2, 2), 0.6)
+    points = np.array([[[0, 0, 0.1], [0, 0, 0.9], [5, 0, 0.0]]])
+    on_finger, spheres = points_in_spheres(centres, radii, points)
+    assert on_finger.tolist() == [[2, 1]] and spheres.tolist() == [[2, 1]]
+    assert sphere_metric(on_finger, spheres).tolist() == [2 * 2 + 1 * 1]
+    assert support_metric(np.array([[3, 0], [3, 4], [0, 0]])).tolist() == [3 + 1, 7 + 4, 0]  # xi = i^i
+    fingers = np.array([[0.05, 0, -0.04], [0.05, 0, 0.04], [0.05, 0.02, 0.05]])  # thumb low, two above
+    centroids = np.array([[0.01, 0, 0.0], [0.09, 0, 0.0], [0.01, 0, 0.06]])
+    assert encapsulation_metric(centroids, fingers).tolist() == [2, 1, 0]
+    psi = np.array([[1.0, 2.0, 3.0, 2.0]])
+    assert total_metric(psi, weights)[0] == pytest.approx(1000 + 2 + 3000 + 4000)
