@@ -13,8 +13,16 @@ from graspctl.io.atomic import atomic_path
 
 def collision_triangles(spec: GripperSpec, q: np.ndarray | None = None) -> list[np.ndarray]:
     """Triangles (T, 3, 3) per collision body in the gripper's base frame."""
+    return [triangles for _, triangles in collision_bodies(spec, q)]
+
+
+def collision_bodies(spec: GripperSpec, q: np.ndarray | None = None) -> list[tuple[str, np.ndarray]]:
+    """(parent frame name, triangles (T, 3, 3)) per collision body in the gripper's base frame."""
     if spec.urdf is None:
-        return [_primitive(c.shape, c.size, np.asarray(c.pose)) for c in spec.collision]
+        return [
+            (spec.base_frame or spec.name, _primitive(c.shape, c.size, np.asarray(c.pose)))
+            for c in spec.collision
+        ]
     import pinocchio as pin
 
     kinematics = GripperKinematics(spec)
@@ -32,8 +40,8 @@ def collision_triangles(spec: GripperSpec, q: np.ndarray | None = None) -> list[
         if obj.parentFrame not in keep:
             continue
         pose = (base_inv * geometry_data.oMg[index]).homogeneous
-        bodies.append(_geometry_triangles(obj, pose))
-    return [b for b in bodies if b is not None]
+        bodies.append((model.frames[obj.parentFrame].name, _geometry_triangles(obj, pose)))
+    return [(name, b) for name, b in bodies if b is not None]
 
 
 def _below(model, base: int) -> set[int]:

@@ -1,0 +1,189 @@
+"""A gripper as the spheres planner sees it (paper 002, offline part), derived from its URDF: a point
+cloud of its links at the pre-grasp configuration, special ellipsoids wrapping the palm and each finger,
+support regions on the grasping side, and each finger's workspace filled with spheres."""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from scipy.cluster.vq import kmeans2
+
+from graspctl.grippers.drawing import collision_bodies
+from graspctl.grippers.kinematics import GripperKinematics
+from graspctl.grippers.registry import load_gripper
+from graspctl.grippers.spec import GripperSpec
+from graspctl.pipeline.spheres.special_ellipsoid import SpecialEllipsoids, enclosing
+
+CLOUD_POINTS = 500  # n_g
+SPHERES_PER_FINGER = 10  # n_sp
+PALM_PARTS = 3  # slabs of the palm along the approach, one special ellipsoid each
+SUPPORT_THICKNESS_M = 0.006
+WORKSPACE_SAMPLES = 1500
+FIT_POINTS = 4000
+
+
+@dataclass
+class HandModel:
+    """Everything in the gripper's base frame; fingers in the order of `fingertip_frames` (thumb first)."""
+
+    name: str
+    joint_names: list[str]
+    q_open: np.ndarray
+    cloud: np.ndarray
+    ellipsoids: SpecialEllipsoids
+    support: SpecialEllipsoids
+    sphere_centres: np.ndarray  # (F, S, 3)
+    sphere_radii: np.ndarray  # (F, S)
+    finger_centroids: np.ndarray  # (F, 3)
+    workspace_centroid: np.ndarray  # (3,)
+
+
+def _chains(kinematics: GripperKinematics, tips: list[str]) -> list[set[str]]:
+    """For each fingertip, the frames from it up to (not including) the frames every finger shares."""
+    model = kinematics.model
+    chains = []
+    for tip in tips:
+        frame, chain = model.getFrameId(tip), []
+        while True:
+            chain.append(model.frames[frame].name)
+            parent = model.frames[frame].parentFrame
+            if parent == frame:
+                break
+            frame = parent
+        chains.append(chain)
+    shared = set.intersection(*(set(c) for c in chains)) if len(chains) > 1 else set()
+    return [set(c) - shared for c in chains]
+
+
+def _surface_samples(triangles: np.ndarray, count: int, rng) -> np.ndarray:
+    """Points spread over triangles (T, 3, 3) by area."""
+    areas = (
+        np.linalg.norm(np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]), axis=1)
+        / 2
+    )
+    chosen = rng.choice(len(triangles), count, p=areas / areas.sum())
+    a, b = rng.random((2, count, 1))
+    flip = (a + b) > 1
+    a, b = np.where(flip, 1 - a, a), np.where(flip, 1 - b, b)
+    picked = triangles[chosen]
+    return picked[:, 0] + a * (picked[:, 1] - picked[:, 0]) + b * (picked[:, 2] - picked[:, 0])
+
+
+def _slab(points: np.ndarray, towards: np.ndarray) -> SpecialEllipsoids:
+    """A thin special ellipsoid on the face of `points`' box that looks most towards `towards`."""
+    low, high = points.min(axis=0), points.max(axis=0)
+    centre = (low + high) / 2
+    direction = towards - centre
+    axis = int(np.argmax(np.abs(direction)))
+    half = (high - low) / 2
+    offset = centre.copy()
+    face = high[axis] if direction[axis] > 0 else low[axis]
+    offset[axis] = face + np.sign(direction[axis]) * SUPPORT_THICKNESS_M / 2
+    half[axis] = SUPPORT_THICKNESS_M / 2
+    return SpecialEllipsoids.axis_aligned(offset[None], half[None])
+
+
+def build_hand_model(spec: GripperSpec, seed: int = 0) -> HandModel:
+    kinematics = GripperKinematics(spec)
+    rng = np.random.default_rng(seed)
+    q_open = kinematics.upper.copy() if spec.kind == "parallel" else kinematics.neutral
+    tips = spec.fingertip_frames
+    chains = _chains(kinematics, tips)
+    bodies = collision_bodies(spec, q_open)
+    cloud = _surface_samples(np.concatenate([t for _, t in bodies]), CLOUD_POINTS, rng)
+    # dense samples for fitting: the ellipsoids must hold every point of the surface, not only vertices
+    finger_points = [
+        _surface_samples(np.concatenate(parts), FIT_POINTS, rng)
+        for parts in ([t for name, t in bodies if name in chain] for chain in chains)
+        if parts
+    ]
+    palm_points = _surface_samples(
+        np.concatenate([t for name, t in bodies if not any(name in chain for chain in chains)]),
+        FIT_POINTS,
+        rng,
+    )
+    workspaces = [
+        _workspace(kinematics, spec, chain, q_open, points, rng)
+        for chain, points in zip(chains, finger_points, strict=True)
+    ]
+    workspace_centroid = np.concatenate(workspaces).mean(axis=0)
+    parts = []
+    edges = np.linspace(palm_points[:, 2].min(), palm_points[:, 2].max(), PALM_PARTS + 1)
+    for low, high in itertools.pairwise(edges):
+        members = palm_points[(palm_points[:, 2] >= low - 1e-9) & (palm_points[:, 2] <= high + 1e-9)]
+        if len(members) >= 4:
+            parts.append(enclosing(members))
+    parts += [enclosing(points) for points in finger_points if len(points) >= 4]
+    ellipsoids = _stack(parts)
+    support_fingers = finger_points if spec.kind == "parallel" else finger_points[1:]  # hands: not the thumb
+    regions = [_slab(points, workspace_centroid) for points in support_fingers if len(points)]
+    if spec.kind != "parallel":
+        regions.insert(0, _slab(palm_points, workspace_centroid))
+    centres, radii = zip(*(_spheres(points, rng) for points in workspaces), strict=True)
+    return HandModel(
+        name=spec.name,
+        joint_names=kinematics.joint_names,
+        q_open=q_open,
+        cloud=cloud,
+        ellipsoids=ellipsoids,
+        support=_stack(regions),
+        sphere_centres=np.stack(centres),
+        sphere_radii=np.stack(radii),
+        finger_centroids=np.stack([w.mean(axis=0) for w in workspaces]),
+        workspace_centroid=workspace_centroid,
+    )
+
+
+def _stack(parts: list[SpecialEllipsoids]) -> SpecialEllipsoids:
+    return SpecialEllipsoids(
+        np.concatenate([p.offsets for p in parts]),
+        np.concatenate([p.semi_axes for p in parts]),
+        np.concatenate([p.rotations for p in parts]),
+    )
+
+
+def _workspace(kinematics, spec, chain, q_open, finger_points, rng) -> np.ndarray:
+    """Where the finger's distal end can be, over its joint ranges with the other joints held open: the
+    tip frame's origin for a hand's finger, the pad's face (the finger's side towards the other jaw)
+    for a parallel jaw, carried by the tip frame's motion."""
+    model = kinematics.model
+    joints = [j for j in range(1, model.njoints) if model.names[j] in chain]
+    samples = np.repeat(q_open[None], WORKSPACE_SAMPLES, axis=0)
+    for joint in joints:
+        index = model.joints[joint].idx_q
+        samples[:, index] = rng.uniform(kinematics.lower[index], kinematics.upper[index], WORKSPACE_SAMPLES)
+    tip = next(name for name in spec.fingertip_frames if name in chain)
+    start = kinematics.forward(q_open, [tip])[tip]
+    if spec.kind == "parallel":
+        inner = np.argmin(np.abs(finger_points[:, 1]))  # the jaw's face nearest the closing axis
+        face = finger_points[np.abs(finger_points[:, 1] - finger_points[inner, 1]) < 0.002]
+        distal = face[rng.choice(len(face), min(len(face), 12), replace=False)]
+    else:
+        distal = start[:3, 3][None]
+    local = (distal - start[:3, 3]) @ start[:3, :3]
+    moved = []
+    for q in samples:
+        pose = kinematics.forward(q, [tip])[tip]
+        moved.append(local @ pose[:3, :3].T + pose[:3, 3])
+    return np.concatenate(moved)
+
+
+def _spheres(points: np.ndarray, rng) -> tuple[np.ndarray, np.ndarray]:
+    """n_sp spheres whose union covers the workspace samples (k-means centres, farthest member radius)."""
+    centres, labels = kmeans2(points, SPHERES_PER_FINGER, seed=rng, minit="++")
+    radii = np.array(
+        [
+            np.linalg.norm(points[labels == k] - centres[k], axis=1).max() if np.any(labels == k) else 1e-3
+            for k in range(SPHERES_PER_FINGER)
+        ]
+    )
+    return centres, np.maximum(radii, 0.005)
+
+
+@lru_cache(maxsize=4)
+def hand_model(name: str) -> HandModel:
+    """The built-in gripper's model, computed once per process."""
+    return build_hand_model(load_gripper(name))
