@@ -69,3 +69,45 @@ def test_metrics_on_a_hand_built_configuration():
     assert encapsulation_metric(centroids, fingers).tolist() == [2, 1, 0]
     psi = np.array([[1.0, 2.0, 3.0, 2.0]])
     assert total_metric(psi, weights)[0] == pytest.approx(1000 + 2 + 3000 + 4000)
+
+
+def test_hand_models_wrap_their_grippers():
+    from graspctl.pipeline.spheres.hand_model import hand_model
+
+    for name, ellipsoids, regions, fingers in (("panda", 5, 2, 2), ("allegro", 7, 4, 4)):
+        model = hand_model(name)
+        assert model.cloud.shape == (500, 3)
+        assert len(model.ellipsoids) == ellipsoids and len(model.support) == regions  # the paper's n_e, n_sr
+        assert model.sphere_centres.shape == (fingers, 10, 3)
+        assert model.ellipsoids.inside(model.cloud).any(axis=0).all()  # every gripper point is wrapped
+    panda = hand_model("panda")
+    # the jaws' support regions lie outside every ellipsoid: an object can touch them without colliding
+    assert not panda.ellipsoids.inside(panda.support.offsets).any()
+    assert panda.workspace_centroid[:2] == pytest.approx([0, 0], abs=2e-3)  # between the jaws
+    assert abs(panda.finger_centroids[0, 1] - panda.finger_centroids[1, 1]) == pytest.approx(0.04, abs=0.004)
+
+
+def test_search_puts_the_jaws_around_a_box_standing_on_a_table():
+    from graspctl.pipeline.spheres.hand_model import hand_model
+    from graspctl.pipeline.spheres.search import search
+
+    rng = np.random.default_rng(0)
+    box = rng.uniform([-0.025, -0.03, 0.0], [0.025, 0.03, 0.1], (4000, 3))
+    surface = box[np.any(np.isclose(np.abs(box - [0, 0, 0.05]), [0.025, 0.03, 0.05], atol=0.004), axis=1)][
+        :500
+    ]
+    table = np.array([0.0, 0.0, 1.0, 0.0])  # z = 0, up
+    model = hand_model("panda")
+    result = search(surface, table, model, "parallel")
+    assert result.pose is not None and result.candidates == 24 * 1000
+    pose = result.pose
+    world_cloud = model.cloud @ pose[:3, :3].T + pose[:3, 3]
+    assert world_cloud[:, 2].min() > 0  # above the table
+    local = (surface - pose[:3, 3]) @ pose[:3, :3]
+    assert not model.ellipsoids.inside(local).any()  # no object point inside the gripper
+    closing = pose[:3, 1]  # the jaws close along the hand's y axis: across the box's 5 or 6 cm side
+    assert abs(closing[2]) < 0.2
+    jaws = model.finger_centroids @ pose[:3, :3].T + pose[:3, 3]
+    between = (jaws[0] + jaws[1]) / 2
+    assert np.linalg.norm(between[:2]) < 0.02 and 0.0 < between[2] < 0.1  # around the box, not beside it
+    assert result.scores["psi2_spheres"] > 0

@@ -73,17 +73,15 @@ def _surface_samples(triangles: np.ndarray, count: int, rng) -> np.ndarray:
 
 
 def _slab(points: np.ndarray, towards: np.ndarray) -> SpecialEllipsoids:
-    """A thin special ellipsoid on the face of `points`' box that looks most towards `towards`."""
-    low, high = points.min(axis=0), points.max(axis=0)
-    centre = (low + high) / 2
+    """A thin special ellipsoid just outside the ellipsoid wrapping `points`, on its side that looks most
+    towards `towards` (where objects can touch without colliding)."""
+    wrap = enclosing(points)
+    centre, half = wrap.offsets[0].copy(), wrap.semi_axes[0].copy()
     direction = towards - centre
     axis = int(np.argmax(np.abs(direction)))
-    half = (high - low) / 2
-    offset = centre.copy()
-    face = high[axis] if direction[axis] > 0 else low[axis]
-    offset[axis] = face + np.sign(direction[axis]) * SUPPORT_THICKNESS_M / 2
+    centre[axis] += np.sign(direction[axis]) * (half[axis] + SUPPORT_THICKNESS_M / 2)
     half[axis] = SUPPORT_THICKNESS_M / 2
-    return SpecialEllipsoids.axis_aligned(offset[None], half[None])
+    return SpecialEllipsoids.axis_aligned(centre[None], half[None])
 
 
 def build_hand_model(spec: GripperSpec, seed: int = 0) -> HandModel:

@@ -1,0 +1,163 @@
+"""The spheres planner's search (paper 002, section III): position samples in the object's box times
+orientation samples, the table and object collision tests on special ellipsoids, the metrics psi1-psi4,
+and the best pose. Candidates go through in batches: table first (cheap), the object test on what is
+left, the metrics on the collision-free."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from graspctl.pipeline.spheres.hand_model import HandModel
+from graspctl.pipeline.spheres.metrics import (
+    MetricWeights,
+    centroid_metric,
+    encapsulation_metric,
+    sphere_metric,
+    support_metric,
+    total_metric,
+)
+from graspctl.pipeline.spheres.orientations import grid_rotations, uniform_rotations
+
+
+@dataclass(frozen=True)
+class SpheresOptions:
+    positions: int = 1000  # n_s
+    grid_steps: int | None = None  # orientation grid steps per axis: 4 (64) for jaws, 18 (5832) for hands
+    sampling: str = "grid"  # "grid" (deduplicated) or "uniform" (as many rotations, uniform on SO(3))
+    power: float = 10.0  # l
+    table_clearance_m: float = 0.0
+    weights: MetricWeights = field(default_factory=MetricWeights)
+
+
+@dataclass
+class SpheresResult:
+    pose: np.ndarray | None  # 4x4 gripper base frame in the cloud's frame, or None
+    scores: dict[str, float]
+    candidates: int
+    collision_free: int
+    timing_s: dict[str, float]
+
+
+def object_frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centroid, principal axes (columns, right-handed) and the box (low, high corners) in those axes."""
+    centroid = points.mean(axis=0)
+    axes = np.linalg.svd(points - centroid, full_matrices=False)[2].T
+    if np.linalg.det(axes) < 0:
+        axes[:, 2] *= -1
+    local = (points - centroid) @ axes
+    return centroid, axes, np.stack([local.min(axis=0), local.max(axis=0)])
+
+
+def position_samples(points: np.ndarray, count: int) -> np.ndarray:
+    """About `count` points on a regular grid filling the object's box (k per axis, k^3 <= count)."""
+    centroid, axes, box = object_frame(points)
+    k = max(1, round(count ** (1 / 3)))
+    grid = np.stack(np.meshgrid(*(np.linspace(box[0, i], box[1, i], k) for i in range(3)), indexing="ij"), -1)
+    return centroid + grid.reshape(-1, 3) @ axes.T
+
+
+def orientation_samples(model: HandModel, kind: str, options: SpheresOptions, axes: np.ndarray) -> np.ndarray:
+    steps = options.grid_steps or (4 if kind == "parallel" else 18)
+    grid = grid_rotations(steps)
+    rotations = grid if options.sampling == "grid" else uniform_rotations(len(grid), seed=0)
+    return np.einsum("ij,njk->nik", axes, rotations)  # the grid is taken in the object's frame
+
+
+def search(
+    object_points: np.ndarray,
+    table_plane: np.ndarray | None,
+    model: HandModel,
+    kind: str,
+    options: SpheresOptions | None = None,
+) -> SpheresResult:
+    """The best collision-free pose of the gripper for the object cloud; `table_plane` (a, b, c, d) with
+    its normal towards the object side, in the cloud's frame.
+
+    For one rotation R the candidates differ only by where the workspace centroid goes (p), and the
+    object's points in the gripper frame are R^T P - tau with tau = R^T p - c_ws. So per rotation:
+    the table test is one minimum over the gripper cloud; the object test is, for each ellipsoid, a
+    nearest-neighbour query in the power-l norm (cKDTree's Minkowski p) of the scaled taus among the
+    scaled points: a point is inside exactly when its l-distance is below 1."""
+    from scipy.spatial import cKDTree
+
+    options = options or SpheresOptions()
+    start = time.perf_counter()
+    points = np.asarray(object_points, dtype=float)
+    centroid, axes, _ = object_frame(points)
+    positions = position_samples(points, options.positions)
+    rotations = orientation_samples(model, kind, options, axes)
+    best = (-np.inf, None, None)
+    free_count = 0
+    timing = {"collision": 0.0, "metrics": 0.0}
+    for rotation in rotations:
+        clock = time.perf_counter()
+        taus = positions @ rotation - model.workspace_centroid
+        keep = np.ones(len(positions), bool)
+        if table_plane is not None:  # the table's special ellipsoid, laterally far wider than any gripper
+            normal, offset = table_plane[:3], table_plane[3]
+            up = rotation.T @ normal
+            lowest = (model.cloud @ up).min() + positions @ normal - model.workspace_centroid @ up + offset
+            keep &= lowest > options.table_clearance_m
+        rotated = points @ rotation
+        for centre, semi in zip(model.ellipsoids.offsets, model.ellipsoids.semi_axes, strict=True):
+            if not keep.any():
+                break
+            tree = cKDTree((rotated - centre) / semi)
+            distance, _ = tree.query(taus[keep] / semi, k=1, p=options.power, distance_upper_bound=1.0)
+            keep[np.flatnonzero(keep)[distance < 1.0]] = False
+        timing["collision"] += time.perf_counter() - clock
+        if not keep.any():
+            continue
+        clock = time.perf_counter()
+        free_count += int(keep.sum())
+        p = positions[keep]
+        t = p - rotation @ model.workspace_centroid
+        scores = _metrics(model, rotated, taus[keep], centroid, p, rotation, t, options)
+        k = int(np.argmax(scores[:, 4]))
+        if scores[k, 4] > best[0]:
+            best = (scores[k, 4], (rotation, t[k]), scores[k])
+        timing["metrics"] += time.perf_counter() - clock
+    timing["total"] = time.perf_counter() - start
+    total = len(rotations) * len(positions)
+    if best[1] is None:
+        return SpheresResult(None, {}, total, free_count, timing)
+    pose = np.eye(4)
+    pose[:3, :3], pose[:3, 3] = best[1]
+    names = ("psi1_centroid", "psi2_spheres", "psi3_support", "psi4_encapsulation", "total")
+    return SpheresResult(pose, dict(zip(names, map(float, best[2]), strict=True)), total, free_count, timing)
+
+
+def _metrics(
+    model: HandModel, rotated, taus, centroid, positions, rotation, translations, options
+) -> np.ndarray:
+    """(N, 5): psi1..psi4 and the weighted total for the collision-free candidates of one rotation
+    (object points in each gripper frame: `rotated` - tau). Points in spheres and support regions are
+    counted by range queries on trees over the rotated points."""
+    from scipy.spatial import cKDTree
+
+    psi1 = centroid_metric(np.linalg.norm(positions - centroid, axis=1), options.weights)
+    tree = cKDTree(rotated)
+    on_finger, spheres = [], []
+    for centres, radii in zip(model.sphere_centres, model.sphere_radii, strict=True):
+        queries = (taus[:, None, :] + centres[None]).reshape(-1, 3)
+        found = tree.query_ball_point(queries, np.tile(radii, len(taus)))
+        lengths = np.array([len(f) for f in found]).reshape(len(taus), -1)
+        spheres.append((lengths > 0).sum(axis=1))
+        union = [
+            len(set().union(*found[n * len(radii) : (n + 1) * len(radii)])) if lengths[n].any() else 0
+            for n in range(len(taus))
+        ]
+        on_finger.append(np.array(union))
+    psi2 = sphere_metric(np.stack(on_finger, axis=1), np.stack(spheres, axis=1))
+    regions = []
+    for centre, semi in zip(model.support.offsets, model.support.semi_axes, strict=True):
+        scaled = cKDTree((rotated - centre) / semi)
+        regions.append(scaled.query_ball_point(taus / semi, 1.0 - 1e-12, p=options.power, return_length=True))
+    psi3 = support_metric(np.stack(regions, axis=1))
+    object_centroids = (centroid - translations) @ rotation
+    psi4 = encapsulation_metric(object_centroids, model.finger_centroids)
+    psi = np.stack([psi1, psi2, psi3, psi4], axis=1)
+    return np.column_stack([psi, total_metric(psi, options.weights)])
