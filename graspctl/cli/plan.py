@@ -18,7 +18,9 @@ from graspctl.pipeline.planning import GROUND_TRUTH, PlanRequest, plan_source
 def plan_command(
     source: Annotated[Path, typer.Argument(help="Any capture source (folder, bag, MCAP, dataset).")],
     out: Annotated[Path, typer.Option("-o", "--out", help="Folder for <capture>.grasps.json files.")],
-    planner: Annotated[str, typer.Option(help="Planner: multimodal.")] = "multimodal",
+    planner: Annotated[
+        str, typer.Option(help="multimodal (captures + detections) or spheres (registered view sets).")
+    ] = "multimodal",
     gripper: Annotated[str, typer.Option(help="Built-in gripper name or a gripper YAML file.")] = "hcg",
     detections: Annotated[
         Path | None, typer.Option(help="Folder of <capture>.detections.json (from segment or an estimator).")
@@ -39,6 +41,9 @@ def plan_command(
     cluster: Annotated[
         str | None, typer.Option(help="Dask scheduler address (tcp://host:8786): plan on its workers.")
     ] = None,
+    png: Annotated[
+        bool, typer.Option("--png", help="spheres: a picture of each object's chosen pose.")
+    ] = False,
     require_grasp: Annotated[
         bool, typer.Option("--require-grasp", help="Exit 1 when any capture gets no feasible grasp.")
     ] = False,
@@ -46,9 +51,10 @@ def plan_command(
 ) -> None:
     """Plan grasps on each capture from its detections and write grasp JSON (graspctl.grasps/1).
 
-    Example: graspctl plan data/tabletop --planner multimodal --gripper hcg --gt-detections -o out/grasps
+    Examples: graspctl plan data/tabletop --planner multimodal --gripper hcg --gt-detections -o out/grasps;
+    graspctl plan ../shared/data/sorour-3view --planner spheres --gripper panda -o out/spheres
     """
-    if (detections is None) == (not gt_detections):
+    if planner != "spheres" and (detections is None) == (not gt_detections):
         raise InputError(source, "give exactly one of --detections DIR and --gt-detections")
     params = {}
     for item in param or []:
@@ -59,10 +65,13 @@ def plan_command(
     request = PlanRequest(
         planner, load_gripper(gripper), GROUND_TRUTH if gt_detections else detections, params
     )
-    with progress_bar("plan", count_captures(source), quiet) as advance:
+    total = None if planner == "spheres" else count_captures(source)
+    with progress_bar(
+        "plan", total, quiet, unit="objects" if planner == "spheres" else "captures"
+    ) as advance:
         executor = cluster_executor(cluster) if cluster else None
         result = plan_source(
-            source, request, out, on_capture=advance, jobs=jobs, resume=resume, executor=executor
+            source, request, out, on_capture=advance, jobs=jobs, resume=resume, executor=executor, png=png
         )
     for capture, reason in result.failed:
         typer.echo(f"graspctl: capture {capture} of {source} failed: {reason}", err=True)

@@ -18,8 +18,9 @@ from graspctl.io.sources import close_source, open_captures
 from graspctl.pipeline.batch import BatchResult, run_per_capture, write_failures
 from graspctl.pipeline.gt_detections import detections_from_labels
 from graspctl.pipeline.multimodal import MultimodalOptions, MultimodalPlanner
+from graspctl.pipeline.spheres.search import SpheresOptions
 
-PLANNERS = ("multimodal",)
+PLANNERS = ("multimodal", "spheres")
 GRASPS_SUFFIX = ".grasps.json"
 GROUND_TRUTH = "ground_truth"
 
@@ -38,30 +39,34 @@ def grasps_path(folder: str | Path, capture: str) -> Path:
     return Path(folder) / f"{capture}{GRASPS_SUFFIX}"
 
 
-def planner_options(planner: str, params: dict) -> MultimodalOptions:
+def planner_options(planner: str, params: dict):
     """Planner options from `key=value` settings, naming an unknown key or a bad value."""
     if planner not in PLANNERS:
         raise InputError(Path(planner), f"unknown planner; choose one of {', '.join(PLANNERS)}")
-    known = {f.name: f for f in fields(MultimodalOptions)}
+    kind = MultimodalOptions if planner == "multimodal" else SpheresOptions
+    known = {f.name: f for f in fields(kind)}
     values = {}
+    defaults = kind()
     for key, text in params.items():
-        if key not in known or key in ("object_weights", "grasp_weights"):
+        if key not in known or key in ("object_weights", "grasp_weights", "weights"):
             raise InputError(Path(key), f"not a {planner} option ({', '.join(sorted(known))})")
-        default = getattr(MultimodalOptions(), key)
+        default = getattr(defaults, key)
         try:
             if isinstance(default, bool):
                 if str(text).lower() not in ("true", "false", "1", "0"):
                     raise ValueError(text)
                 values[key] = str(text).lower() in ("true", "1")
-            elif isinstance(default, int):
+            elif isinstance(default, int) or (default is None and key == "grid_steps"):
                 values[key] = int(text)
             elif isinstance(default, float):
                 values[key] = float(text)
+            elif isinstance(default, str):
+                values[key] = str(text)
             else:
                 values[key] = tuple(v for v in str(text).split(",") if v)
         except ValueError:
             raise InputError(Path(key), f"bad value {text!r}") from None
-    return MultimodalOptions(**values)
+    return kind(**values)
 
 
 class PlanTask:
@@ -116,10 +121,14 @@ def plan_source(
     jobs: int = 1,
     resume: bool = False,
     executor: Executor | None = None,
+    png: bool = False,
 ) -> BatchResult:
     """Plan every capture of `source` and write `<capture>.grasps.json` files into `out` (and
-    `failures.json` when some capture failed)."""
+    `failures.json` when some capture failed). The spheres planner plans per object instead, with
+    `png` a picture of each chosen pose beside its grasp file."""
     source, out = Path(source), Path(out)
+    if request.planner == "spheres":
+        return _plan_objects(source, request, out, on_capture, png)
     opened = open_captures(source)
     mesh_root = opened.path if isinstance(opened, DatasetSource) else None
     close_source(opened)
@@ -138,5 +147,42 @@ def plan_source(
         finished=finished_plan(out) if resume else None,
         executor=executor,
     )
+    write_failures(out, result)
+    return result
+
+
+def _plan_objects(source: Path, request: PlanRequest, out: Path, on_capture, png: bool) -> BatchResult:
+    """The spheres planner works per object (a registered view set), not per capture."""
+    from graspctl.pipeline.spheres.planner import SpheresPlanner, object_clouds
+
+    planner = SpheresPlanner(request.gripper, planner_options("spheres", request.params))
+    out.mkdir(parents=True, exist_ok=True)
+    result = BatchResult()
+    clouds = object_clouds(source)
+    while True:
+        try:
+            cloud = next(clouds)
+        except StopIteration:
+            break
+        except ValueError as err:  # a view set that does not register: reported, the others go on
+            result.failed.append(("view set", str(err).splitlines()[0]))
+            continue
+        path = grasps_path(out, cloud.name)
+        plan = planner.plan(cloud)
+        write_grasps(path, plan)
+        result.written.append(path)
+        if png and plan.best is not None:
+            from graspctl.reports.hand_pictures import draw_hand_grasp
+
+            title = f"{cloud.name} / {request.gripper.name}"
+            draw_hand_grasp(
+                cloud.points,
+                cloud.table_points,
+                planner.gripper_points(plan),
+                out / f"{cloud.name}.png",
+                title,
+            )
+        if on_capture:
+            on_capture(cloud.name)
     write_failures(out, result)
     return result

@@ -1,0 +1,130 @@
+"""`plan --planner spheres`: for each object (a registered three-view set, a register-views output
+folder, or the views of a `single-3view` dataset scene) the best gripper pose, as grasp JSON."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from graspctl.core.grasp import Grasp, GraspPlan
+from graspctl.errors import InputError
+from graspctl.grippers.spec import GripperSpec
+from graspctl.io.jsonfile import read_json_object
+from graspctl.io.pointcloud_files import read_ply
+from graspctl.io.registration_json import FILE as REGISTRATION_FILE
+from graspctl.io.registration_json import SCHEMA as REGISTRATION_SCHEMA
+from graspctl.pipeline.spheres.hand_model import build_hand_model
+from graspctl.pipeline.spheres.search import SpheresOptions, search
+
+PLANNER_NAME = "spheres"
+KINDS = ("parallel", "hand")
+
+
+@dataclass
+class ObjectCloud:
+    name: str
+    points: np.ndarray  # the merged object cloud, in the reference view's camera frame
+    table_plane: np.ndarray | None
+    source: str
+    table_points: np.ndarray | None = None
+
+
+def object_clouds(source: str | Path) -> Iterator[ObjectCloud]:
+    """register-views output folders (a folder holding registration.json, or folders of them), else
+    view sets registered here."""
+    source = Path(source)
+    folders = (
+        [source]
+        if (source / REGISTRATION_FILE).exists()
+        else sorted(p.parent for p in source.glob(f"*/{REGISTRATION_FILE}"))
+    )
+    if folders:
+        for folder in folders:
+            data = read_json_object(folder / REGISTRATION_FILE, REGISTRATION_SCHEMA)
+            cloud = read_ply(folder / data["clouds"]["object"][0])
+            yield ObjectCloud(
+                str(data["name"]), cloud.points, np.asarray(data["table_plane"], dtype=float), str(folder)
+            )
+        return
+    from graspctl.pipeline.registration import register
+    from graspctl.pipeline.registration_views import view_sets
+
+    for views in view_sets(source):
+        result = register(views)
+        plane = np.asarray(result.table_plane)
+        yield ObjectCloud(
+            views.name, result.object_cloud.points, plane, str(source), result.table_cloud.points
+        )
+
+
+class SpheresPlanner:
+    def __init__(self, gripper: GripperSpec, options: SpheresOptions | None = None) -> None:
+        if gripper.kind not in KINDS or gripper.urdf is None:
+            raise InputError(
+                Path(gripper.source or gripper.name), "the spheres planner needs a URDF jaw gripper or hand"
+            )
+        self.gripper = gripper
+        self.options = options or SpheresOptions()
+        self.model = build_hand_model(gripper)
+
+    def gripper_points(self, plan: GraspPlan) -> np.ndarray | None:
+        """The gripper's cloud at the plan's chosen pose (for pictures)."""
+        if plan.best is None:
+            return None
+        return self.model.cloud @ plan.best.rotation.T + plan.best.position
+
+    def plan(self, cloud: ObjectCloud) -> GraspPlan:
+        result = search(cloud.points, cloud.table_plane, self.model, self.gripper.kind, self.options)
+        grasps = []
+        if result.pose is not None:
+            pose = result.pose
+            from graspctl.grippers.kinematics import GripperKinematics
+
+            kinematics = GripperKinematics(self.gripper)
+            tips = kinematics.forward(self.model.q_open)
+            contacts = np.array(
+                [pose[:3, :3] @ tips[f][:3, 3] + pose[:3, 3] for f in self.gripper.fingertip_frames]
+            )
+            grasps.append(
+                Grasp(
+                    object_id=cloud.name,
+                    object_class=cloud.name,
+                    modality="hand",
+                    position=pose[:3, 3],
+                    rotation=pose[:3, :3],
+                    score=result.scores["total"],
+                    pose_frame=self.gripper.base_frame,
+                    opening_m=self.gripper.max_opening_m if self.gripper.kind == "parallel" else None,
+                    contacts=contacts,
+                    joints=dict(zip(self.model.joint_names, map(float, self.model.q_open), strict=True)),
+                    scores=result.scores,
+                )
+            )
+        return GraspPlan(
+            capture=cloud.name,
+            planner=PLANNER_NAME,
+            gripper=self.gripper.name,
+            grasps=grasps,
+            status="ok" if grasps else "no_feasible_grasp",
+            planner_params={
+                "positions": self.options.positions,
+                "grid_steps": self.options.grid_steps,
+                "sampling": self.options.sampling,
+                "power": self.options.power,
+                "lambdas": list(self.options.weights.lambdas),
+                "delta1": self.options.weights.delta1,
+            },
+            source_path=cloud.source,
+            frame_id="reference_camera",
+            timing_s=result.timing_s,
+            objects=[
+                {
+                    "object_id": cloud.name,
+                    "score": result.scores.get("total"),
+                    "scores": {"candidates": result.candidates, "collision_free": result.collision_free},
+                }
+            ],
+        )
