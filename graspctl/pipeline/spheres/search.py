@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from graspctl.pipeline.spheres.hand_model import HandModel
+from graspctl.pipeline.spheres.metric_grid import build_metric_grid
 from graspctl.pipeline.spheres.metrics import (
     MetricWeights,
     centroid_metric,
@@ -39,6 +40,17 @@ class SpheresResult:
     candidates: int
     collision_free: int
     timing_s: dict[str, float]
+
+
+_GRIDS: dict[tuple[int, float], object] = {}
+
+
+def metric_grid(model: HandModel, power: float):
+    """The model's metric grid, built on first use."""
+    key = (id(model), power)
+    if key not in _GRIDS:
+        _GRIDS[key] = build_metric_grid(model, power)
+    return _GRIDS[key]
 
 
 def object_frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -89,6 +101,7 @@ def search(
     centroid, axes, _ = object_frame(points)
     positions = position_samples(points, options.positions)
     rotations = orientation_samples(model, kind, options, axes)
+    grid = metric_grid(model, options.power)
     best = (-np.inf, None, None)
     free_count = 0
     timing = {"collision": 0.0, "metrics": 0.0}
@@ -115,7 +128,7 @@ def search(
         free_count += int(keep.sum())
         p = positions[keep]
         t = p - rotation @ model.workspace_centroid
-        scores = _metrics(model, rotated, taus[keep], centroid, p, rotation, t, options)
+        scores = _metrics(model, grid, rotated, taus[keep], centroid, p, rotation, t, options)
         k = int(np.argmax(scores[:, 4]))
         if scores[k, 4] > best[0]:
             best = (scores[k, 4], (rotation, t[k]), scores[k])
@@ -131,32 +144,16 @@ def search(
 
 
 def _metrics(
-    model: HandModel, rotated, taus, centroid, positions, rotation, translations, options
+    model: HandModel, grid, rotated, taus, centroid, positions, rotation, translations, options
 ) -> np.ndarray:
     """(N, 5): psi1..psi4 and the weighted total for the collision-free candidates of one rotation
-    (object points in each gripper frame: `rotated` - tau). Points in spheres and support regions are
-    counted by range queries on trees over the rotated points."""
-    from scipy.spatial import cKDTree
-
+    (object points in each gripper frame: `rotated` - tau), the sphere and support counts looked up in
+    the metric grid."""
     psi1 = centroid_metric(np.linalg.norm(positions - centroid, axis=1), options.weights)
-    tree = cKDTree(rotated)
-    on_finger, spheres = [], []
-    for centres, radii in zip(model.sphere_centres, model.sphere_radii, strict=True):
-        queries = (taus[:, None, :] + centres[None]).reshape(-1, 3)
-        found = tree.query_ball_point(queries, np.tile(radii, len(taus)))
-        lengths = np.array([len(f) for f in found]).reshape(len(taus), -1)
-        spheres.append((lengths > 0).sum(axis=1))
-        union = [
-            len(set().union(*found[n * len(radii) : (n + 1) * len(radii)])) if lengths[n].any() else 0
-            for n in range(len(taus))
-        ]
-        on_finger.append(np.array(union))
-    psi2 = sphere_metric(np.stack(on_finger, axis=1), np.stack(spheres, axis=1))
-    regions = []
-    for centre, semi in zip(model.support.offsets, model.support.semi_axes, strict=True):
-        scaled = cKDTree((rotated - centre) / semi)
-        regions.append(scaled.query_ball_point(taus / semi, 1.0 - 1e-12, p=options.power, return_length=True))
-    psi3 = support_metric(np.stack(regions, axis=1))
+    masks = grid.lookup(rotated, taus)
+    on_finger, spheres, regions = grid.counts(masks)
+    psi2 = sphere_metric(on_finger, spheres)
+    psi3 = support_metric(regions)
     object_centroids = (centroid - translations) @ rotation
     psi4 = encapsulation_metric(object_centroids, model.finger_centroids)
     psi = np.stack([psi1, psi2, psi3, psi4], axis=1)

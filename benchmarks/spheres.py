@@ -1,0 +1,45 @@
+"""Spheres planner time per object on the six real three-view objects (registered once, outside the
+timing): Panda with the paper's 64 orientation samples (24 distinct) and Allegro with its 5832 (2916
+distinct), each times 1000 position samples, every candidate evaluated.
+
+Usage: .venv/bin/python benchmarks/spheres.py [--objects banana,mug]
+Target: Panda at most 0.1 s and Allegro at most 10 s per object on the 2-core reference machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from graspctl.grippers.registry import load_gripper
+from graspctl.pipeline.spheres.planner import SpheresPlanner, object_clouds
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "sorour-3view"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--objects", default="")
+    parser.add_argument("--grippers", default="panda,allegro")
+    args = parser.parse_args()
+    wanted = {o for o in args.objects.split(",") if o}
+    clouds = [c for c in object_clouds(DATA) if not wanted or c.name in wanted]
+    planners = {g: SpheresPlanner(load_gripper(g)) for g in args.grippers.split(",")}
+    header = f"{'object':18s} {'gripper':8s} {'candidates':>10s} {'free':>8s} {'time s':>7s}"
+    print(f"{header}  (collision s, metrics s)")
+    for cloud in clouds:
+        for name, planner in planners.items():
+            plan = planner.plan(cloud)
+            t = plan.timing_s
+            scores = plan.objects[0]["scores"]
+            print(
+                f"{cloud.name:18s} {name:8s} {scores['candidates']:10d} {scores['collision_free']:8d} "
+                f"{t['total']:7.3f}  ({t['collision']:.3f}, {t['metrics']:.3f})"
+            )
+
+
+if __name__ == "__main__":
+    main()
