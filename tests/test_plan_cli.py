@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import cv2
 import numpy as np
 import open3d as o3d
 import pytest
@@ -157,3 +158,31 @@ def test_real_ycb_video_frame_grasps_check_out_on_the_ycb_meshes(tmp_path):
         verdict = check_grasp(grasp, scene, hcg, CheckOptions())
         assert verdict.valid, (grasp.object_id, grasp.modality, verdict.reason)
         assert verdict.target == grasp.object_id
+
+
+def test_spheres_plans_every_real_object_collision_free_with_both_grippers(tmp_path):
+    from graspctl.pipeline.spheres.hand_model import hand_model
+    from graspctl.pipeline.spheres.planner import object_clouds
+
+    data = shared_data("sorour-3view")
+    clouds = {c.name: c for c in object_clouds(data)}
+    assert len(clouds) == 6
+    for gripper, extra in (("panda", []), ("allegro", ["--param", "grid_steps=4"])):
+        out = tmp_path / gripper
+        result = run(
+            "plan", data, "--planner", "spheres", "--gripper", gripper, "-o", out, "-q", "--png", *extra
+        )
+        assert result.returncode == 0, result.stderr
+        model = hand_model(gripper)
+        for name, cloud in clouds.items():
+            plan = read_grasps(out / f"{name}.grasps.json")
+            assert plan.status == "ok" and plan.planner == "spheres"
+            grasp = plan.best
+            assert grasp.modality == "hand" and grasp.pose_frame == load_gripper(gripper).base_frame
+            assert set(grasp.joints) == set(model.joint_names)
+            gripper_points = model.cloud @ grasp.rotation.T + grasp.position
+            heights = gripper_points @ cloud.table_plane[:3] + cloud.table_plane[3]
+            assert heights.min() > 0, (gripper, name)  # above the table
+            local = (cloud.points - grasp.position) @ grasp.rotation
+            assert not model.ellipsoids.inside(local).any(), (gripper, name)  # clear of the object cloud
+            assert cv2.imread(str(out / f"{name}.png")) is not None

@@ -5,7 +5,9 @@ left, the metrics on the collision-free."""
 
 from __future__ import annotations
 
+import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -30,6 +32,7 @@ class SpheresOptions:
     sampling: str = "grid"  # "grid" (deduplicated) or "uniform" (as many rotations, uniform on SO(3))
     power: float = 10.0  # l
     table_clearance_m: float = 0.0
+    workers: int = 2  # processes for large searches (the Allegro's full grid)
     weights: MetricWeights = field(default_factory=MetricWeights)
 
 
@@ -93,8 +96,6 @@ def search(
     the table test is one minimum over the gripper cloud; the object test is, for each ellipsoid, a
     nearest-neighbour query in the power-l norm (cKDTree's Minkowski p) of the scaled taus among the
     scaled points: a point is inside exactly when its l-distance is below 1."""
-    from scipy.spatial import cKDTree
-
     options = options or SpheresOptions()
     start = time.perf_counter()
     points = np.asarray(object_points, dtype=float)
@@ -102,45 +103,81 @@ def search(
     positions = position_samples(points, options.positions)
     rotations = orientation_samples(model, kind, options, axes)
     grid = metric_grid(model, options.power)
-    best = (-np.inf, None, None)
-    free_count = 0
-    timing = {"collision": 0.0, "metrics": 0.0}
-    for rotation in rotations:
-        clock = time.perf_counter()
-        taus = positions @ rotation - model.workspace_centroid
-        keep = np.ones(len(positions), bool)
-        if table_plane is not None:  # the table's special ellipsoid, laterally far wider than any gripper
-            normal, offset = table_plane[:3], table_plane[3]
-            up = rotation.T @ normal
-            lowest = (model.cloud @ up).min() + positions @ normal - model.workspace_centroid @ up + offset
-            keep &= lowest > options.table_clearance_m
-        rotated = points @ rotation
-        for centre, semi in zip(model.ellipsoids.offsets, model.ellipsoids.semi_axes, strict=True):
-            if not keep.any():
-                break
-            tree = cKDTree((rotated - centre) / semi)
-            distance, _ = tree.query(taus[keep] / semi, k=1, p=options.power, distance_upper_bound=1.0)
-            keep[np.flatnonzero(keep)[distance < 1.0]] = False
-        timing["collision"] += time.perf_counter() - clock
-        if not keep.any():
-            continue
-        clock = time.perf_counter()
-        free_count += int(keep.sum())
-        p = positions[keep]
-        t = p - rotation @ model.workspace_centroid
-        scores = _metrics(model, grid, rotated, taus[keep], centroid, p, rotation, t, options)
-        k = int(np.argmax(scores[:, 4]))
-        if scores[k, 4] > best[0]:
-            best = (scores[k, 4], (rotation, t[k]), scores[k])
-        timing["metrics"] += time.perf_counter() - clock
-    timing["total"] = time.perf_counter() - start
+    job = _Job(model, grid, points, centroid, positions, table_plane, options)
     total = len(rotations) * len(positions)
+    if options.workers > 1 and total >= PARALLEL_FROM:
+        chunks = np.array_split(np.arange(len(rotations)), 4 * options.workers)
+        context = multiprocessing.get_context("fork")
+        with ProcessPoolExecutor(options.workers, mp_context=context) as pool:
+            parts = list(pool.map(job.run, [rotations[c] for c in chunks]))
+    else:
+        parts = [job.run(rotations)]
+    best = max(parts, key=lambda part: part[0])
+    free_count = sum(part[3] for part in parts)
+    timing = {key: sum(part[4][key] for part in parts) for key in ("collision", "metrics")}
+    timing["total"] = time.perf_counter() - start
     if best[1] is None:
         return SpheresResult(None, {}, total, free_count, timing)
     pose = np.eye(4)
     pose[:3, :3], pose[:3, 3] = best[1]
     names = ("psi1_centroid", "psi2_spheres", "psi3_support", "psi4_encapsulation", "total")
     return SpheresResult(pose, dict(zip(names, map(float, best[2]), strict=True)), total, free_count, timing)
+
+
+PARALLEL_FROM = 200_000  # candidates; below this a second process costs more than it saves
+
+
+@dataclass
+class _Job:
+    """The search over a subset of the rotations (picklable: processes take one subset each)."""
+
+    model: HandModel
+    grid: object
+    points: np.ndarray
+    centroid: np.ndarray
+    positions: np.ndarray
+    table_plane: np.ndarray | None
+    options: SpheresOptions
+
+    def run(self, rotations: np.ndarray):
+        """(best total, (rotation, translation), best scores, collision-free count, timing)."""
+        from scipy.spatial import cKDTree
+
+        model, options, positions, points = self.model, self.options, self.positions, self.points
+        best = (-np.inf, None, None)
+        free_count = 0
+        timing = {"collision": 0.0, "metrics": 0.0}
+        for rotation in rotations:
+            clock = time.perf_counter()
+            taus = positions @ rotation - model.workspace_centroid
+            keep = np.ones(len(positions), bool)
+            if self.table_plane is not None:  # the table's special ellipsoid, far wider than any gripper
+                normal, offset = self.table_plane[:3], self.table_plane[3]
+                up = rotation.T @ normal
+                lowest = (
+                    (model.cloud @ up).min() + positions @ normal - model.workspace_centroid @ up + offset
+                )
+                keep &= lowest > options.table_clearance_m
+            rotated = points @ rotation
+            for centre, semi in zip(model.ellipsoids.offsets, model.ellipsoids.semi_axes, strict=True):
+                if not keep.any():
+                    break
+                tree = cKDTree((rotated - centre) / semi)
+                distance, _ = tree.query(taus[keep] / semi, k=1, p=options.power, distance_upper_bound=1.0)
+                keep[np.flatnonzero(keep)[distance < 1.0]] = False
+            timing["collision"] += time.perf_counter() - clock
+            if not keep.any():
+                continue
+            clock = time.perf_counter()
+            free_count += int(keep.sum())
+            p = positions[keep]
+            t = p - rotation @ model.workspace_centroid
+            scores = _metrics(model, self.grid, rotated, taus[keep], self.centroid, p, rotation, t, options)
+            k = int(np.argmax(scores[:, 4]))
+            if scores[k, 4] > best[0]:
+                best = (scores[k, 4], (rotation, t[k]), scores[k])
+            timing["metrics"] += time.perf_counter() - clock
+        return (*best, free_count, timing)
 
 
 def _metrics(
