@@ -8,7 +8,7 @@ import numpy as np
 
 from graspctl.grippers.kinematics import GripperKinematics, package_dirs
 from graspctl.grippers.spec import GripperSpec
-from graspctl.io.atomic import atomic_path
+from graspctl.io.atomic import save_figure_atomic
 
 
 def collision_triangles(spec: GripperSpec, q: np.ndarray | None = None) -> list[np.ndarray]:
@@ -123,9 +123,4 @@ def draw(spec: GripperSpec, path: str | Path, q: np.ndarray | None = None) -> Pa
             getattr(axes, f"set_{axis}label")(f"{axis} (m)")
         axes.view_init(elevation, azimuth)
         axes.set_title(f"{spec.name}: {title}")
-    figure.tight_layout()
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        figure.savefig(tmp, dpi=90, format="png")
-    plt.close(figure)
-    return path
+    return save_figure_atomic(figure, path, dpi=90)

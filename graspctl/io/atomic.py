@@ -40,3 +40,15 @@ def write_text_atomic(destination: str | Path, text: str) -> None:
 def write_bytes_atomic(destination: str | Path, data: bytes) -> None:
     with atomic_path(destination) as tmp:
         tmp.write_bytes(data)
+
+
+def save_figure_atomic(figure, destination: str | Path, dpi: int = 90) -> Path:
+    """A matplotlib figure written as PNG through a temporary file, then closed."""
+    import matplotlib.pyplot as plt
+
+    figure.tight_layout()
+    path = Path(destination)
+    with atomic_path(path) as tmp:
+        figure.savefig(tmp, dpi=dpi, format="png")
+    plt.close(figure)
+    return path

@@ -120,6 +120,24 @@ def _record(result: BatchResult, capture_id: str, outcome: Path | str) -> None:
         result.failed.append((capture_id, outcome))
 
 
+def finished_when_valid(
+    path_of: Callable[[str], Path], read: Callable[[Path], object]
+) -> Callable[[str], bool]:
+    """For `--resume`: a capture is done when its output file exists and `read` accepts it as that
+    capture's (an unfinished or damaged file is done again)."""
+
+    def done(capture_id: str) -> bool:
+        path = path_of(capture_id)
+        if not path.exists():
+            return False
+        try:
+            return read(path).capture == capture_id
+        except InputError:
+            return False
+
+    return done
+
+
 def write_failures(folder: str | Path, result: BatchResult) -> Path | None:
     """`failures.json` beside the outputs, naming each capture that failed and why (removed when none
     did), so that evaluation counts them instead of silently scoring the rest."""

@@ -15,7 +15,7 @@ from graspctl.io.dataset import DatasetSource
 from graspctl.io.detections_json import detections_path, read_detections
 from graspctl.io.grasp_json import read_grasps, write_grasps
 from graspctl.io.sources import close_source, open_captures
-from graspctl.pipeline.batch import BatchResult, run_per_capture, write_failures
+from graspctl.pipeline.batch import BatchResult, finished_when_valid, run_per_capture, write_failures
 from graspctl.pipeline.gt_detections import detections_from_labels
 from graspctl.pipeline.multimodal import MultimodalOptions, MultimodalPlanner
 from graspctl.pipeline.spheres.search import SpheresOptions
@@ -98,21 +98,6 @@ class PlanTask:
         return path
 
 
-def finished_plan(out: Path) -> Callable[[str], bool]:
-    """For `--resume`: a capture is done when its grasp file exists and reads back valid."""
-
-    def done(capture_id: str) -> bool:
-        path = grasps_path(out, capture_id)
-        if not path.exists():
-            return False
-        try:
-            return read_grasps(path).capture == capture_id
-        except InputError:
-            return False
-
-    return done
-
-
 def plan_source(
     source: str | Path,
     request: PlanRequest,
@@ -144,7 +129,7 @@ def plan_source(
         task,
         on_capture=on_capture,
         jobs=jobs,
-        finished=finished_plan(out) if resume else None,
+        finished=finished_when_valid(lambda c: grasps_path(out, c), read_grasps) if resume else None,
         executor=executor,
     )
     write_failures(out, result)

@@ -8,9 +8,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from graspctl.core.capture import Capture
-from graspctl.errors import InputError
 from graspctl.io.detections_json import DetectionSet, detections_path, read_detections, write_detections
-from graspctl.pipeline.batch import BatchResult, run_per_capture, write_failures
+from graspctl.pipeline.batch import BatchResult, finished_when_valid, run_per_capture, write_failures
 from graspctl.pipeline.segmentation import SegmentOptions, segment
 
 DETECTOR_NAME = "segment"
@@ -26,21 +25,6 @@ class SegmentTask:
         return write_detections(
             self.out, DetectionSet(capture.id, DETECTOR_NAME, result.detections, result.timing_s)
         )
-
-
-def finished_detections(out: Path) -> Callable[[str], bool]:
-    """For `--resume`: a capture is done when its detection file exists and reads back valid."""
-
-    def done(capture_id: str) -> bool:
-        path = detections_path(out, capture_id)
-        if not path.exists():
-            return False
-        try:
-            return read_detections(path).capture == capture_id
-        except InputError:
-            return False
-
-    return done
 
 
 def segment_source(
@@ -59,7 +43,7 @@ def segment_source(
         SegmentTask(options, out),
         on_capture=on_capture,
         jobs=jobs,
-        finished=finished_detections(out) if resume else None,
+        finished=finished_when_valid(lambda c: detections_path(out, c), read_detections) if resume else None,
         executor=executor,
     )
     write_failures(out, result)

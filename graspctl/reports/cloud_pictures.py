@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from graspctl.io.atomic import atomic_path
+from graspctl.io.atomic import save_figure_atomic
 
 VIEW_COLORS = ("tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown")
 
@@ -38,9 +38,4 @@ def draw_views(result, path: str | Path, points_per_view: int = 6000) -> Path:
         axes.set_title(f"{result.name} ({elevation}, {azimuth})")
         if column == 0:
             axes.legend(markerscale=8, fontsize=7, loc="upper left")
-    figure.tight_layout()
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        figure.savefig(tmp, dpi=80, format="png")
-    plt.close(figure)
-    return path
+    return save_figure_atomic(figure, path, dpi=80)

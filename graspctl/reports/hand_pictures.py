@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from graspctl.io.atomic import atomic_path
+from graspctl.io.atomic import save_figure_atomic
 
 
 def draw_hand_grasp(
@@ -41,9 +41,4 @@ def draw_hand_grasp(
         axes.set_title(f"{title}: {view}")
         if column == 0:
             axes.legend(loc="upper left", fontsize="small")
-    figure.tight_layout()
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        figure.savefig(tmp, dpi=90, format="png")
-    plt.close(figure)
-    return path
+    return save_figure_atomic(figure, path, dpi=90)
