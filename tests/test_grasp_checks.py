@@ -130,3 +130,21 @@ def test_opening_beyond_the_clearance_is_invalid(gripper):
     spec = load_gripper(gripper)
     verdict = _check(_pinch(opening=spec.max_opening_m + 0.01), _scene(BOX), spec)
     assert not verdict.valid
+
+
+def test_hand_grasps_need_a_free_pose_and_antipodal_jaws():
+    from graspctl.pipeline.spheres.hand_model import hand_model
+
+    panda = load_gripper("panda")
+    model = hand_model("panda")
+    rotation = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])  # jaws close along camera x, approach +z
+    target = np.array([0.0, 0.0, 0.92])  # the pads' centre, 2 cm below the box's top
+    position = target - rotation @ model.workspace_centroid
+    grasp = Grasp("box", "hand", position, rotation, 1.0, pose_frame="panda_hand")
+    verdict = _check(grasp, _scene(BOX), panda)
+    assert verdict.valid and verdict.target == "box", verdict.reason
+    sunk = Grasp("box", "hand", position + np.array([0, 0, 0.05]), rotation, 1.0, pose_frame="panda_hand")
+    verdict = _check(sunk, _scene(BOX), panda)
+    assert not verdict.valid and "inside box" in verdict.reason  # the palm would be in the box
+    turned = Grasp("box", "hand", target - np.eye(3) @ model.workspace_centroid, np.eye(3), 1.0)
+    assert not _check(turned, _scene(BOX), panda).valid  # across the 8 cm side: the jaws land on the box

@@ -115,6 +115,27 @@ class GroundTruthScene:
                 return False
         return True
 
+    def occupied(self, points: np.ndarray) -> str | None:
+        """The first object any of the points lies inside (watertight meshes), or None."""
+        o3d = self._o3d
+        for object_id, (vertices, triangles) in self.meshes.items():
+            scene = o3d.t.geometry.RaycastingScene()
+            scene.add_triangles(vertices.astype(np.float32), np.asarray(triangles, dtype=np.uint32))
+            if scene.compute_occupancy(o3d.core.Tensor(points.astype(np.float32))).numpy().any():
+                return object_id
+        return None
+
+    def surface_within(self, centres: np.ndarray, radii: np.ndarray) -> str | None:
+        """An object whose surface comes within a radius of one of the sphere centres, or None."""
+        o3d = self._o3d
+        for object_id, (vertices, triangles) in self.meshes.items():
+            scene = o3d.t.geometry.RaycastingScene()
+            scene.add_triangles(vertices.astype(np.float32), np.asarray(triangles, dtype=np.uint32))
+            distance = scene.compute_distance(o3d.core.Tensor(centres.astype(np.float32))).numpy()
+            if np.any(distance < radii):
+                return object_id
+        return None
+
     def label(self, object_id: str) -> ObjectLabel:
         return self.labels.by_id(object_id)
 
@@ -152,6 +173,8 @@ def check_grasp(
         verdict = _cups(grasp, scene, gripper, options)
     elif grasp.modality == "magnetic":
         verdict = _magnetic(grasp, scene, options)
+    elif grasp.modality == "hand":
+        verdict = _hand(grasp, scene, gripper, options)
     else:
         return Verdict(False, f"modality {grasp.modality} is not checked here")
     if verdict.valid:
@@ -271,6 +294,49 @@ def _cup(centre: np.ndarray, rotation: np.ndarray, radius: float, scene, options
     if tilt > options.cup_angle_deg:
         return Verdict(False, f"surface {tilt:.0f} deg from the approach", target)
     return Verdict(True, "cup seals", target)
+
+
+def _hand(grasp: Grasp, scene, gripper: GripperSpec, options: CheckOptions) -> Verdict:
+    """A gripper-frame pose with open fingers (the spheres planner): the gripper's links at the pose
+    must be free of the true meshes and the table; a jaw gripper then closes onto the target with
+    antipodal contacts; a hand needs three fingertip workspaces on the target's surface with the thumb
+    opposing the others."""
+    from graspctl.pipeline.spheres.hand_model import hand_model_for
+
+    model = hand_model_for(gripper)
+    pose_points = model.cloud @ grasp.rotation.T + grasp.position
+    if scene.labels.table_plane is not None:
+        plane = np.asarray(scene.labels.table_plane, dtype=float)
+        if (pose_points @ plane[:3] + plane[3]).min() < 0:
+            return Verdict(False, "gripper below the table")
+    inside = scene.occupied(pose_points)
+    if inside is not None:
+        return Verdict(False, f"gripper inside {inside}")
+    if gripper.kind == "parallel":
+        centre = grasp.rotation @ model.workspace_centroid + grasp.position
+        closing = Grasp(
+            grasp.object_id,
+            "two_finger",
+            centre,
+            grasp.rotation,
+            grasp.score,
+            opening_m=gripper.max_opening_m - 2 * options.open_margin_m,
+        )
+        return _two_finger(closing, scene, gripper, options)
+    reached, target = [], None
+    for finger, (centres, radii) in enumerate(zip(model.sphere_centres, model.sphere_radii, strict=True)):
+        world = centres @ grasp.rotation.T + grasp.position
+        touched = scene.surface_within(world, radii)
+        if touched:
+            reached.append(finger)
+            target = target or touched
+    if len(reached) < 3 or 0 not in reached:
+        return Verdict(False, f"{len(reached)} fingertip workspaces reach the object", target)
+    obj = scene.meshes[target][0].mean(axis=0)
+    fingers = model.finger_centroids @ grasp.rotation.T + grasp.position
+    if (fingers[0] - obj) @ (fingers[1:].mean(axis=0) - obj) >= 0:
+        return Verdict(False, "the thumb does not oppose the fingers", target)
+    return Verdict(True, f"{len(reached)} fingers reach, thumb opposing", target)
 
 
 def _plane_spread(points: np.ndarray) -> float:

@@ -185,3 +185,14 @@ def _spheres(points: np.ndarray, rng) -> tuple[np.ndarray, np.ndarray]:
 def hand_model(name: str) -> HandModel:
     """The built-in gripper's model, computed once per process."""
     return build_hand_model(load_gripper(name))
+
+
+_BUILT: dict[tuple[str, str | None], HandModel] = {}
+
+
+def hand_model_for(spec: GripperSpec) -> HandModel:
+    """The model of any gripper description, computed once per process."""
+    key = (spec.name, spec.urdf)
+    if key not in _BUILT:
+        _BUILT[key] = build_hand_model(spec)
+    return _BUILT[key]

@@ -30,6 +30,7 @@ class ObjectCloud:
     table_plane: np.ndarray | None
     source: str
     table_points: np.ndarray | None = None
+    reference_id: str | None = None  # the capture whose camera frame the clouds are in, when known
 
 
 def object_clouds(source: str | Path) -> Iterator[ObjectCloud]:
@@ -45,9 +46,10 @@ def object_clouds(source: str | Path) -> Iterator[ObjectCloud]:
         for folder in folders:
             data = read_json_object(folder / REGISTRATION_FILE, REGISTRATION_SCHEMA)
             cloud = read_ply(folder / data["clouds"]["object"][0])
-            yield ObjectCloud(
-                str(data["name"]), cloud.points, np.asarray(data["table_plane"], dtype=float), str(folder)
-            )
+            table = read_ply(folder / data["clouds"]["table"][0])
+            plane = np.asarray(data["table_plane"], dtype=float)
+            reference = str(data["views"][int(data["reference_view"])]["id"])
+            yield ObjectCloud(str(data["name"]), cloud.points, plane, str(folder), table.points, reference)
         return
     from graspctl.pipeline.registration import register
     from graspctl.pipeline.registration_views import view_sets
@@ -55,8 +57,9 @@ def object_clouds(source: str | Path) -> Iterator[ObjectCloud]:
     for views in view_sets(source):
         result = register(views)
         plane = np.asarray(result.table_plane)
+        reference = views.view_ids[views.reference] if views.view_ids else None
         yield ObjectCloud(
-            views.name, result.object_cloud.points, plane, str(source), result.table_cloud.points
+            views.name, result.object_cloud.points, plane, str(source), result.table_cloud.points, reference
         )
 
 
@@ -105,7 +108,7 @@ class SpheresPlanner:
                 )
             )
         return GraspPlan(
-            capture=cloud.name,
+            capture=cloud.reference_id or cloud.name,
             planner=PLANNER_NAME,
             gripper=self.gripper.name,
             grasps=grasps,
