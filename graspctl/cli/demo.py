@@ -25,7 +25,8 @@ def demo_command(
     for scene, summary in result.summaries.items():
         for row in (r for r in summary.rows if r["kind"] == "grasps"):
             typer.echo(
-                f"{scene:9s} {row['gripper']:8s} {row['detections']:13s} success {row['success_rate']:.0%}  "
+                f"{scene:12s} {row['planner']:10s} {row['gripper']:8s} {row['detections'] or '-':13s} "
+                f"success {row['success_rate']:.0%}  "
                 f"median {row['time_median_s']:.3f} s"
             )
     typer.echo("")

@@ -1,5 +1,6 @@
-"""`graspctl demo`: the whole job on the bundled demo datasets — segment, plan with every gripper that
-fits the scene (from ground-truth and from segmented detections), evaluate, and write the reports."""
+"""`graspctl demo`: the whole job on the bundled demo datasets — segment, plan with every planner and
+gripper that fits the scene (multimodal from ground-truth and from segmented detections; spheres on the
+three-view scenes), evaluate, and write the reports."""
 
 from __future__ import annotations
 
@@ -24,6 +25,7 @@ SCENES = {
     "double": ("hcg",),
     "metallic": ("hcg",),
 }
+THREE_VIEW_SCENES = {"single-3view": ("panda", "allegro")}  # the spheres planner's registered objects
 
 
 @dataclass
@@ -52,6 +54,20 @@ def run_demo(out: str | Path, on_step: Callable[[str], None] | None = None) -> D
             if gripper == "hcg":
                 runs.append(folder / f"grasps-{gripper}-segment")
                 plan_source(data, PlanRequest("multimodal", spec, folder / "detections"), runs[-1])
+        if on_step:
+            on_step(f"{scene}: evaluate")
+        report = evaluate(folder, data)
+        result.reports[scene] = write_report(folder / "report", report)
+        result.grasps[scene] = runs
+        result.summaries[scene] = report
+    for scene, grippers in THREE_VIEW_SCENES.items():
+        data, folder = DEMO_ROOT / scene, out / scene
+        runs = []
+        for gripper in grippers:
+            if on_step:
+                on_step(f"{scene}: register and plan spheres / {gripper}")
+            runs.append(folder / f"grasps-{gripper}")
+            plan_source(data, PlanRequest("spheres", load_gripper(gripper)), runs[-1], png=True)
         if on_step:
             on_step(f"{scene}: evaluate")
         report = evaluate(folder, data)
