@@ -38,40 +38,36 @@ class DemoResult:
 def run_demo(out: str | Path, on_step: Callable[[str], None] | None = None) -> DemoResult:
     out = Path(out)
     result = DemoResult()
+    step = on_step or (lambda _message: None)
     for scene, grippers in SCENES.items():
-        data = DEMO_ROOT / scene
-        folder = out / scene
-        if on_step:
-            on_step(f"{scene}: segment")
+        data, folder = DEMO_ROOT / scene, out / scene
+        step(f"{scene}: segment")
         segment_source(data, folder / "detections", SegmentOptions())
         runs = []
         for gripper in grippers:
             spec = load_gripper(gripper)
-            if on_step:
-                on_step(f"{scene}: plan multimodal / {gripper}")
+            step(f"{scene}: plan multimodal / {gripper}")
             runs.append(folder / f"grasps-{gripper}-ground-truth")
             plan_source(data, PlanRequest("multimodal", spec, GROUND_TRUTH), runs[-1])
             if gripper == "hcg":
                 runs.append(folder / f"grasps-{gripper}-segment")
                 plan_source(data, PlanRequest("multimodal", spec, folder / "detections"), runs[-1])
-        if on_step:
-            on_step(f"{scene}: evaluate")
-        report = evaluate(folder, data)
-        result.reports[scene] = write_report(folder / "report", report)
-        result.grasps[scene] = runs
-        result.summaries[scene] = report
+        _evaluate(result, scene, data, folder, runs, step)
     for scene, grippers in THREE_VIEW_SCENES.items():
         data, folder = DEMO_ROOT / scene, out / scene
         runs = []
         for gripper in grippers:
-            if on_step:
-                on_step(f"{scene}: register and plan spheres / {gripper}")
+            step(f"{scene}: register and plan spheres / {gripper}")
             runs.append(folder / f"grasps-{gripper}")
             plan_source(data, PlanRequest("spheres", load_gripper(gripper)), runs[-1], png=True)
-        if on_step:
-            on_step(f"{scene}: evaluate")
-        report = evaluate(folder, data)
-        result.reports[scene] = write_report(folder / "report", report)
-        result.grasps[scene] = runs
-        result.summaries[scene] = report
+        _evaluate(result, scene, data, folder, runs, step)
     return result
+
+
+def _evaluate(result: DemoResult, scene: str, data: Path, folder: Path, runs: list[Path], step) -> None:
+    """One report per scene over everything planned and detected in its folder."""
+    step(f"{scene}: evaluate")
+    report = evaluate(folder, data)
+    result.reports[scene] = write_report(folder / "report", report)
+    result.grasps[scene] = runs
+    result.summaries[scene] = report
