@@ -305,18 +305,23 @@ class MultimodalPlanner:
         one_cup_kg = spec.cup_force_n / 9.81 if spec.cup_force_n > 0 else np.inf
         return bool(detection.cuboid.extents.max() >= options.big_object_m or mass > one_cup_kg)
 
+    def _visible_on_surface(self, result, faces, candidates: Candidates, frame: _Frame, clock):
+        """Stage 5 then the first part of stage 4: the candidates on visible pixels, and each one's
+        point on the measured surface (counts kept per modality)."""
+        view = result.view
+        pixels = pixels_of(frame.intrinsics, candidates.points)
+        visible = view.lookup(view.visible, pixels)
+        result.counts[f"{candidates.modality}_candidates"] = len(candidates)
+        result.counts[f"{candidates.modality}_visible"] = int(visible.sum())
+        clock.lap("visibility")
+        candidates, pixels = candidates.subset(visible), pixels[visible]
+        normals = np.array([_face(faces, i).normal for i in candidates.face]).reshape(-1, 3)
+        return candidates, surface_points(candidates.points, normals, view, pixels)
+
     def _two_finger(self, result, faces, candidates: Candidates, frame: _Frame, clock) -> list[Grasp]:
         options, spec, intrinsics = self.options, self.gripper, frame.intrinsics
         view = result.view
-        normals = np.array([_face(faces, i).normal for i in candidates.face]).reshape(-1, 3)
-        pixels = pixels_of(intrinsics, candidates.points)
-        visible = view.lookup(view.visible, pixels)
-        result.counts["two_finger_candidates"] = len(candidates)
-        result.counts["two_finger_visible"] = int(visible.sum())
-        clock.lap("visibility")
-        candidates = candidates.subset(visible)
-        pixels, normals = pixels[visible], normals[visible]
-        surface = surface_points(candidates.points, normals, view, pixels)
+        candidates, surface = self._visible_on_surface(result, faces, candidates, frame, clock)
         affordance = np.minimum(spec.affordance_depth_m, 2 / 3 * candidates.face_depth)
         widths, offsets = refined_widths(
             surface, candidates.rotations, candidates.widths, affordance, view, intrinsics
@@ -480,16 +485,8 @@ class MultimodalPlanner:
         return fits & flat
 
     def _suction(self, result, faces, candidates: Candidates, frame: _Frame, clock) -> list[Grasp]:
-        options, intrinsics = self.options, frame.intrinsics
-        view = result.view
-        pixels = pixels_of(intrinsics, candidates.points)
-        visible = view.lookup(view.visible, pixels)
-        result.counts["suction_candidates"] = len(candidates)
-        result.counts["suction_visible"] = int(visible.sum())
-        clock.lap("visibility")
-        candidates, pixels = candidates.subset(visible), pixels[visible]
-        normals = np.array([_face(faces, i).normal for i in candidates.face]).reshape(-1, 3)
-        surface = surface_points(candidates.points, normals, view, pixels)
+        options = self.options
+        candidates, surface = self._visible_on_surface(result, faces, candidates, frame, clock)
         clock.lap("refinement")
         feasible = self._suction_checks(result, faces, candidates.face, surface, candidates.rotations, frame)
         result.counts["suction_feasible"] = int(feasible.sum())
