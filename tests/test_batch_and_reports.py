@@ -94,7 +94,7 @@ def test_html_report_shows_every_plot_and_the_gate_catches_a_regression(tmp_path
 def test_demo_command_runs_the_whole_job(tmp_path):
     result = run("demo", "-o", tmp_path / "demo", "-q")
     assert result.returncode == 0, result.stderr
-    for scene in ("tabletop", "dense", "bin", "double", "metallic", "single-3view"):
+    for scene in ("tabletop", "dense", "bin", "double", "metallic", "msc-bin", "single-3view"):
         assert (tmp_path / "demo" / scene / "report" / "report.html").exists()
         assert f"HTML report ({scene})" in result.stdout
     report = json.loads((tmp_path / "demo" / "tabletop" / "report" / "report.json").read_text())
@@ -103,6 +103,9 @@ def test_demo_command_runs_the_whole_job(tmp_path):
     assert {("grasps", g, "ground_truth") for g in ("hcg", "panda", "schmalz")} <= kinds
     spheres = json.loads((tmp_path / "demo" / "single-3view" / "report" / "report.json").read_text())
     assert {r["gripper"] for r in spheres["rows"] if r["kind"] == "grasps"} == {"panda", "allegro"}
+    cups = json.loads((tmp_path / "demo" / "msc-bin" / "report" / "report.json").read_text())
+    planners = {r["planner"] for r in cups["rows"] if r["kind"] == "grasps"}
+    assert planners == {"msc", "msc-net", "msc-single", "msc-footprint"}
 
 
 def test_cluster_run_matches_a_local_run(tmp_path):

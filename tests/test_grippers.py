@@ -139,3 +139,30 @@ def test_gripper_show_writes_a_picture(tmp_path):
     )
     assert run.returncode == 0, run.stderr
     assert "left_tilt" in run.stdout and (tmp_path / "hcg.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_gripper_show_spheres_lists_and_draws_the_planner_model(tmp_path):
+    picture = tmp_path / "panda-spheres.png"
+    run = subprocess.run(
+        [sys.executable, "-m", "graspctl", "gripper", "show", "panda", "--spheres", "--png", str(picture)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 0, run.stderr
+    rows = {
+        line.split("│")[1].strip(): line.split("│")[2].strip()
+        for line in run.stdout.splitlines()
+        if "│" in line
+    }
+    # Table I of the spheres paper: 500 cloud points, 5 special ellipsoids, 2 support regions for the Panda
+    assert rows["gripper cloud"] == "500" and rows["special ellipsoids"] == "5"
+    assert rows["support regions"] == "2" and rows["finger 0 workspace spheres"] == "10"
+    assert picture.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    refused = subprocess.run(
+        [sys.executable, "-m", "graspctl", "gripper", "show", "msc4", "--spheres"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert refused.returncode == 2 and "needs a URDF gripper" in refused.stderr

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from graspctl.pipeline.spheres.metrics import (
     MetricWeights,
@@ -111,3 +112,38 @@ def test_search_puts_the_jaws_around_a_box_standing_on_a_table():
     between = (jaws[0] + jaws[1]) / 2
     assert np.linalg.norm(between[:2]) < 0.02 and 0.0 < between[2] < 0.1  # around the box, not beside it
     assert result.scores["psi2_spheres"] > 0
+
+
+def test_surface_points_of_special_ellipsoids_lie_on_their_surfaces():
+    rotation = Rotation.from_euler("xyz", [0.3, -0.2, 1.0]).as_matrix()
+    shapes = SpecialEllipsoids(
+        np.array([[0.1, 0.0, 0.2], [0.0, -0.05, 0.0]]),
+        np.array([[0.02, 0.04, 0.01], [0.03, 0.03, 0.06]]),
+        np.stack([rotation, np.eye(3)]),
+    )
+    points = shapes.surface_points(200, power=10.0)
+    assert points.shape == (2, 200, 3)
+    for index in range(2):
+        single = SpecialEllipsoids(shapes.offsets[index], shapes.semi_axes[index], shapes.rotations[index])
+        assert np.allclose(single.values(points[index], power=10.0), 1.0, atol=1e-9)
+
+
+def test_hand_models_are_cached_on_disk_and_read_back_unchanged(tmp_path, monkeypatch):
+    from graspctl.grippers.registry import load_gripper
+    from graspctl.pipeline.spheres import hand_model as models
+
+    monkeypatch.setenv("GRASPCTL_CACHE", str(tmp_path))
+    monkeypatch.setattr(models, "_BUILT", {})
+    spec = load_gripper("panda")
+    built = models.hand_model_for(spec)
+    files = list((tmp_path / "hand_models").glob("panda-*.npz"))
+    assert len(files) == 1
+    monkeypatch.setattr(models, "_BUILT", {})
+    read = models.hand_model_for(spec)
+    assert read is not built and read.joint_names == built.joint_names
+    for field in ("cloud", "sphere_centres", "sphere_radii", "q_open", "workspace_centroid"):
+        assert np.array_equal(getattr(read, field), getattr(built, field)), field
+    assert np.array_equal(read.ellipsoids.semi_axes, built.ellipsoids.semi_axes)
+    files[0].write_bytes(b"damaged")
+    monkeypatch.setattr(models, "_BUILT", {})
+    assert np.array_equal(models.hand_model_for(spec).cloud, built.cloud)  # rebuilt, not an error

@@ -51,7 +51,7 @@ def test_every_preset_has_objects_and_the_expected_views(datasets):
             "tabletop": (6, 7),
             "dense": (6, 6),
             "bin": (6, 9),
-            "msc-bin": (8, 12),
+            "msc-bin": (5, 12),
             "single-3view": (1, 1),
             "metallic": (5, 7),
             "double": (4, 6),
@@ -59,6 +59,16 @@ def test_every_preset_has_objects_and_the_expected_views(datasets):
         assert all(expected[0] <= c <= expected[1] for c in counts), (preset, counts)
     metallic = [o for t in datasets["metallic"].ground_truth() for o in t.labels.objects if o.metallic]
     assert len(metallic) >= 2 * SCENES
+
+
+def test_msc_bin_piles_stay_near_the_bin(datasets):
+    """Tall piles balance on corners (rests come from contact, not physics): msc-bin objects stand at
+    most 13 cm above the 12 cm deep bin."""
+    source = datasets["msc-bin"]
+    for truth in source.ground_truth():
+        plane = np.asarray(truth.labels.table_plane)
+        for mesh in _meshes(source, truth.labels):
+            assert (mesh.vertices @ plane[:3] + plane[3]).max() <= 0.12 + 0.13 + 1e-3
 
 
 def test_same_seed_gives_identical_files(tmp_path):

@@ -16,6 +16,7 @@ from graspctl.cli import plan as plan_command
 from graspctl.cli import register as register_command
 from graspctl.cli import segment as segment_command
 from graspctl.cli import synth as synth_command
+from graspctl.cli import train as train_command
 from graspctl.errors import InputError
 
 app = typer.Typer(
@@ -31,6 +32,7 @@ app.command("segment")(segment_command.segment_command)
 app.command("register-views")(register_command.register_views)
 app.command("plan")(plan_command.plan_command)
 app.command("evaluate")(evaluate_command.evaluate_command)
+app.command("train")(train_command.train_command)
 app.command("demo")(demo_command.demo_command)
 app.add_typer(gripper_command.app, name="gripper")
 

@@ -40,10 +40,18 @@ def show(
     png: Annotated[
         Path | None, typer.Option("--png", help="Write a picture of the collision geometry.")
     ] = None,
+    spheres: Annotated[
+        bool,
+        typer.Option(
+            "--spheres",
+            help="The spheres planner's model instead: cloud, special ellipsoids, support regions and "
+            "workspace spheres (listed, and drawn with --png).",
+        ),
+    ] = False,
 ) -> None:
     """Parameters, joints with limits, fingertip positions at the neutral configuration.
 
-    Example: graspctl gripper show panda --png panda.png
+    Examples: graspctl gripper show panda --png panda.png; graspctl gripper show allegro --spheres --png a.png
     """
     spec = load_gripper(name)
     console = Console()
@@ -86,7 +94,30 @@ def show(
             tips.add_row(frame, *[f"{v:.4f}" for v in pose[:3, 3]])
         console.print(tips)
         console.print(f"opening at neutral: {kinematics.opening(kinematics.neutral):.4f} m")
-    if png is not None:
+    if spheres:
+        _show_spheres_model(spec, png, console)
+    elif png is not None:
         from graspctl.grippers.drawing import draw
 
         console.print(f"wrote {draw(spec, png)}")
+
+
+def _show_spheres_model(spec, png: Path | None, console: Console) -> None:
+    from graspctl.errors import InputError
+    from graspctl.pipeline.spheres.hand_model import hand_model_for
+
+    if not spec.urdf:
+        raise InputError(Path(spec.source or spec.name), "the spheres model needs a URDF gripper")
+    model = hand_model_for(spec)
+    table = Table("part", "count", "detail", title="spheres planner model", title_justify="left")
+    table.add_row("gripper cloud", str(len(model.cloud)), "points at the pre-grasp configuration")
+    table.add_row("special ellipsoids", str(len(model.ellipsoids)), "palm slabs and fingers")
+    table.add_row("support regions", str(len(model.support)), "grasping side of palm and fingers")
+    for finger, radii in enumerate(model.sphere_radii):
+        detail = f"radii {radii.min() * 1000:.0f}-{radii.max() * 1000:.0f} mm"
+        table.add_row(f"finger {finger} workspace spheres", str(len(radii)), detail)
+    console.print(table)
+    if png is not None:
+        from graspctl.reports.hand_pictures import draw_hand_model
+
+        console.print(f"wrote {draw_hand_model(model, png)}")

@@ -12,14 +12,18 @@ from graspctl.errors import InputError
 from graspctl.grippers.registry import load_gripper
 from graspctl.io.grasp_json import read_grasps
 from graspctl.pipeline.batch import cluster_executor, count_captures
-from graspctl.pipeline.planning import GROUND_TRUTH, PlanRequest, plan_source
+from graspctl.pipeline.planning import DEPTH_ONLY, GROUND_TRUTH, PLANNERS, PlanRequest, plan_source
 
 
 def plan_command(
     source: Annotated[Path, typer.Argument(help="Any capture source (folder, bag, MCAP, dataset).")],
     out: Annotated[Path, typer.Option("-o", "--out", help="Folder for <capture>.grasps.json files.")],
     planner: Annotated[
-        str, typer.Option(help="multimodal (captures + detections) or spheres (registered view sets).")
+        str,
+        typer.Option(
+            help="multimodal, msc (captures + detections); msc-net, msc-single, msc-footprint (RGB-D "
+            "only); spheres (registered view sets)."
+        ),
     ] = "multimodal",
     gripper: Annotated[str, typer.Option(help="Built-in gripper name or a gripper YAML file.")] = "hcg",
     detections: Annotated[
@@ -30,7 +34,9 @@ def plan_command(
     ] = False,
     param: Annotated[
         list[str] | None,
-        typer.Option("--param", help="Planner option KEY=VALUE (repeatable), e.g. free_share=0.9."),
+        typer.Option(
+            "--param", help="Planner option KEY=VALUE (repeatable), e.g. free_share=0.9, checkpoint=net.pt."
+        ),
     ] = None,
     jobs: Annotated[
         int, typer.Option("--jobs", "-j", min=1, help="Processes planning captures in parallel.")
@@ -52,10 +58,16 @@ def plan_command(
     """Plan grasps on each capture from its detections and write grasp JSON (graspctl.grasps/1).
 
     Examples: graspctl plan data/tabletop --planner multimodal --gripper hcg --gt-detections -o out/grasps;
+    graspctl plan data/msc-bin --planner msc-net --gripper msc4 -o out/msc;
     graspctl plan ../shared/data/sorour-3view --planner spheres --gripper panda -o out/spheres
     """
-    if planner != "spheres" and (detections is None) == (not gt_detections):
+    if planner not in PLANNERS:
+        raise InputError(Path(planner), f"unknown planner; choose one of {', '.join(PLANNERS)}")
+    takes_detections = planner != "spheres" and planner not in DEPTH_ONLY
+    if takes_detections and (detections is None) == (not gt_detections):
         raise InputError(source, "give exactly one of --detections DIR and --gt-detections")
+    if not takes_detections and (detections is not None or gt_detections):
+        raise InputError(source, f"the {planner} planner takes no detections")
     params = {}
     for item in param or []:
         key, sep, value = item.partition("=")

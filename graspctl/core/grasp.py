@@ -70,3 +70,33 @@ class GraspPlan:
     @property
     def best(self) -> Grasp | None:
         return self.grasps[0] if self.grasps else None
+
+    @classmethod
+    def ranked(
+        cls,
+        capture,
+        planner: str,
+        gripper: str,
+        grasps: list[Grasp],
+        params: dict,
+        timing: dict,
+        limit: int = 0,
+    ) -> GraspPlan:
+        """A capture's plan with its grasps sorted best first, ranked, and cut to `limit` (0: all)."""
+        grasps = sorted(grasps, key=lambda g: -g.score)
+        grasps = grasps[:limit] if limit else grasps
+        for rank, grasp in enumerate(grasps):
+            grasp.rank = rank
+        return cls(
+            capture=capture.id,
+            planner=planner,
+            gripper=gripper,
+            grasps=grasps,
+            status="ok" if grasps else "no_feasible_grasp",
+            planner_params=params,
+            source_path=capture.source_path,
+            source_index=capture.source_index,
+            stamp_ns=capture.stamp_ns,
+            T_world_camera=capture.T_world_camera,
+            timing_s=dict(timing),
+        )

@@ -17,10 +17,24 @@ from graspctl.io.grasp_json import read_grasps, write_grasps
 from graspctl.io.sources import close_source, open_captures
 from graspctl.pipeline.batch import BatchResult, finished_when_valid, run_per_capture, write_failures
 from graspctl.pipeline.gt_detections import detections_from_labels
+from graspctl.pipeline.msc.footprint import FootprintOptions, FootprintPlanner
+from graspctl.pipeline.msc.geometric import MscOptions, MscPlanner
+from graspctl.pipeline.msc.net.planner import NetOptions, NetPlanner
+from graspctl.pipeline.msc.single_cup import SingleCupOptions, SingleCupPlanner
 from graspctl.pipeline.multimodal import MultimodalOptions, MultimodalPlanner
 from graspctl.pipeline.spheres.search import SpheresOptions
 
-PLANNERS = ("multimodal", "spheres")
+# planner name: (options type, planner type); spheres plans registered view sets, not captures
+PLANNER_TYPES = {
+    "multimodal": (MultimodalOptions, MultimodalPlanner),
+    "spheres": (SpheresOptions, None),
+    "msc": (MscOptions, MscPlanner),
+    "msc-single": (SingleCupOptions, SingleCupPlanner),
+    "msc-footprint": (FootprintOptions, FootprintPlanner),
+    "msc-net": (NetOptions, NetPlanner),
+}
+PLANNERS = tuple(PLANNER_TYPES)
+DEPTH_ONLY = ("msc-single", "msc-footprint", "msc-net")  # planners that take no detections
 GRASPS_SUFFIX = ".grasps.json"
 GROUND_TRUTH = "ground_truth"
 
@@ -43,7 +57,7 @@ def planner_options(planner: str, params: dict):
     """Planner options from `key=value` settings, naming an unknown key or a bad value."""
     if planner not in PLANNERS:
         raise InputError(Path(planner), f"unknown planner; choose one of {', '.join(PLANNERS)}")
-    kind = MultimodalOptions if planner == "multimodal" else SpheresOptions
+    kind = PLANNER_TYPES[planner][0]
     known = {f.name: f for f in fields(kind)}
     values = {}
     defaults = kind()
@@ -60,7 +74,7 @@ def planner_options(planner: str, params: dict):
                 values[key] = int(text)
             elif isinstance(default, float):
                 values[key] = float(text)
-            elif isinstance(default, str):
+            elif isinstance(default, str) or (default is None and key == "checkpoint"):
                 values[key] = str(text)
             else:
                 values[key] = tuple(v for v in str(text).split(",") if v)
@@ -76,22 +90,37 @@ class PlanTask:
     def __init__(self, request: PlanRequest, out: Path, mesh_root: Path | None, source: Path) -> None:
         self.request, self.out, self.mesh_root, self.source = request, out, mesh_root, source
         self.options = planner_options(request.planner, request.params)
-        self._planner: MultimodalPlanner | None = None
+        self._planner = None
 
     def __getstate__(self) -> dict:
         return self.__dict__ | {"_planner": None}
 
-    def __call__(self, capture: Capture) -> Path:
+    def planner(self):
+        """The planner, built on first use (in each worker process)."""
         if self._planner is None:
-            self._planner = MultimodalPlanner(self.request.gripper, self.options, self.mesh_root)
-        if str(self.request.detections) == GROUND_TRUTH:
+            kind = PLANNER_TYPES[self.request.planner][1]
+            gripper = self.request.gripper
+            try:
+                if kind is MultimodalPlanner:
+                    self._planner = kind(gripper, self.options, self.mesh_root)
+                else:
+                    self._planner = kind(gripper, self.options)
+            except ValueError as err:
+                raise InputError(Path(gripper.source or gripper.name), str(err)) from None
+        return self._planner
+
+    def __call__(self, capture: Capture) -> Path:
+        planner = self.planner()
+        if self.request.planner in DEPTH_ONLY:
+            detections, detector = None, "none"
+        elif str(self.request.detections) == GROUND_TRUTH:
             if capture.labels is None:
                 raise InputError(self.source, f"capture {capture.id} has no labels for --gt-detections")
             detections, detector = detections_from_labels(capture.labels, capture.instance_mask), GROUND_TRUTH
         else:
             found = read_detections(detections_path(self.request.detections, capture.id))
             detections, detector = found.detections, found.detector
-        plan = self._planner.plan(capture, detections)
+        plan = planner.plan(capture, detections)
         plan.planner_params["detections"] = detector
         path = grasps_path(self.out, capture.id)
         write_grasps(path, plan)
@@ -117,12 +146,13 @@ def plan_source(
     opened = open_captures(source)
     mesh_root = opened.path if isinstance(opened, DatasetSource) else None
     close_source(opened)
-    if str(request.detections) != GROUND_TRUTH:
+    if str(request.detections) != GROUND_TRUTH and request.planner not in DEPTH_ONLY:
         folder = Path(request.detections)
         if not folder.is_dir():
             raise InputError(folder, "detections folder not found")
         mesh_root = folder
     task = PlanTask(request, out, mesh_root, source)
+    task.planner()  # a gripper the planner cannot use, or a bad checkpoint, is reported before any capture
     out.mkdir(parents=True, exist_ok=True)
     result = run_per_capture(
         source,

@@ -1,6 +1,7 @@
 """`graspctl demo`: the whole job on the bundled demo datasets — segment, plan with every planner and
-gripper that fits the scene (multimodal from ground-truth and from segmented detections; spheres on the
-three-view scenes), evaluate, and write the reports."""
+gripper that fits the scene (multimodal from ground-truth and from segmented detections; the four
+multi-cup planners on the multi-cup bin; spheres on the three-view scenes), evaluate, and write the
+reports."""
 
 from __future__ import annotations
 
@@ -26,6 +27,7 @@ SCENES = {
     "metallic": ("hcg",),
 }
 THREE_VIEW_SCENES = {"single-3view": ("panda", "allegro")}  # the spheres planner's registered objects
+MULTI_CUP_SCENES = {"msc-bin": ("msc", "msc-net", "msc-single", "msc-footprint")}  # msc4 gripper
 
 
 @dataclass
@@ -52,6 +54,14 @@ def run_demo(out: str | Path, on_step: Callable[[str], None] | None = None) -> D
             if gripper == "hcg":
                 runs.append(folder / f"grasps-{gripper}-segment")
                 plan_source(data, PlanRequest("multimodal", spec, folder / "detections"), runs[-1])
+        _evaluate(result, scene, data, folder, runs, step)
+    for scene, planners in MULTI_CUP_SCENES.items():
+        data, folder = DEMO_ROOT / scene, out / scene
+        runs = []
+        for planner in planners:
+            step(f"{scene}: plan {planner} / msc4")
+            runs.append(folder / f"grasps-{planner}")
+            plan_source(data, PlanRequest(planner, load_gripper("msc4"), GROUND_TRUTH), runs[-1])
         _evaluate(result, scene, data, folder, runs, step)
     for scene, grippers in THREE_VIEW_SCENES.items():
         data, folder = DEMO_ROOT / scene, out / scene

@@ -11,6 +11,10 @@ poses, the table plane, bin walls), never on the planner's own inputs.
 - double suction: both cups valid on the target; double-object suction: each cup valid on its own object;
 - magnetic: the magnet point lies on a metallic target;
 - and the target must be free: no other object rests on it.
+- multi-cup (the multi-cup paper's planning accuracy): at least one active cup seals on the target, the
+  object the grasp names or, for planners that name none, the one under the hand's centre; an active
+  cup landing on another object is reported (`off_target`); whether the target is free is not part of
+  that paper's measure.
 """
 
 from __future__ import annotations
@@ -51,6 +55,7 @@ class Verdict:
     valid: bool
     reason: str
     target: str | None = None  # ground-truth object id the grasp acts on
+    off_target: bool = False  # an active cup lands on another object
 
 
 class GroundTruthScene:
@@ -175,6 +180,8 @@ def check_grasp(
         verdict = _magnetic(grasp, scene, options)
     elif grasp.modality == "hand":
         verdict = _hand(grasp, scene, gripper, options)
+    elif grasp.modality == "multi_cup":
+        return _multi_cup(grasp, scene, gripper, options)
     else:
         return Verdict(False, f"modality {grasp.modality} is not checked here")
     if verdict.valid:
@@ -294,6 +301,29 @@ def _cup(centre: np.ndarray, rotation: np.ndarray, radius: float, scene, options
     if tilt > options.cup_angle_deg:
         return Verdict(False, f"surface {tilt:.0f} deg from the approach", target)
     return Verdict(True, "cup seals", target)
+
+
+def _multi_cup(grasp: Grasp, scene, gripper: GripperSpec, options: CheckOptions) -> Verdict:
+    approach = grasp.approach
+    if not len(grasp.contacts):
+        return Verdict(False, "no active cup", grasp.object_id or None)
+    t, names, _ = scene.cast(grasp.contacts - approach * BACK_M, approach, 2 * BACK_M)
+    landed = [n for n, d in zip(names, t, strict=True) if n not in (None, TABLE_ID, STATIC_ID)]
+    landed = [n for n, d in zip(names, t, strict=True) if n in landed and d <= BACK_M + options.reach_m]
+    if grasp.object_id in scene.meshes:
+        target = grasp.object_id
+    elif landed:  # a planner that names no object aims at the one most of its active cups land on
+        target = max(dict.fromkeys(landed), key=landed.count)
+    else:
+        return Verdict(False, "no active cup lands on an object")
+    off_target = any(name != target for name in landed)
+    radius = max(gripper.cup_diameters_m) / 2 if gripper.cup_diameters_m else 0.01
+    verdicts = [_cup(cup, grasp.rotation, radius, scene, options) for cup in grasp.contacts]
+    sealing = sum(v.valid and v.target == target for v in verdicts)
+    if sealing:
+        return Verdict(True, f"{sealing} of {len(verdicts)} active cups seal", target, off_target)
+    reasons = [v.reason for v in verdicts if v.target in (None, target)] or [v.reason for v in verdicts]
+    return Verdict(False, reasons[0], target, off_target)
 
 
 def _hand(grasp: Grasp, scene, gripper: GripperSpec, options: CheckOptions) -> Verdict:

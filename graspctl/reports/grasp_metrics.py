@@ -50,6 +50,7 @@ def _score_file(path: Path, ground, mesh_root, gripper: GripperSpec, options: Ch
             row
             | {"modality": plan.best.modality, "valid": verdict.valid, "reason": verdict.reason}
             | {"target": verdict.target, "object_id": plan.best.object_id, "score": plan.best.score}
+            | {"off_target": verdict.off_target}
         )
     picked: set[str] = set()
     seen: set[str] = set()
@@ -154,6 +155,9 @@ def score_grasps(
             / max(sum(r["labelled_objects"] for r in rows), 1),
             "main_failure": failures.most_common(1)[0][0] if failures else None,
         }
+        if chosen.get("multi_cup"):  # the multi-cup paper's motivation: cups on objects not picked
+            record["n_multi_cup"] = chosen["multi_cup"]
+            record["off_target_rate"] = float(np.mean([bool(r.get("off_target")) for r in rows]))
         record |= {f"n_{m}": chosen.get(m, 0) for m in MODALITIES if m not in ("multi_cup", "hand")}
         record |= {f"objects_{m}": per_object.get(m, 0) for m in MODALITIES if m not in ("multi_cup", "hand")}
         report.rows.append(record)

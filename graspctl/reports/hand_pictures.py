@@ -1,5 +1,6 @@
-"""A picture of a spheres-planner grasp: the object cloud, the table and the gripper at the chosen pose,
-from three viewpoints."""
+"""Pictures for the spheres planner, from three viewpoints: a grasp (the object cloud, the table and the
+gripper at the chosen pose) and a gripper's model (its cloud, special ellipsoids, support regions and
+workspace spheres)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from graspctl.io.atomic import save_figure_atomic
+from graspctl.pipeline.spheres.special_ellipsoid import SpecialEllipsoids
 
 
 def draw_hand_grasp(
@@ -18,23 +20,52 @@ def draw_hand_grasp(
     title: str,
 ) -> Path:
     """All points in one frame (the reference camera's); written atomically as a PNG."""
+    every = np.concatenate([object_points, gripper_points])
+    layers = [(object_points, "#d03ad0", "object", 2), (gripper_points, "#1aa3c8", "gripper", 2)]
+    if table_points is not None and len(table_points):
+        centre, radius = every.mean(axis=0), max(np.ptp(every, axis=0).max() / 2, 0.05)
+        near = table_points[np.linalg.norm(table_points - centre, axis=1) < 1.5 * radius]
+        layers.insert(0, (near, "#999999", "table", 1))
+    return _three_views(layers, every, path, title)
+
+
+def draw_hand_model(model, path: str | Path, power: float = 10.0) -> Path:
+    """The gripper's cloud, its special ellipsoids and support regions (their surfaces) and each
+    finger's workspace spheres, in the base frame."""
+    from matplotlib import colormaps
+
+    layers = [(model.cloud, "#444444", "gripper cloud", 2)]
+    layers.append(
+        (model.ellipsoids.surface_points(300, power).reshape(-1, 3), "#1aa3c8", "special ellipsoids", 0.3)
+    )
+    layers.append(
+        (model.support.surface_points(200, power).reshape(-1, 3), "#2ca02c", "support regions", 0.5)
+    )
+    colours = colormaps["autumn"](np.linspace(0, 1, max(len(model.sphere_centres), 2)))
+    for finger, (centres, radii) in enumerate(zip(model.sphere_centres, model.sphere_radii, strict=True)):
+        unit = SpecialEllipsoids.axis_aligned(np.zeros((1, 3)), np.ones((1, 3))).surface_points(60, 2.0)[0]
+        spheres = (centres[:, None] + radii[:, None, None] * unit[None]).reshape(-1, 3)
+        label = "workspace spheres" if finger == 0 else None
+        layers.append((spheres, colours[finger], label, 0.5))
+    return _three_views(layers, model.cloud, path, f"{model.name}: gripper model")
+
+
+def _three_views(layers, focus: np.ndarray, path: str | Path, title: str) -> Path:
+    """Point layers (points, colour, label, size) seen in perspective, from the side and from the top."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     figure = plt.figure(figsize=(12, 4.2))
-    every = np.concatenate([object_points, gripper_points])
+    every = focus
     centre, radius = every.mean(axis=0), max(np.ptp(every, axis=0).max() / 2, 0.05)
     for column, (elevation, azimuth, view) in enumerate(
         ((25, -60, "perspective"), (0, 0, "side"), (90, -90, "top"))
     ):
         axes = figure.add_subplot(1, 3, column + 1, projection="3d")
-        if table_points is not None and len(table_points):
-            near = table_points[np.linalg.norm(table_points - centre, axis=1) < 1.5 * radius]
-            axes.scatter(*near.T, s=1, c="#999999", label="table")
-        axes.scatter(*object_points.T, s=2, c="#d03ad0", label="object")
-        axes.scatter(*gripper_points.T, s=2, c="#1aa3c8", label="gripper")
+        for points, colour, label, size in layers:
+            axes.scatter(*points.T, s=size, color=colour, label=label)
         for axis, low, high in zip("xyz", centre - radius, centre + radius, strict=True):
             getattr(axes, f"set_{axis}lim")(low, high)
         axes.view_init(elevation, azimuth)

@@ -27,6 +27,7 @@ BIN_INNER = (0.40, 0.30)
 BIN_HEIGHT = 0.12
 BIN_WALL = 0.01
 BIN_COLOR = (70, 75, 85)
+MSC_PILE_M = 0.13  # msc-bin: objects stand at most this far above the bin's rim
 ATTEMPTS = 60
 
 PRESETS = ("tabletop", "dense", "bin", "double", "metallic", "single-3view", "msc-bin")
@@ -105,12 +106,20 @@ def _separated(layout: Layout, rng, classes, area, margin=0.015, reach=0.05) -> 
 
 
 def _piled(
-    layout: Layout, rng, classes, area, inside_bin: bool, slide_together: bool, settle: int = 1
+    layout: Layout,
+    rng,
+    classes,
+    area,
+    inside_bin: bool,
+    slide_together: bool,
+    settle: int = 1,
+    max_top: float | None = None,
 ) -> None:
     """Objects dropped into an area in turn, resting on the table, the bin floor or each other.
 
     With `settle` > 1 each object takes the lowest of that many rests, as objects poured into a bin
-    settle into gaps instead of towering."""
+    settle into gaps instead of towering; an object that can only rest with its top above `max_top`
+    is left out (resting poses come from contact, not physics, and tall piles balance on corners)."""
     half = np.asarray(area) / 2
     for cls in classes:
         poses = stable_poses(cls.mesh)
@@ -128,7 +137,7 @@ def _piled(
             ):
                 continue
             rested = drop(world, placed, top + 0.01)
-            if rested is None:
+            if rested is None or (max_top is not None and rested.world_mesh.vertices[:, 2].max() > max_top):
                 continue
             on_table = rested.world_mesh.vertices[:, 2].min() < 0.002
             if slide_together and on_table and layout.objects:
@@ -243,7 +252,14 @@ def build_layout(
             )
             chosen = _pick(rng, msc_set, how_many(8, 13))
         _piled(
-            layout, rng, chosen, np.asarray(BIN_INNER) - 0.02, inside_bin=True, slide_together=False, settle=6
+            layout,
+            rng,
+            chosen,
+            np.asarray(BIN_INNER) - 0.02,
+            inside_bin=True,
+            slide_together=False,
+            settle=6,
+            max_top=None if preset == "bin" else BIN_HEIGHT + MSC_PILE_M,
         )
         rig = CameraRig(distance=(0.65, 0.8), tilt_deg=(0, 10))
     elif preset == "double":

@@ -4,9 +4,12 @@ support regions on the grasping side, and each finger's workspace filled with sp
 
 from __future__ import annotations
 
+import hashlib
 import itertools
+import os
 from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 from scipy.cluster.vq import kmeans2
@@ -183,16 +186,84 @@ def _spheres(points: np.ndarray, rng) -> tuple[np.ndarray, np.ndarray]:
 
 @lru_cache(maxsize=4)
 def hand_model(name: str) -> HandModel:
-    """The built-in gripper's model, computed once per process."""
-    return build_hand_model(load_gripper(name))
+    """The built-in gripper's model (see `hand_model_for`)."""
+    return hand_model_for(load_gripper(name))
 
 
-_BUILT: dict[tuple[str, str | None], HandModel] = {}
+_BUILT: dict[str, HandModel] = {}
+CACHE_VERSION = 1  # raise when the model's construction changes
 
 
 def hand_model_for(spec: GripperSpec) -> HandModel:
-    """The model of any gripper description, computed once per process."""
-    key = (spec.name, spec.urdf)
-    if key not in _BUILT:
-        _BUILT[key] = build_hand_model(spec)
-    return _BUILT[key]
+    """The model of any gripper description: computed once, then kept in memory and in the cache
+    folder (`$GRASPCTL_CACHE`, else ~/.cache/graspctl), keyed by the description and its URDF's bytes."""
+    key = _model_key(spec)
+    if key in _BUILT:
+        return _BUILT[key]
+    path = cache_folder() / "hand_models" / f"{spec.name}-{key}.npz"
+    model = _read_model(path)
+    if model is None:
+        model = build_hand_model(spec)
+        _write_model(path, model)
+    _BUILT[key] = model
+    return model
+
+
+def cache_folder() -> Path:
+    return Path(os.environ.get("GRASPCTL_CACHE") or Path.home() / ".cache" / "graspctl")
+
+
+def _model_key(spec: GripperSpec) -> str:
+    digest = hashlib.sha256(f"{CACHE_VERSION}|{spec}|{CLOUD_POINTS}|{SPHERES_PER_FINGER}".encode())
+    if spec.urdf and Path(spec.urdf).is_file():
+        digest.update(Path(spec.urdf).read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def _write_model(path: Path, model: HandModel) -> None:
+    """Best effort: a read-only home only costs the rebuild next time."""
+    from graspctl.io.atomic import atomic_path
+
+    arrays = {
+        "q_open": model.q_open,
+        "cloud": model.cloud,
+        "sphere_centres": model.sphere_centres,
+        "sphere_radii": model.sphere_radii,
+        "finger_centroids": model.finger_centroids,
+        "workspace_centroid": model.workspace_centroid,
+    }
+    for prefix, shapes in (("ellipsoids", model.ellipsoids), ("support", model.support)):
+        arrays |= {f"{prefix}_offsets": shapes.offsets, f"{prefix}_semi_axes": shapes.semi_axes}
+        arrays[f"{prefix}_rotations"] = shapes.rotations
+    try:
+        with atomic_path(path) as temporary, open(temporary, "wb") as handle:
+            np.savez(handle, name=model.name, joint_names=np.array(model.joint_names), **arrays)
+    except OSError:
+        pass
+
+
+def _read_model(path: Path) -> HandModel | None:
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path) as data:
+            shapes = {
+                prefix: SpecialEllipsoids(
+                    data[f"{prefix}_offsets"], data[f"{prefix}_semi_axes"], data[f"{prefix}_rotations"]
+                )
+                for prefix in ("ellipsoids", "support")
+            }
+            return HandModel(
+                name=str(data["name"]),
+                joint_names=[str(n) for n in data["joint_names"]],
+                q_open=data["q_open"],
+                cloud=data["cloud"],
+                ellipsoids=shapes["ellipsoids"],
+                support=shapes["support"],
+                sphere_centres=data["sphere_centres"],
+                sphere_radii=data["sphere_radii"],
+                finger_centroids=data["finger_centroids"],
+                workspace_centroid=data["workspace_centroid"],
+            )
+    except (OSError, KeyError, ValueError):
+        return None  # a damaged cache entry is rebuilt

@@ -51,6 +51,19 @@ class SpecialEllipsoids:
         """(n, m) bool: point j inside ellipsoid i."""
         return self.values(points, power) < 1.0
 
+    def surface_points(self, count: int = 400, power: float = DEFAULT_POWER) -> np.ndarray:
+        """Points (n, count, 3) on each surface: evenly spread directions from each centre, scaled to
+        where the power-l sum reaches 1 (for pictures)."""
+        index = np.arange(count) + 0.5
+        polar = np.arccos(1 - 2 * index / count)
+        azimuth = np.pi * (1 + 5**0.5) * index
+        directions = np.column_stack(
+            [np.sin(polar) * np.cos(azimuth), np.sin(polar) * np.sin(azimuth), np.cos(polar)]
+        )
+        scaled = np.abs(directions[None] / self.semi_axes[:, None]) ** power
+        local = directions[None] * scaled.sum(axis=2, keepdims=True) ** (-1.0 / power)
+        return np.einsum("nij,nkj->nki", self.rotations, local) + self.offsets[:, None]
+
     def transformed(self, transform: np.ndarray) -> SpecialEllipsoids:
         """The same ellipsoids after a rigid motion (4x4) of their frame."""
         rotation, translation = transform[:3, :3], transform[:3, 3]

@@ -1,0 +1,61 @@
+"""`graspctl train`: train a learned planner on a labelled dataset."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from graspctl.errors import InputError
+from graspctl.grippers.registry import load_gripper
+from graspctl.pipeline.msc.net.train import Progress as TrainProgress
+from graspctl.pipeline.msc.net.train import TrainOptions, train_msc_net
+
+MODELS = ("msc",)
+
+
+def train_command(
+    model: Annotated[str, typer.Argument(help="What to train: msc (MultipleCupSuctionNet).")],
+    dataset: Annotated[Path, typer.Argument(help="A labelled dataset (graspctl synth --preset msc-bin).")],
+    out: Annotated[Path, typer.Option("-o", "--out", help="Checkpoint file to write (after every epoch).")],
+    gripper: Annotated[str, typer.Option(help="Multi-cup gripper name or YAML file.")] = "msc4",
+    mask_epochs: Annotated[int, typer.Option(min=0, help="Epochs of the surface-mask step.")] = 24,
+    grasp_epochs: Annotated[int, typer.Option(min=0, help="Epochs of the grasp-head step.")] = 30,
+    batch_size: Annotated[int, typer.Option(min=1, help="Images per step of the mask step.")] = 8,
+    learning_rate: Annotated[float, typer.Option(min=0.0, help="Peak learning rate (one-cycle).")] = 0.002,
+    seed: Annotated[int, typer.Option(help="Seed for the split, the order and the initial weights.")] = 0,
+    device: Annotated[str, typer.Option(help="cpu, cuda, or auto (a GPU when there is one).")] = "auto",
+    resume: Annotated[bool, typer.Option("--resume", help="Continue from the checkpoint at --out.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+) -> None:
+    """Train MultipleCupSuctionNet on captures labelled by the geometric msc planner.
+
+    Example: graspctl synth --preset msc-bin --count 900 --seed 1000 -o data/msc-train;
+    graspctl train msc data/msc-train -o msc_net.pt
+    """
+    if model not in MODELS:
+        raise InputError(Path(model), f"unknown model; choose one of {', '.join(MODELS)}")
+    if not dataset.exists():
+        raise InputError(dataset, "dataset not found")
+    options = TrainOptions(mask_epochs, grasp_epochs, batch_size, 64, learning_rate, 0.1, seed, device)
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns, disable=quiet) as bar:
+        task = bar.add_task("label", total=None)
+
+        def on_step(stage: str, step: int, steps: int) -> None:
+            bar.update(task, description=stage, completed=step, total=steps)
+
+        def on_epoch(record: dict) -> None:
+            figures = ", ".join(f"{k} {v:.3f}" for k, v in record.items() if isinstance(v, float))
+            bar.console.print(f"{record['stage']} epoch {record['epoch']}: {figures}")
+
+        def on_label(capture: str) -> None:
+            bar.advance(task)
+
+        history = train_msc_net(
+            dataset, out, load_gripper(gripper), options, resume, TrainProgress(on_step, on_epoch, on_label)
+        )
+    if not quiet:
+        typer.echo(f"wrote {out} ({len(history)} epochs)")

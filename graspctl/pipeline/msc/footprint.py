@@ -1,0 +1,143 @@
+"""`msc-footprint`: the model-free multi-cup baseline of the multi-cup paper (its reference [5]). A
+grasp-quality map from depth (here the analytic suction quality, where [5] infers one with a U-net),
+convolved with the cup layout's footprint at sampled rotations and scales; a cup is activated when the
+quality under its cell is high enough. Without segmentation nothing keeps a cup off a neighbour."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from graspctl.core.capture import Capture
+from graspctl.core.grasp import Grasp, GraspPlan
+from graspctl.grippers.spec import GripperSpec
+from graspctl.pipeline.msc.cups import CupLayout, multi_cup_grasp
+from graspctl.pipeline.msc.single_cup import SingleCupOptions, spread_maxima
+from graspctl.pipeline.msc.suction_quality import suction_quality, workspace
+from graspctl.pipeline.msc.surfaces import view_at
+from graspctl.pipeline.timing import StageClock
+
+PLANNER_NAME = "msc-footprint"
+
+
+@dataclass(frozen=True)
+class FootprintOptions(SingleCupOptions):
+    stride: int = 2
+    angle_step_deg: float = 15.0
+    scales: int = 3  # footprint sizes, for the depths at the quartiles of the image's depth range
+    cup_quality: float = 0.3  # a cup whose cell's mean quality exceeds this is activated
+
+
+class FootprintPlanner:
+    def __init__(self, gripper: GripperSpec, options: FootprintOptions = FootprintOptions()) -> None:
+        self.gripper, self.options = gripper, options
+        self.layout = CupLayout.of(gripper)
+
+    def plan(self, capture: Capture, detections=None) -> GraspPlan:
+        options, layout = self.options, self.layout
+        clock = StageClock()
+        region = workspace(capture, options)
+        quality = suction_quality(
+            capture.depth, capture.intrinsics, layout.radius, capture.T_world_camera, options, region
+        )
+        clock.lap("quality")
+        best, best_theta, best_active = self.footprint_response(quality.quality, quality.points, capture)
+        clock.lap("footprints")
+        picks = spread_maxima(best, quality.points, options.max_grasps, options.separation_m)
+        grasps: list[Grasp] = []
+        for row, col in picks:
+            theta, active = float(best_theta[row, col]), best_active[row, col]
+            placed = self.hand_on_cups(quality, capture, row, col, theta, active)
+            if placed is None:
+                continue
+            view, centre = placed
+            score = float(best[row, col])
+            grasp = multi_cup_grasp(view, layout, centre, theta, active, "", score, {"footprint": score})
+            grasps.append(grasp)
+        clock.lap("selection")
+        params = options.to_params() | {"detections": "none"}
+        return GraspPlan.ranked(capture, PLANNER_NAME, self.gripper.name, grasps, params, clock.laps)
+
+    def hand_on_cups(self, quality, capture: Capture, row: int, col: int, theta: float, active: np.ndarray):
+        """The hand on its active cups (the footprint's centre cell may lie over a gap): the surface
+        viewpoint there and the hand centre's offset in it; None without depth under the active cups."""
+        cells_per_m = (
+            capture.intrinsics.fx / quality.points[..., 2][np.isfinite(quality.points[..., 2])].mean()
+        )
+        offsets = (
+            self.layout.cup_offsets(np.zeros((1, 2)), np.array([theta]))[0] * cells_per_m / quality.stride
+        )
+        cells = np.round(offsets[active.astype(bool)] + [col, row]).astype(int)
+        h, w = quality.quality.shape
+        cells = cells[(cells[:, 0] >= 0) & (cells[:, 0] < w) & (cells[:, 1] >= 0) & (cells[:, 1] < h)]
+        points = quality.points[cells[:, 1], cells[:, 0]]
+        normals = quality.normals[cells[:, 1], cells[:, 0]]
+        usable = np.isfinite(points).all(axis=1) & np.isfinite(normals).all(axis=1)
+        if not usable.any():
+            return None
+        normal = normals[usable].mean(axis=0)
+        normal /= np.linalg.norm(normal)
+        # the rigid hand stops where its first cup touches: the plane through the highest active cup
+        anchor = points[usable][np.argmax(points[usable] @ normal)]
+        K = capture.intrinsics.K
+        ray = np.linalg.solve(K, [col * quality.stride, row * quality.stride, 1.0])
+        centre = ray * (normal @ anchor) / (normal @ ray)
+        axis = np.linalg.solve(K, [(col + 1) * quality.stride, row * quality.stride, 1.0]) - ray
+        return view_at(centre, normal, axis, K), np.zeros(2)
+
+    def footprint_response(self, quality: np.ndarray, points: np.ndarray, capture: Capture):
+        """Per cell: the best footprint score over rotations and scales (the summed quality of its
+        active cups), with the rotation and activation pattern that gave it. The footprint's
+        convolution is written as one disk convolution per scale read at each cup's offset, which is
+        the same sum."""
+        options, layout = self.options, self.layout
+        depth = points[..., 2]
+        valid = np.isfinite(depth)
+        if not valid.any():
+            empty = np.zeros(quality.shape)
+            return empty, empty, np.zeros((*quality.shape, layout.count), dtype=np.int64)
+        levels = (
+            np.quantile(depth[valid], np.linspace(0.25, 0.75, options.scales))
+            if options.scales > 1
+            else [float(np.median(depth[valid]))]
+        )
+        band = np.argmin(np.abs(np.nan_to_num(depth, nan=1e9)[..., None] - np.asarray(levels)), axis=-1)
+        thetas = np.arange(0.0, layout.symmetry_period() - 1e-9, np.radians(options.angle_step_deg))
+        best = np.zeros(quality.shape)
+        best_theta = np.zeros(quality.shape)
+        best_active = np.zeros((*quality.shape, layout.count), dtype=np.int64)
+        for level_index, level in enumerate(levels):
+            cells_per_m = capture.intrinsics.fx / level / options.stride
+            radius = max(layout.radius * cells_per_m, 0.5)
+            size = int(np.ceil(radius)) * 2 + 1
+            yy, xx = np.mgrid[:size, :size] - size // 2
+            disk = (xx**2 + yy**2 <= radius**2).astype(np.float32)
+            cup_mean = cv2.filter2D(
+                quality.astype(np.float32), -1, disk / disk.sum(), borderType=cv2.BORDER_CONSTANT
+            )
+            in_band = band == level_index
+            for theta in thetas:
+                offsets = layout.cup_offsets(np.zeros((1, 2)), np.array([theta]))[0] * cells_per_m
+                cups = np.stack([_shifted(cup_mean, dx, dy) for dx, dy in offsets], axis=-1)
+                active = (cups > options.cup_quality).astype(np.int64)
+                score = (cups * active).sum(axis=-1)
+                better = in_band & (score > best)
+                best[better] = score[better]
+                best_theta[better] = theta
+                best_active[better] = active[better]
+        return best, best_theta, best_active
+
+
+def _shifted(values: np.ndarray, dx: float, dy: float) -> np.ndarray:
+    """values[r + dy, c + dx] at every cell (rounded offsets), zero beyond the border."""
+    dx, dy = round(float(dx)), round(float(dy))
+    out = np.zeros_like(values)
+    h, w = values.shape
+    if abs(dx) >= w or abs(dy) >= h:
+        return out
+    out[max(0, -dy) : h - max(0, dy), max(0, -dx) : w - max(0, dx)] = values[
+        max(0, dy) : h - max(0, -dy), max(0, dx) : w - max(0, -dx)
+    ]
+    return out

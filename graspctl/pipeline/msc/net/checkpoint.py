@@ -1,0 +1,45 @@
+"""Reading and writing MultipleCupSuctionNet checkpoints: weights, network configuration, the
+gripper it was trained for, training state for resuming, and the history of losses."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+from graspctl.errors import InputError
+from graspctl.io.atomic import atomic_path
+from graspctl.pipeline.msc.net.model import MultipleCupSuctionNet, NetConfig
+
+SCHEMA = "graspctl.msc-net/1"
+PACKAGED = Path(__file__).resolve().parents[3] / "data" / "msc_net.pt"
+
+
+def save_checkpoint(path: Path, model: MultipleCupSuctionNet, meta: dict) -> None:
+    with atomic_path(path) as temporary:
+        torch.save(
+            {"schema": SCHEMA, "config": model.config.to_dict(), "state": model.state_dict()} | meta,
+            temporary,
+        )
+
+
+def read_checkpoint(path: Path | None) -> dict:
+    path = Path(path) if path is not None else PACKAGED
+    if not path.is_file():
+        hint = " (train one with graspctl train msc)" if path == PACKAGED else ""
+        raise InputError(path, f"checkpoint not found{hint}")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as err:  # torch raises many kinds for a file that is not a checkpoint
+        raise InputError(path, f"not a readable checkpoint ({type(err).__name__})") from None
+    if not isinstance(data, dict) or data.get("schema") != SCHEMA:
+        raise InputError(path, f"not a {SCHEMA} checkpoint")
+    return data
+
+
+def load_network(path: Path | None, device: str = "cpu") -> tuple[MultipleCupSuctionNet, dict]:
+    """The network in evaluation mode, and the checkpoint's other entries."""
+    data = read_checkpoint(path)
+    model = MultipleCupSuctionNet(NetConfig.from_dict(data["config"]))
+    model.load_state_dict(data["state"])
+    return model.to(device).eval(), data

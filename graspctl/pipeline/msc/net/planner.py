@@ -1,0 +1,248 @@
+"""`msc-net`: MultipleCupSuctionNet from the RGB-D image to cup patterns (Fig. 3 of the multi-cup
+paper): surface masks from the network, each surface's normal and centre from the depth inside its
+mask, the feature maps F3-F5 warped into the surface's image coordinates by G, the best rotated box of
+the grasp head turned back into a hand pose on the surface, and the cups activated on the mask."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import cv2
+import numpy as np
+import torch
+
+from graspctl.core.capture import Capture
+from graspctl.core.grasp import Grasp, GraspPlan
+from graspctl.grippers.spec import GripperSpec
+from graspctl.pipeline.msc.cups import (
+    ACTIVATION_THRESHOLD,
+    CupLayout,
+    activation,
+    disk_samples,
+    multi_cup_grasp,
+    on_mask_ratios,
+)
+from graspctl.pipeline.msc.homography import feature_scale
+from graspctl.pipeline.msc.net.checkpoint import load_network
+from graspctl.pipeline.msc.net.model import LEVELS, surface_grids, warp_features
+from graspctl.pipeline.msc.net.samples import MASK_STRIDE, network_input
+from graspctl.pipeline.msc.net.targets import decode_boxes, decode_grasps
+from graspctl.pipeline.msc.scoring import hand_clear
+from graspctl.pipeline.msc.surfaces import Surface, strided_points, surface_from_mask, up_in_camera
+from graspctl.pipeline.timing import StageClock
+
+PLANNER_NAME = "msc-net"
+PRE_NMS = 200  # the strongest cells that enter non-maximum suppression
+
+
+@dataclass(frozen=True)
+class NetOptions:
+    checkpoint: str | None = None  # None: the checkpoint that ships with graspctl
+    surface_threshold: float = 0.4  # objectness above which a surface is detected
+    nms_iou: float = 0.5
+    max_surfaces: int = 30
+    mask_threshold: float = 0.5
+    mask_margin_px: int = 2  # cups are activated on the predicted mask shrunk by this much
+    grasp_threshold: float = 0.05  # boxes scoring lower are not grasps
+    candidates: int = 5  # boxes per surface tried, best first
+    threshold: float = ACTIVATION_THRESHOLD
+    disk_samples: int = 32
+    clearance_m: float = 0.005
+    height_weight: float = 0.5
+    max_grasps: int = 20
+    device: str = "auto"  # cpu, cuda, or auto (a GPU when there is one)
+    use_instance_mask: bool = False  # only surfaces mostly on the capture's instance mask (a workspace)
+
+    def to_params(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class DetectedSurface:
+    mask: np.ndarray  # full-resolution
+    score: float
+    surface: Surface
+
+
+class NetPlanner:
+    def __init__(self, gripper: GripperSpec, options: NetOptions = NetOptions()) -> None:
+        self.gripper, self.options = gripper, options
+        self.layout = CupLayout.of(gripper)
+        device = options.device
+        if device == "auto":
+            device = "cuda" if torch.cuda.is_available() else "cpu"
+        self.device = device
+        self.model, meta = load_network(options.checkpoint, device)
+        self.period = float(meta.get("theta_period", self.layout.symmetry_period()))
+        self.samples = disk_samples(options.disk_samples)
+        self._warm_up()
+
+    @torch.no_grad()
+    def _warm_up(self) -> None:
+        """One pass on a blank image: the first passes of a process set up its kernels (about a second on
+        a CPU), which is start-up, not planning."""
+        config = self.model.config
+        for _ in range(2):
+            self.model(torch.zeros(1, config.in_channels, *config.input_size, device=self.device))
+
+    @torch.no_grad()
+    def plan(self, capture: Capture, detections=None) -> GraspPlan:
+        clock = StageClock()
+        image = network_input(capture, self.model.config)[None].to(self.device)
+        (prototypes, outputs), features = self.model(image)
+        clock.lap("network")
+        found = self.detect_surfaces(prototypes[0], [o[0] for o in outputs], capture)
+        clock.lap("surfaces")
+        grasps = self.grasps_on(found, features, capture)
+        clock.lap("grasps")
+        params = self.options.to_params() | {"detections": "none", "device": self.device}
+        return GraspPlan.ranked(
+            capture, PLANNER_NAME, self.gripper.name, grasps, params, clock.laps, self.options.max_grasps
+        )
+
+    def detect_surfaces(self, prototypes, outputs, capture: Capture) -> list[DetectedSurface]:
+        """Surface masks at the image's resolution, with their planes from depth."""
+        found = []
+        region = (
+            capture.instance_mask > 0
+            if self.options.use_instance_mask and capture.instance_mask is not None
+            else None
+        )
+        for mask, score in detect_masks(self.model, prototypes, outputs, capture.depth.shape, self.options):
+            if region is not None and region[mask].mean() < 0.5:
+                continue
+            surface = surface_from_mask("", mask, capture.depth, capture.intrinsics)
+            if surface is not None and surface.normal @ -surface.view.centre > 0:
+                found.append(DetectedSurface(mask, score, surface))
+        return found
+
+    def grasps_on(self, found: list[DetectedSurface], features, capture: Capture) -> list[Grasp]:
+        """For each surface, the grasp head's boxes best first (`candidates` of them) turned into hand
+        poses; the first whose cups activate on the mask and whose hand clears its surroundings is the
+        surface's grasp (the paper's robot likewise checks the network's candidates for collisions)."""
+        if not found:
+            return []
+        options, layout = self.options, self.layout
+        scores, poses = self.candidate_poses(found, features, capture.depth.shape, _focal(capture))
+        grid = strided_points(capture.depth, capture.intrinsics, 2)
+        up = up_in_camera(capture.T_world_camera)
+        heights = np.array([f.surface.view.centre @ up for f in found])
+        span = max(float(np.ptp(heights)), 1e-9)
+        grasps = []
+        for i, detected in enumerate(found):
+            view, mask = detected.surface.view, _shrunk(detected.mask, options.mask_margin_px)
+            for score, (u, v, theta) in zip(scores[i], poses[i], strict=True):
+                if score < options.grasp_threshold:
+                    break
+                centre = view.surface_offsets(np.array([[u, v]]) + view.K[:2, 2])[0]
+                turn = np.array([theta])
+                cups = layout.cup_offsets(centre[None], turn)
+                active = activation(
+                    on_mask_ratios(mask, view, cups, layout.radius, self.samples), options.threshold
+                )[0]
+                if not active.any():
+                    continue
+                if not hand_clear(
+                    view, centre[None], turn, layout, grid, capture.intrinsics, 2, options.clearance_m
+                )[0]:
+                    continue
+                level = (heights[i] - heights.min()) / span
+                total = detected.score * score * (1 - options.height_weight + options.height_weight * level)
+                parts = {"surface": detected.score, "grasp": float(score), "height": float(level)}
+                grasps.append(multi_cup_grasp(view, layout, centre, float(theta), active, "", total, parts))
+                break
+        return grasps
+
+    def candidate_poses(self, found: list[DetectedSurface], features, image_shape, focal):
+        """Per surface, the `candidates` best cells of all levels: scores (S, k) and poses (S, k, 3) as
+        (u, v) in full-resolution surface pixels from the principal point and theta."""
+        config, layout = self.model.config, self.layout
+        grids = [
+            torch.stack(
+                [surface_grids(f.surface.view, image_shape, tuple(level.shape[-2:]), n) for f in found]
+            )
+            for level, n in zip(features, config.windows, strict=True)
+        ]
+        warped = warp_features(features, [g.to(self.device) for g in grids])
+        all_scores, all_poses = [], []
+        for level, source, n in zip(warped, features, config.windows, strict=True):
+            scale = feature_scale(image_shape, tuple(source.shape[-2:]))
+            prior = tuple(o * f * scale / config.d_off_m for o, f in zip(layout.outline, focal, strict=True))
+            scores, boxes = decode_grasps(self.model.grasp_head(level), prior, self.period)
+            boxes = boxes.flatten(1, 2).cpu().numpy()
+            centre = (n - 1) / 2
+            all_scores.append(torch.sigmoid(scores).flatten(1).cpu().numpy())
+            all_poses.append(
+                np.stack(
+                    [(boxes[..., 0] - centre) / scale, (boxes[..., 1] - centre) / scale, boxes[..., 4]], -1
+                )
+            )
+        scores, poses = np.concatenate(all_scores, axis=1), np.concatenate(all_poses, axis=1)
+        order = np.argsort(-scores, axis=1)[:, : self.options.candidates]
+        return np.take_along_axis(scores, order, axis=1), np.take_along_axis(poses, order[..., None], axis=1)
+
+
+def _shrunk(mask: np.ndarray, margin_px: int) -> np.ndarray:
+    if not margin_px:
+        return mask
+    size = 2 * margin_px + 1
+    return cv2.erode(mask.astype(np.uint8), np.ones((size, size), np.uint8)).astype(bool)
+
+
+def detect_masks(model, prototypes, outputs, shape: tuple[int, int], options: NetOptions):
+    """The mask head's surfaces as (mask (shape), objectness) pairs: cells above the objectness
+    threshold, non-maximum suppression on their boxes, prototypes mixed by their coefficients and
+    cropped to their boxes (YOLACT's assembly), resized to `shape`."""
+    k = model.config.prototypes
+    scores, boxes, coeffs = [], [], []
+    for level, out in enumerate(outputs):
+        score = torch.sigmoid(out[0]).flatten()
+        keep = score > options.surface_threshold
+        scores.append(score[keep])
+        boxes.append(decode_boxes(out[1:5], LEVELS[level]).reshape(-1, 4)[keep])
+        coeffs.append(out[5 : 5 + k].reshape(k, -1).T[keep])
+    score, box, coeff = (torch.cat(t).cpu().numpy() for t in (scores, boxes, coeffs))
+    strongest = np.argsort(-score)[:PRE_NMS]
+    score, box, coeff = score[strongest], box[strongest], coeff[strongest]
+    keep = _nms(box, score, options.nms_iou)[: options.max_surfaces]
+    if not len(keep):
+        return []
+    logits = np.einsum("khw,nk->nhw", prototypes.cpu().numpy(), np.tanh(coeff[keep]))
+    height, width = shape
+    masks = []
+    for index, mask_logits in zip(keep, logits, strict=True):
+        x0, y0, x1, y1 = box[index] / MASK_STRIDE
+        crop = np.zeros_like(mask_logits, dtype=bool)
+        crop[max(int(y0), 0) : int(np.ceil(y1)), max(int(x0), 0) : int(np.ceil(x1))] = True
+        probability = np.where(crop, 1 / (1 + np.exp(-mask_logits)), 0.0).astype(np.float32)
+        if probability.shape != (height, width):
+            probability = cv2.resize(probability, (width, height), interpolation=cv2.INTER_LINEAR)
+        mask = probability > options.mask_threshold
+        if mask.sum() >= 50 * (height * width) / (480 * 640):
+            masks.append((mask, float(score[index])))
+    return masks
+
+
+def _focal(capture: Capture) -> tuple[float, float]:
+    return capture.intrinsics.fx, capture.intrinsics.fy
+
+
+def _nms(boxes: np.ndarray, scores: np.ndarray, threshold: float) -> np.ndarray:
+    """Indices of boxes kept by greedy non-maximum suppression, best first."""
+    order = np.argsort(-scores)
+    kept = []
+    while len(order):
+        first, rest = order[0], order[1:]
+        kept.append(first)
+        x0 = np.maximum(boxes[first, 0], boxes[rest, 0])
+        y0 = np.maximum(boxes[first, 1], boxes[rest, 1])
+        x1 = np.minimum(boxes[first, 2], boxes[rest, 2])
+        y1 = np.minimum(boxes[first, 3], boxes[rest, 3])
+        inter = np.clip(x1 - x0, 0, None) * np.clip(y1 - y0, 0, None)
+        iou = inter / (_area(boxes[first]) + _area(boxes[rest]) - inter + 1e-9)
+        order = rest[iou <= threshold]
+    return np.asarray(kept, dtype=np.int64)
+
+
+def _area(boxes: np.ndarray) -> np.ndarray:
+    return (boxes[..., 2] - boxes[..., 0]) * (boxes[..., 3] - boxes[..., 1])

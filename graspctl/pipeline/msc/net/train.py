@@ -1,0 +1,340 @@
+"""Training MultipleCupSuctionNet on a labelled `msc-bin` dataset, in the paper's two steps: the
+surface-mask detector first (backbone, neck and mask head), then the grasp head on the frozen network's
+surface feature maps. Labels come from the geometric planner; seeds are fixed; a checkpoint is written
+after every epoch and `resume` continues from it."""
+
+from __future__ import annotations
+
+import os
+import random
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from graspctl.errors import InputError
+from graspctl.grippers.spec import GripperSpec
+from graspctl.io.atomic import atomic_path
+from graspctl.io.sources import close_source, open_captures
+from graspctl.pipeline.msc.cups import CupLayout
+from graspctl.pipeline.msc.geometric import MscOptions, MscPlanner
+from graspctl.pipeline.msc.homography import feature_scale
+from graspctl.pipeline.msc.net.checkpoint import read_checkpoint, save_checkpoint
+from graspctl.pipeline.msc.net.model import MultipleCupSuctionNet, NetConfig, surface_grids, warp_features
+from graspctl.pipeline.msc.net.rotated_iou import rotated_iou
+from graspctl.pipeline.msc.net.samples import Sample, label_source
+from graspctl.pipeline.msc.net.targets import decode_grasps, grasp_box_in_window, grasp_loss, mask_loss
+
+STAGES = ("mask", "grasp")
+
+
+@dataclass(frozen=True)
+class TrainOptions:
+    mask_epochs: int = 24
+    grasp_epochs: int = 30
+    batch_size: int = 8  # images per step (mask stage)
+    surface_batch: int = 64  # surfaces per step (grasp stage)
+    learning_rate: float = 0.002
+    validation_share: float = 0.1
+    seed: int = 0
+    device: str = "auto"
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class Progress:
+    """What the caller is told after every step and epoch."""
+
+    on_step: Callable[[str, int, int], None] = lambda stage, step, steps: None
+    on_epoch: Callable[[dict], None] = lambda record: None
+    on_label: Callable[[str], None] = lambda capture: None
+
+
+def train_msc_net(
+    dataset: Path,
+    checkpoint: Path,
+    gripper: GripperSpec,
+    options: TrainOptions = TrainOptions(),
+    resume: bool = False,
+    progress: Progress | None = None,
+    config: NetConfig | None = None,
+) -> list[dict]:
+    """Train and write `checkpoint`; the history of epochs (losses, validation figures) is returned and
+    kept in the checkpoint."""
+    progress = progress or Progress()
+    config = config or NetConfig()
+    _seed(options.seed)
+    device = "cuda" if options.device == "auto" and torch.cuda.is_available() else options.device
+    device = "cpu" if device == "auto" else device
+    layout = CupLayout.of(gripper)
+    samples = _samples(dataset, checkpoint, gripper, config, progress)
+    order = np.random.default_rng(options.seed).permutation(len(samples))
+    held = max(1, round(len(samples) * options.validation_share))
+    validation = [samples[i] for i in order[:held]]
+    training = [samples[i] for i in order[held:]]
+    if not training:
+        raise InputError(dataset, "too few captures to train on (need at least two)")
+    model = MultipleCupSuctionNet(config).to(device)
+    state = {"stage": "mask", "epoch": 0, "history": [], "optimizer": None}
+    if resume and checkpoint.is_file():
+        saved = read_checkpoint(checkpoint)
+        model = MultipleCupSuctionNet(NetConfig.from_dict(saved["config"])).to(device)
+        model.load_state_dict(saved["state"])
+        state = {k: saved.get(k, state[k]) for k in state}
+        if saved.get("finished"):
+            return state["history"]
+    meta = {
+        "gripper": gripper.name,
+        "theta_period": layout.symmetry_period(),
+        "train_options": options.to_dict(),
+        "dataset": str(dataset),
+    }
+    if state["stage"] == "mask":
+        _train_masks(model, training, validation, options, state, checkpoint, meta, progress, device)
+        state.update(stage="grasp", epoch=0, optimizer=None)
+    _train_grasps(model, training, validation, options, state, checkpoint, meta, progress, device, layout)
+    save_checkpoint(
+        checkpoint, model.cpu(), meta | {"stage": "grasp", "history": state["history"], "finished": True}
+    )
+    return state["history"]
+
+
+def _seed(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+    torch.set_num_threads(os.cpu_count() or 1)
+
+
+def _samples(dataset: Path, checkpoint: Path, gripper: GripperSpec, config: NetConfig, progress: Progress):
+    """Labelled samples, cached beside the checkpoint (labelling runs the geometric planner)."""
+    cache = checkpoint.with_name(checkpoint.name + ".samples.pt")
+    key = {"dataset": str(Path(dataset).resolve()), "gripper": gripper.name, "config": config.to_dict()}
+    if cache.is_file():
+        stored = torch.load(cache, weights_only=False)
+        if stored.get("key") == key:
+            return load_samples_from(stored)
+    source = open_captures(dataset)
+    try:
+        if not hasattr(source, "captures"):
+            raise InputError(dataset, "not a capture source")
+        samples = label_source(
+            source.captures(), MscPlanner(gripper, MscOptions()), config, progress.on_label
+        )
+    except ValueError as err:
+        raise InputError(dataset, str(err)) from None
+    finally:
+        close_source(source)
+    if len(samples) < 2:
+        raise InputError(dataset, "too few captures to train on (need at least two)")
+    with atomic_path(cache) as temporary:
+        torch.save({"key": key, "samples": [s.__dict__ for s in samples]}, temporary)
+    return samples
+
+
+def load_samples_from(stored: dict) -> list[Sample]:
+    return [Sample(**d) for d in stored["samples"]]
+
+
+def _batches(count: int, size: int, rng: np.random.Generator) -> list[np.ndarray]:
+    order = rng.permutation(count)
+    return [order[i : i + size] for i in range(0, count, size)]
+
+
+def _optimiser(parameters, options: TrainOptions, total_steps: int, state: dict):
+    """AdamW with a one-cycle schedule, restored from the checkpoint's state when resuming."""
+    optimizer = torch.optim.AdamW(parameters, lr=options.learning_rate, weight_decay=1e-4)
+    schedule = torch.optim.lr_scheduler.OneCycleLR(
+        optimizer, options.learning_rate, total_steps=total_steps, pct_start=0.1
+    )
+    if state["optimizer"] is not None:
+        optimizer.load_state_dict(state["optimizer"]["optimizer"])
+        schedule.load_state_dict(state["optimizer"]["schedule"])
+    return optimizer, schedule
+
+
+def _end_epoch(
+    stage: str, epoch: int, losses, figures: dict, state: dict, progress, saving, optimising
+) -> None:
+    """Record the epoch, tell the caller, and write the checkpoint that `resume` continues from."""
+    checkpoint, model, meta = saving
+    optimizer, schedule = optimising
+    record = {"stage": stage, "epoch": epoch + 1, "train_loss": float(np.mean(losses))} | figures
+    state["history"].append(record)
+    state["epoch"] = epoch + 1
+    progress.on_epoch(record)
+    resumable = {"optimizer": optimizer.state_dict(), "schedule": schedule.state_dict()}
+    extra = {"stage": stage, "epoch": epoch + 1, "history": state["history"], "optimizer": resumable}
+    save_checkpoint(checkpoint, model, meta | extra)
+
+
+def _train_masks(model, training, validation, options, state, checkpoint, meta, progress, device) -> None:
+    """Step one: the surface-mask detector."""
+    parameters = [p for name, p in model.named_parameters() if not name.startswith("grasp_head")]
+    steps_per_epoch = (len(training) + options.batch_size - 1) // options.batch_size
+    optimizer, schedule = _optimiser(parameters, options, steps_per_epoch * options.mask_epochs, state)
+    for epoch in range(state["epoch"], options.mask_epochs):
+        rng = np.random.default_rng(options.seed * 1000 + epoch)
+        model.train()
+        losses = []
+        for step, batch in enumerate(_batches(len(training), options.batch_size, rng)):
+            chosen = [training[i] for i in batch]
+            images = torch.stack([s.image.float() for s in chosen]).to(device)
+            (prototypes, outputs), _ = model(images)
+            loss, _ = mask_loss(prototypes.cpu(), [o.cpu() for o in outputs], chosen, model.config, rng)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            schedule.step()
+            losses.append(loss.item())
+            progress.on_step("mask", step + 1, steps_per_epoch)
+        record = {"stage": "mask", "epoch": epoch + 1, "train_loss": float(np.mean(losses))}
+        record |= validate_masks(model, validation, device)
+        state["history"].append(record)
+        state["epoch"] = epoch + 1
+        progress.on_epoch(record)
+        optimizer_state = {"optimizer": optimizer.state_dict(), "schedule": schedule.state_dict()}
+        save_checkpoint(
+            checkpoint,
+            model,
+            meta
+            | {
+                "stage": "mask",
+                "epoch": epoch + 1,
+                "history": state["history"],
+                "optimizer": optimizer_state,
+            },
+        )
+
+
+@torch.no_grad()
+def validate_masks(model, samples: list[Sample], device) -> dict:
+    """Loss and surface recall (share of labelled surfaces that a detected mask covers with IoU >= 0.5)
+    on held-out samples."""
+    from graspctl.pipeline.msc.net.planner import NetOptions, detect_masks
+
+    model.eval()
+    rng = np.random.default_rng(0)
+    losses, found, total = [], 0, 0
+    for sample in samples:
+        (prototypes, outputs), _ = model(sample.image.float()[None].to(device))
+        loss, _ = mask_loss(prototypes.cpu(), [o.cpu() for o in outputs], [sample], model.config, rng)
+        losses.append(float(loss))
+        masks = detect_masks(
+            model, prototypes[0].cpu(), [o[0].cpu() for o in outputs], sample.surface_map.shape, NetOptions()
+        )
+        truth = [sample.surface_map == k + 1 for k in range(len(sample.surfaces))]
+        for true in truth:
+            if not true.any():
+                continue
+            total += 1
+            ious = [(true & m).sum() / max((true | m).sum(), 1) for m, _ in masks]
+            found += bool(ious) and max(ious) >= 0.5
+    return {"validation_loss": float(np.mean(losses)), "surface_recall": found / max(total, 1)}
+
+
+def _surface_features(model, samples: list[Sample], device, layout: CupLayout, period: float):
+    """For every surface of the samples: its warped F3'-F5' (frozen network) and its grasp box in each
+    level's window cells (NaN when the planner found no grasp)."""
+    config = model.config
+    features_out = [[] for _ in config.windows]
+    boxes_out = [[] for _ in config.windows]
+    priors = None
+    model.eval()
+    with torch.no_grad():
+        for sample in samples:
+            if not sample.surfaces:
+                continue
+            features = model.features(sample.image.float()[None].to(device))
+            scales = [feature_scale(sample.image_shape, tuple(f.shape[-2:])) for f in features]
+            views = [sample.view(i, config.d_off_m) for i in range(len(sample.surfaces))]
+            grids = [
+                torch.stack([surface_grids(v, sample.image_shape, tuple(f.shape[-2:]), n) for v in views]).to(
+                    device
+                )
+                for f, n in zip(features, config.windows, strict=True)
+            ]
+            for level, warped in enumerate(warp_features(features, grids)):
+                features_out[level].append(warped.cpu())
+                rows = [
+                    grasp_box_in_window(s.grasp, scales[level], config.windows[level], period)
+                    if s.grasp is not None
+                    else np.full(5, np.nan)
+                    for s in sample.surfaces
+                ]
+                boxes_out[level].append(torch.tensor(np.array(rows), dtype=torch.float32))
+            if priors is None:
+                focal = (sample.K[0, 0], sample.K[1, 1])
+                priors = [
+                    tuple(o * f * s / config.d_off_m for o, f in zip(layout.outline, focal, strict=True))
+                    for s in scales
+                ]
+    return [torch.cat(f) for f in features_out], [torch.cat(b) for b in boxes_out], priors
+
+
+def _train_grasps(
+    model, training, validation, options, state, checkpoint, meta, progress, device, layout
+) -> None:
+    """Step two: the grasp head on surface feature maps of the frozen network (computed once)."""
+    period = meta["theta_period"]
+    for name, parameter in model.named_parameters():
+        parameter.requires_grad = name.startswith("grasp_head")
+    features, boxes, priors = _surface_features(model, training, device, layout, period)
+    held_features, held_boxes, _ = _surface_features(model, validation, device, layout, period)
+    head = model.grasp_head
+    count = len(features[0])
+    steps_per_epoch = (count + options.surface_batch - 1) // options.surface_batch
+    optimizer, schedule = _optimiser(
+        head.parameters(), options, steps_per_epoch * options.grasp_epochs, state
+    )
+    for epoch in range(state["epoch"], options.grasp_epochs):
+        rng = np.random.default_rng(options.seed * 1000 + 500 + epoch)
+        head.train()
+        losses = []
+        for step, batch in enumerate(_batches(count, options.surface_batch, rng)):
+            index = torch.from_numpy(batch)
+            raw = [head(f[index].to(device)).cpu() for f in features]
+            loss, _ = grasp_loss(raw, [b[index] for b in boxes], priors, period)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            schedule.step()
+            losses.append(loss.item())
+            progress.on_step("grasp", step + 1, steps_per_epoch)
+        record = {"stage": "grasp", "epoch": epoch + 1, "train_loss": float(np.mean(losses))}
+        record |= validate_grasps(head, held_features, held_boxes, priors, period, device)
+        state["history"].append(record)
+        state["epoch"] = epoch + 1
+        progress.on_epoch(record)
+        optimizer_state = {"optimizer": optimizer.state_dict(), "schedule": schedule.state_dict()}
+        save_checkpoint(
+            checkpoint,
+            model,
+            meta
+            | {
+                "stage": "grasp",
+                "epoch": epoch + 1,
+                "history": state["history"],
+                "optimizer": optimizer_state,
+            },
+        )
+
+
+@torch.no_grad()
+def validate_grasps(head, features, boxes, priors, period: float, device) -> dict:
+    """Loss and the mean rotated IoU of the best-scoring box (F3' window) against the planner's."""
+    head.eval()
+    raw = [head(f.to(device)).cpu() for f in features]
+    loss, _ = grasp_loss(raw, boxes, priors, period)
+    scores, decoded = decode_grasps(raw[0], priors[0], period)
+    has = torch.isfinite(boxes[0][:, 0])
+    if not has.any():
+        return {"validation_loss": float(loss), "grasp_riou": float("nan")}
+    best = scores.flatten(1).argmax(dim=1)
+    chosen = decoded.flatten(1, 2)[torch.arange(len(best)), best]
+    iou = rotated_iou(chosen[has], boxes[0][has])
+    return {"validation_loss": float(loss), "grasp_riou": float(iou.mean())}

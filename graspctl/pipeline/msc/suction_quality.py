@@ -1,0 +1,131 @@
+"""An analytic single-cup suction quality from depth alone, in the role Dex-Net's suction model plays
+in the multi-cup paper's comparison: for a cup centred at a pixel, the seal (how flat the ring the cup's
+lip would touch is), the approach (how close the ring's normal is to straight down) and the distance
+to the nearest depth edge (where the region the cup sits on ends). Depth cannot tell two touching
+objects of one height apart, which is the weakness the paper shows."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from graspctl.core.camera import CameraIntrinsics
+from graspctl.pipeline.msc.surfaces import up_in_camera
+
+
+@dataclass(frozen=True)
+class QualityOptions:
+    stride: int = 4  # quality is computed on every stride-th pixel
+    ring_points: int = 16
+    seal_scale_m: float = 0.0015  # a ring this far (RMS) from its plane scores exp(-1)
+    edge_jump_m: float = 0.008  # neighbouring depths further apart than this are an edge
+    edge_margin: float = 2.0  # full marks from this many cup radii away from an edge
+    floor_margin_m: float = 0.01  # the bin floor or table (the deepest dominant plane) and this much above it
+    use_instance_mask: bool = False  # cups only where the capture's instance mask has an object
+
+
+@dataclass
+class QualityMap:
+    """Quality (h, w) on every stride-th pixel, with the ring-plane normal (h, w, 3; NaN where the
+    ring has no full depth) and centre points (h, w, 3) there."""
+
+    quality: np.ndarray
+    normals: np.ndarray
+    points: np.ndarray
+    stride: int
+
+
+def suction_quality(
+    depth: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    radius_m: float,
+    T_world_camera,
+    options: QualityOptions,
+    region: np.ndarray | None = None,
+) -> QualityMap:
+    """The quality map for cups of `radius_m`; "down" is the world's when the capture knows its pose;
+    outside `region` (H, W bool, a workspace or foreground mask) the quality is zero."""
+    stride = options.stride
+    up = up_in_camera(T_world_camera)
+    rows, cols = np.mgrid[0 : depth.shape[0] : stride, 0 : depth.shape[1] : stride]
+    z = depth[rows, cols].astype(float)
+    valid = np.isfinite(z)
+    # the cup's ring, drawn in the image at the centre's depth
+    angles = np.arange(options.ring_points) * 2 * np.pi / options.ring_points
+    reach_x = intrinsics.fx * radius_m / np.where(valid, z, 1.0)
+    reach_y = intrinsics.fy * radius_m / np.where(valid, z, 1.0)
+    ring_c = np.round(cols[..., None] + reach_x[..., None] * np.cos(angles)).astype(np.int64)
+    ring_r = np.round(rows[..., None] + reach_y[..., None] * np.sin(angles)).astype(np.int64)
+    inside = (ring_c >= 0) & (ring_c < depth.shape[1]) & (ring_r >= 0) & (ring_r < depth.shape[0])
+    ring_z = np.full(ring_c.shape, np.nan)
+    ring_z[inside] = depth[ring_r[inside], ring_c[inside]]
+    ring = np.stack(
+        [
+            (ring_c - intrinsics.cx) / intrinsics.fx * ring_z,
+            (ring_r - intrinsics.cy) / intrinsics.fy * ring_z,
+            ring_z,
+        ],
+        axis=-1,
+    )
+    complete = valid & np.isfinite(ring_z).all(axis=-1)
+    filled = np.where(complete[..., None, None], ring, 0.0)
+    centred = filled - filled.mean(axis=-2, keepdims=True)
+    # the ring's plane: smallest eigenvector of its scatter, batched
+    scatter = np.einsum("...ki,...kj->...ij", centred, centred)
+    _, vectors = np.linalg.eigh(scatter + np.eye(3) * 1e-12)
+    normal = vectors[..., :, 0]
+    centre = np.stack(
+        [(cols - intrinsics.cx) / intrinsics.fx * z, (rows - intrinsics.cy) / intrinsics.fy * z, z], -1
+    )
+    normal = np.where((np.einsum("...i,...i->...", normal, centre) > 0)[..., None], -normal, normal)
+    spread = np.sqrt(np.mean(np.einsum("...ki,...i->...k", centred, normal) ** 2, axis=-1))
+    seal = np.exp(-((spread / options.seal_scale_m) ** 2))
+    alignment = np.clip(normal @ up, 0.0, 1.0)
+    edge = _edge_distance_m(depth, intrinsics, options)[rows, cols]
+    margin = np.clip(edge / (options.edge_margin * radius_m), 0.0, 1.0)
+    quality = np.where(complete, seal * alignment * margin, 0.0)
+    background = floor_mask(depth, intrinsics, T_world_camera, options.floor_margin_m)
+    if background is not None:
+        quality[background[rows, cols]] = 0.0
+    if region is not None:
+        quality[~region[rows, cols]] = 0.0
+    return QualityMap(quality, np.where(complete[..., None], normal, np.nan), centre, stride)
+
+
+def floor_mask(depth: np.ndarray, intrinsics: CameraIntrinsics, T_world_camera, margin_m: float):
+    """Pixels on the supporting plane (bin floor or table) or within `margin_m` above it, when the
+    dominant plane is one that nearly everything stands in front of; None otherwise. Depth-only
+    planners would otherwise pick the floor, the flattest surface in view."""
+    from graspctl.pipeline.segmentation import SegmentOptions, fit_table_plane
+
+    points = intrinsics.backproject(depth)
+    valid = np.isfinite(depth)
+    try:
+        plane = fit_table_plane(points, valid, T_world_camera, SegmentOptions())
+    except ValueError:
+        return None
+    height = np.where(valid, points @ plane[:3] + plane[3], np.inf)
+    if np.mean(height[valid] < -margin_m) > 0.05:
+        return None
+    return height < margin_m
+
+
+def _edge_distance_m(depth: np.ndarray, intrinsics: CameraIntrinsics, options: QualityOptions) -> np.ndarray:
+    """Distance (metres, at each pixel's depth) to the nearest depth discontinuity or missing depth."""
+    filled = np.nan_to_num(depth, nan=0.0)
+    jump = np.zeros(depth.shape, dtype=bool)
+    jump[:, 1:] |= np.abs(np.diff(filled, axis=1)) > options.edge_jump_m
+    jump[1:, :] |= np.abs(np.diff(filled, axis=0)) > options.edge_jump_m
+    jump |= ~np.isfinite(depth)
+    pixels = cv2.distanceTransform((~jump).astype(np.uint8), cv2.DIST_L2, 3)
+    return pixels * np.nan_to_num(depth, nan=0.0) / intrinsics.fx
+
+
+def workspace(capture, options: QualityOptions) -> np.ndarray | None:
+    """The region cups may go: the objects of the capture's instance mask when asked for (Dex-Net's
+    segmask input), else everywhere."""
+    if options.use_instance_mask and capture.instance_mask is not None:
+        return capture.instance_mask > 0
+    return None

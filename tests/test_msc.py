@@ -1,0 +1,302 @@
+"""The multi-cup planners: the surface homography (eqs. 1-6) and cup activation against hand-derived
+geometry, the rotated-IoU loss against known overlaps, the network's shapes and a training step, and
+the planners end to end on synthetic bins (judged on the true meshes) and on real depth."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from graspctl.grippers.registry import load_gripper
+from graspctl.io.grasp_json import read_grasps
+from graspctl.io.sources import open_captures
+from graspctl.pipeline.msc.cups import CupLayout, activation, disk_samples, on_mask_ratios
+from graspctl.pipeline.msc.homography import SurfaceView, apply_homography, feature_scale, scaled_intrinsics
+from graspctl.pipeline.msc.net.model import MultipleCupSuctionNet, NetConfig, surface_grids, warp_features
+from graspctl.pipeline.msc.net.rotated_iou import rotated_iou, rotated_iou_loss
+from graspctl.pipeline.msc.net.samples import Sample, SurfaceLabel
+from graspctl.pipeline.msc.net.targets import grasp_loss, mask_loss
+from graspctl.pipeline.msc.scoring import GRAVITY, stability
+from tests.conftest import shared_data
+from tests.test_cli import run
+
+DEMO = Path(__import__("graspctl").__file__).parent / "data" / "demo"
+K = np.array([[600.0, 0, 320], [0, 600.0, 240], [0, 0, 1]])
+
+
+def _turned_about_x(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def test_homography_maps_surface_centre_and_corners_as_computed_by_hand():
+    # a plane facing the camera 0.8 m away: c2 is 1 m behind it along the approach (+z)
+    centre = np.array([0.1, -0.05, 0.8])
+    view = SurfaceView(np.eye(3), centre, K)
+    assert np.allclose(view.camera_pose()[:3, 3], [0.1, -0.05, -0.2])
+    G = view.pixel_homography()
+    in_image = K @ centre
+    assert np.allclose(apply_homography(G, in_image[:2] / in_image[2]), [320, 240])
+    corner = centre + np.array([0.05, 0.03, 0.0])
+    pixel = (K @ corner)[:2] / corner[2]
+    assert np.allclose(pixel, [432.5, 225.0])  # 600 x 0.15 / 0.8 + 320, 600 x -0.02 / 0.8 + 240
+    # seen from 1 m straight on, an offset of (5, 3) cm is (30, 18) pixels from the principal point
+    assert np.allclose(apply_homography(G, pixel), [350, 258])
+    # a plane tilted by 30 degrees: the same holds in its own in-plane axes
+    tilted = SurfaceView(_turned_about_x(math.radians(30)), np.array([0.0, 0.05, 0.7]), K)
+    corner = tilted.point(np.array([[-0.04, 0.02]]))[0]
+    pixel = (K @ corner)[:2] / corner[2]
+    assert np.allclose(apply_homography(tilted.pixel_homography(), pixel), [320 - 24, 240 + 12])
+    # eqs. (5)-(6): a feature map of 40 x 30 cells for a 640 x 480 image
+    assert feature_scale((480, 640), (30, 40)) == pytest.approx(1 / 16)
+    assert np.allclose(scaled_intrinsics(K, 0.5)[:2], K[:2] / 2)
+    small = apply_homography(tilted.pixel_homography(0.5), pixel / 2)
+    assert np.allclose(small, [(320 - 24) / 2, (240 + 12) / 2])
+
+
+def test_cup_activation_on_crafted_masks():
+    gripper = load_gripper("msc4")
+    layout = CupLayout.of(gripper)
+    assert layout.radius == pytest.approx(0.01) and layout.symmetry_period() == pytest.approx(math.pi / 2)
+    view = SurfaceView(np.eye(3), np.array([0.0, 0.0, 0.6]), K)
+    mask = np.zeros((480, 640), dtype=bool)
+    mask[:, :320] = True  # the surface covers the image's left half: x < 0 on the plane
+    samples = disk_samples(64)
+    # hand 25 mm left of the edge: the left cups (x = -50 mm) are fully on, the right ones sit on the edge
+    cups = layout.cup_offsets(np.array([[-0.025, 0.0]]), np.array([0.0]))
+    ratios = on_mask_ratios(mask, view, cups, layout.radius, samples)[0]
+    assert np.allclose(ratios[[0, 2]], 1.0)
+    assert np.allclose(ratios[[1, 3]], 0.5, atol=0.1)
+    assert activation(ratios[None])[0].tolist() == [1, 0, 1, 0]
+    # a quarter turn swaps which cups are where, but the pattern still follows the mask
+    turned = layout.cup_offsets(np.array([[-0.025, 0.0]]), np.array([math.pi / 2]))
+    pattern = activation(on_mask_ratios(mask, view, turned, layout.radius, samples))[0]
+    assert pattern.sum() == 2 and pattern.tolist() != [1, 0, 1, 0]
+    # fully inside: all four on
+    inside = layout.cup_offsets(np.array([[-0.1, 0.0]]), np.array([0.3]))
+    assert activation(on_mask_ratios(mask, view, inside, layout.radius, samples))[0].tolist() == [1, 1, 1, 1]
+
+
+def test_stability_on_hand_built_configurations():
+    layout = CupLayout(np.array([[0.0, 0.0]]), 0.01, 5.0, (0.03, 0.03))
+    one = np.array([[1]])
+    cup = np.zeros((1, 1, 2))
+    # 5 N against twice 0.1 kg's weight: full marks; against twice 0.5 kg's: 5 / 9.81
+    assert stability(one, cup, layout, np.zeros(2), 0.1, 2.0)[0] == pytest.approx(1.0)
+    assert stability(one, cup, layout, np.zeros(2), 0.5, 2.0)[0] == pytest.approx(5 / (2 * 0.5 * GRAVITY))
+    # centre of mass 5 mm from the cup: torque 0.1 g x 0.005 against 5 N x 0.01 m
+    expected = 1 - 0.1 * GRAVITY * 0.005 / (5 * 0.01)
+    assert stability(one, cup, layout, np.array([0.005, 0.0]), 0.1, 2.0)[0] == pytest.approx(expected)
+    assert stability(np.array([[0]]), cup, layout, np.zeros(2), 0.1, 2.0)[0] == 0.0
+
+
+def test_rotated_iou_against_known_overlaps():
+    boxes = torch.tensor(
+        [[0, 0, 1, 1, 0.0], [0, 0, 1, 1, 0.0], [0, 0, 1, 1, 0.0], [0, 0, 2, 1, 0.3], [0, 0, 1, 1, 0.0]]
+    )
+    others = torch.tensor(
+        [
+            [0, 0, 1, 1, 0.0],
+            [0.5, 0, 1, 1, 0.0],
+            [0, 0, 1, 1, math.pi / 4],
+            [0, 0, 2, 1, 0.3 + math.pi],
+            [3, 0, 1, 1, 0],
+        ]
+    )
+    octagon = 2 * (math.sqrt(2) - 1)  # a unit square and the same turned by 45 degrees share this area
+    expected = [1.0, 1 / 3, octagon / (2 - octagon), 1.0, 0.0]
+    assert rotated_iou(boxes, others).tolist() == pytest.approx(expected, abs=1e-5)
+    predicted = torch.tensor([[0.3, 0.1, 1.0, 1.0, 0.2]], requires_grad=True)
+    loss = rotated_iou_loss(predicted, torch.tensor([[0.0, 0.0, 1.0, 1.0, 0.0]]))
+    loss.backward()
+    assert loss.item() > 0 and predicted.grad[0, 0] > 0  # moving left (towards the target) lowers it
+
+
+def test_network_output_shapes_and_surface_warp():
+    config = NetConfig()
+    model = MultipleCupSuctionNet(config).eval()
+    with torch.no_grad():
+        (prototypes, outputs), features = model(torch.zeros(1, config.in_channels, 240, 320))
+        assert prototypes.shape == (1, config.prototypes, 60, 80)
+        assert [tuple(o.shape) for o in outputs] == [(1, 21, 30, 40), (1, 21, 15, 20), (1, 21, 8, 10)]
+        assert [tuple(f.shape) for f in features] == [(1, 64, 30, 40), (1, 64, 15, 20), (1, 64, 8, 10)]
+        view = SurfaceView(np.eye(3), np.array([0.0, 0.0, 1.0]), K)
+        grids = [
+            surface_grids(view, (480, 640), tuple(f.shape[-2:]), n)[None]
+            for f, n in zip(features, config.windows, strict=True)
+        ]
+        warped = warp_features(features, grids)
+        assert [tuple(w.shape) for w in warped] == [(1, 64, 16, 16), (1, 64, 8, 8), (1, 64, 4, 4)]
+        assert tuple(model.grasp_head(warped[0]).shape) == (1, 6, 16, 16)
+    # a surface 1 m away, seen straight on, is its own view: the warp is the identity around the centre
+    ramp = torch.arange(40.0).repeat(30, 1)[None, None]
+    grid = surface_grids(view, (480, 640), (30, 40), 16)[None]
+    sampled = torch.nn.functional.grid_sample(ramp, grid, align_corners=False)[0, 0]
+    assert torch.allclose(sampled[8, 1:] - sampled[8, :-1], torch.ones(15), atol=1e-4)
+
+
+def _toy_sample() -> Sample:
+    image = torch.zeros(NetConfig().in_channels, 240, 320)
+    image[:, 80:160, 100:220] = 1.0
+    surface_map = np.zeros((60, 80), dtype=np.int16)
+    surface_map[20:40, 25:55] = 1
+    label = SurfaceLabel(
+        np.eye(3), np.array([0.0, 0.0, 0.7]), np.array([100.0, 80, 220, 160]), np.array([5, -3, 48, 48, 0.2])
+    )
+    return Sample("toy", image.half(), surface_map, [label], K, (480, 640))
+
+
+def test_a_training_step_lowers_the_loss_on_a_fixed_batch():
+    torch.manual_seed(0)
+    model = MultipleCupSuctionNet(NetConfig())
+    sample = _toy_sample()
+    rng = np.random.default_rng(0)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=2e-3)
+    losses = []
+    for _ in range(6):
+        (prototypes, outputs), _ = model(sample.image.float()[None])
+        loss, _ = mask_loss(prototypes, outputs, [sample], model.config, rng)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(loss.item())
+    assert losses[-1] < 0.7 * losses[0]
+    features = torch.randn(4, 64, 16, 16)
+    target = torch.tensor([[7.5, 8.0, 3.0, 3.0, 0.1]] * 3 + [[float("nan")] * 5])
+    head_optimizer = torch.optim.AdamW(model.grasp_head.parameters(), lr=2e-3)
+    first = None
+    for _ in range(10):
+        loss, _ = grasp_loss([model.grasp_head(features)], [target], [(3.0, 3.0)], math.pi / 2)
+        head_optimizer.zero_grad()
+        loss.backward()
+        head_optimizer.step()
+        first = first if first is not None else loss.item()
+    assert loss.item() < first
+
+
+def _evaluate(tmp_path: Path, out: Path, labels: Path) -> dict:
+    report = run("evaluate", out, "--labels", labels, "-o", tmp_path / f"report-{out.name}", "--json")
+    assert report.returncode == 0, report.stderr
+    rows = [r for r in json.loads(report.stdout)["rows"] if r["kind"] == "grasps"]
+    assert len(rows) == 1
+    return rows[0]
+
+
+@pytest.mark.parametrize("planner", ["msc", "msc-single", "msc-footprint", "msc-net"])
+def test_msc_planners_on_the_demo_bin_seal_on_the_true_meshes(tmp_path, planner):
+    out = tmp_path / planner
+    extra = ["--gt-detections"] if planner == "msc" else []
+    result = run("plan", DEMO / "msc-bin", "--planner", planner, "--gripper", "msc4", "-o", out, "-q", *extra)
+    assert result.returncode == 0, result.stderr
+    row = _evaluate(tmp_path, out, DEMO / "msc-bin")
+    assert row["n"] == 2 and row["success_rate"] == 1.0 and row["n_multi_cup"] == 2
+    assert "off_target_rate" in row
+    plan = read_grasps(sorted(out.glob("*.grasps.json"))[0])
+    best = plan.best
+    assert best.modality == "multi_cup" and len(best.cup_pattern) == 4
+    assert len(best.contacts) == sum(best.cup_pattern) >= 1
+    assert np.linalg.det(best.rotation) == pytest.approx(1.0)
+    if planner == "msc-single":
+        assert best.cup_pattern == [1, 0, 0, 0]
+
+
+def test_msc_cli_errors(tmp_path):
+    for args, problem in [
+        (["--planner", "msc", "--gripper", "hcg", "--gt-detections"], "not a multi-cup hand"),
+        (["--planner", "msc-net", "--gripper", "msc4", "--gt-detections"], "takes no detections"),
+        (
+            ["--planner", "msc-net", "--gripper", "msc4", "--param", f"checkpoint={tmp_path / 'none.pt'}"],
+            "none.pt",
+        ),
+    ]:
+        result = run("plan", DEMO / "msc-bin", *args, "-o", tmp_path / "out", "-q")
+        assert result.returncode == 2 and problem in result.stderr and "Traceback" not in result.stderr
+
+
+def test_depth_only_baselines_pick_objects_in_real_clutter():
+    """Dex-Net's real Primesense clutter, with its foreground mask as the workspace (as Dex-Net's own
+    examples take it): the chosen cups lie on the objects and approach from above; without it the
+    flattest things in view are the robot's hardware, which is what depth alone finds."""
+    from graspctl.pipeline.msc.footprint import FootprintOptions, FootprintPlanner
+    from graspctl.pipeline.msc.single_cup import SingleCupOptions, SingleCupPlanner
+
+    gripper = load_gripper("msc4")
+    planners = [
+        SingleCupPlanner(gripper, SingleCupOptions(use_instance_mask=True)),
+        FootprintPlanner(gripper, FootprintOptions(use_instance_mask=True)),
+    ]
+    for capture in open_captures(shared_data("dexnet-clutter")).captures():
+        foreground = capture.instance_mask > 0
+        down = -np.asarray(capture.T_world_camera)[2, :3]
+        for planner in planners:
+            best = planner.plan(capture).best
+            assert best is not None, type(planner).__name__
+            pixels = np.rint(capture.intrinsics.project(best.contacts)).astype(int)
+            assert foreground[pixels[:, 1], pixels[:, 0]].all(), type(planner).__name__
+            assert best.approach @ down > math.cos(math.radians(30)), type(planner).__name__
+        unrestricted = SingleCupPlanner(gripper).plan(capture).best
+        pixels = np.rint(capture.intrinsics.project(unrestricted.contacts)).astype(int)
+        assert not foreground[pixels[:, 1], pixels[:, 0]].any()
+
+
+def test_geometric_planner_keeps_cups_on_the_target_in_the_real_ycb_video_frame():
+    capture = next(iter(open_captures(shared_data("ycb-video")).captures()))
+    from graspctl.pipeline.gt_detections import detections_from_labels
+    from graspctl.pipeline.msc.geometric import MscPlanner
+
+    plan = MscPlanner(load_gripper("msc4")).plan(
+        capture, detections_from_labels(capture.labels, capture.instance_mask)
+    )
+    assert plan.grasps
+    for grasp in plan.grasps:
+        target = capture.labels.by_id(grasp.object_id).instance_id
+        pixels = np.rint(capture.intrinsics.project(grasp.contacts)).astype(int)
+        assert (capture.instance_mask[pixels[:, 1], pixels[:, 0]] == target).all()
+
+
+def test_train_command_writes_a_small_checkpoint_and_resume_continues_where_it_stopped(tmp_path):
+    import shutil
+
+    from graspctl.pipeline.msc.net.train import Progress, TrainOptions, train_msc_net
+
+    result = run(
+        "train",
+        "msc",
+        DEMO / "msc-bin",
+        "-o",
+        tmp_path / "cli.pt",
+        "--mask-epochs",
+        "1",
+        "--grasp-epochs",
+        "1",
+        "-q",
+    )
+    assert result.returncode == 0, result.stderr
+    saved = torch.load(tmp_path / "cli.pt", weights_only=False)
+    assert saved["finished"] and [r["stage"] for r in saved["history"]] == ["mask", "grasp"]
+    assert "optimizer" not in saved and (tmp_path / "cli.pt").stat().st_size < 20e6
+    # an uninterrupted run, and one resumed from the checkpoint its first epoch left: the same weights
+    options = TrainOptions(mask_epochs=2, grasp_epochs=1, device="cpu")
+    gripper = load_gripper("msc4")
+    whole = tmp_path / "whole.pt"
+
+    def keep_first(record: dict) -> None:
+        if record["stage"] == "mask" and record["epoch"] == 2:
+            shutil.copy(whole, tmp_path / "after-one.pt")  # still the first epoch's checkpoint
+
+    train_msc_net(DEMO / "msc-bin", whole, gripper, options, progress=Progress(on_epoch=keep_first))
+    resumed = tmp_path / "resumed.pt"
+    shutil.copy(tmp_path / "after-one.pt", resumed)
+    shutil.copy(whole.with_name("whole.pt.samples.pt"), resumed.with_name("resumed.pt.samples.pt"))
+    history = train_msc_net(DEMO / "msc-bin", resumed, gripper, options, resume=True)
+    assert [(r["stage"], r["epoch"]) for r in history] == [("mask", 1), ("mask", 2), ("grasp", 1)]
+    first, second = torch.load(whole, weights_only=False), torch.load(resumed, weights_only=False)
+    for name, value in first["state"].items():
+        assert torch.allclose(value.float(), second["state"][name].float(), atol=1e-5), name
+    bad = run("train", "msc", tmp_path / "missing", "-o", tmp_path / "x.pt", "-q")
+    assert bad.returncode == 2 and "dataset not found" in bad.stderr
