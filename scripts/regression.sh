@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The CI regression benchmark: plan the bundled demo scenes (fixed seed) with the hybrid gripper from
-# ground-truth detections and gate each report against its committed baseline in benchmarks/baselines.
+# ground-truth detections, and the multi-cup bin with msc (ground-truth masks) and msc-net (RGB-D),
+# and gate each report against its committed baseline in benchmarks/baselines.
 # Exit 1 when a row lost more than 2 points of success rate or got more than 2x slower.
 # Refresh the baselines (after an intended change): bash scripts/regression.sh --update
 set -euo pipefail
@@ -10,8 +11,13 @@ demo=$(.venv/bin/python -c "import graspctl, pathlib; print(pathlib.Path(graspct
 out=$(mktemp -d)
 trap 'rm -rf "$out"' EXIT
 status=0
-for preset in tabletop dense bin double metallic; do
-  $G plan "$demo/$preset" --gt-detections --gripper hcg -o "$out/$preset/grasps" -q
+for preset in tabletop dense bin double metallic msc-bin; do
+  if [ "$preset" = msc-bin ]; then
+    $G plan "$demo/$preset" --planner msc --gt-detections --gripper msc4 -o "$out/$preset/grasps-msc" -q
+    $G plan "$demo/$preset" --planner msc-net --gripper msc4 -o "$out/$preset/grasps-msc-net" -q
+  else
+    $G plan "$demo/$preset" --gt-detections --gripper hcg -o "$out/$preset/grasps" -q
+  fi
   if [ "${1:-}" = "--update" ]; then
     $G evaluate "$out/$preset" --labels "$demo/$preset" -o "$out/$preset/report" > /dev/null
     cp "$out/$preset/report/report.json" "benchmarks/baselines/$preset.json"
