@@ -7,7 +7,7 @@ training data of `msc-net`, as the paper's heuristic planner does."""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -61,9 +61,6 @@ class MscOptions(SurfaceOptions):
     def to_params(self) -> dict:
         return asdict(self)
 
-    def surface_options(self) -> SurfaceOptions:
-        return SurfaceOptions(**{f.name: getattr(self, f.name) for f in fields(SurfaceOptions)})
-
 
 @dataclass
 class SurfacePose:
@@ -82,10 +79,14 @@ class MscPlanner:
         self.layout = CupLayout.of(gripper)
         self.samples = disk_samples(options.disk_samples)
 
-    def surfaces(self, capture: Capture, detections: list[Detection]) -> list[Surface]:
-        """Every object's planar surfaces (the detections must carry masks)."""
+    def surfaces(
+        self, capture: Capture, detections: list[Detection], grid: np.ndarray | None = None
+    ) -> list[Surface]:
+        """Every object's planar surfaces (the detections must carry masks); `grid` is the capture's
+        strided point grid when the caller has it already."""
         options = self.options
-        grid = strided_points(capture.depth, capture.intrinsics, options.stride)
+        if grid is None:
+            grid = strided_points(capture.depth, capture.intrinsics, options.stride)
         normals = pixel_normals(grid)
         rng = np.random.default_rng(options.seed)
         found = []
@@ -101,9 +102,9 @@ class MscPlanner:
 
     def plan(self, capture: Capture, detections: list[Detection]) -> GraspPlan:
         clock = StageClock()
-        surfaces = self.surfaces(capture, detections)
-        clock.lap("surfaces")
         grid = strided_points(capture.depth, capture.intrinsics, self.options.stride)
+        surfaces = self.surfaces(capture, detections, grid)
+        clock.lap("surfaces")
         by_id = {d.object_id: d for d in detections}
         poses = [self.best_pose(s, by_id[s.object_id], grid, capture) for s in surfaces]
         poses = [p for p in poses if p is not None]

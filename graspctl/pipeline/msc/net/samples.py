@@ -78,8 +78,8 @@ def label_capture(capture: Capture, planner: MscPlanner, config: NetConfig) -> S
     if capture.labels is None:
         raise ValueError(f"capture {capture.id} has no labels to train on")
     detections = detections_from_labels(capture.labels, capture.instance_mask)
-    surfaces = planner.surfaces(capture, detections)
     grid = strided_points(capture.depth, capture.intrinsics, planner.options.stride)
+    surfaces = planner.surfaces(capture, detections, grid)
     by_id = {d.object_id: d for d in detections}
     height, width = config.input_size
     image_h, image_w = capture.depth.shape

@@ -192,22 +192,9 @@ def _train_masks(model, training, validation, options, state, checkpoint, meta, 
             schedule.step()
             losses.append(loss.item())
             progress.on_step("mask", step + 1, steps_per_epoch)
-        record = {"stage": "mask", "epoch": epoch + 1, "train_loss": float(np.mean(losses))}
-        record |= validate_masks(model, validation, device)
-        state["history"].append(record)
-        state["epoch"] = epoch + 1
-        progress.on_epoch(record)
-        optimizer_state = {"optimizer": optimizer.state_dict(), "schedule": schedule.state_dict()}
-        save_checkpoint(
-            checkpoint,
-            model,
-            meta
-            | {
-                "stage": "mask",
-                "epoch": epoch + 1,
-                "history": state["history"],
-                "optimizer": optimizer_state,
-            },
+        figures = validate_masks(model, validation, device)
+        _end_epoch(
+            "mask", epoch, losses, figures, state, progress, (checkpoint, model, meta), (optimizer, schedule)
         )
 
 
@@ -305,22 +292,9 @@ def _train_grasps(
             schedule.step()
             losses.append(loss.item())
             progress.on_step("grasp", step + 1, steps_per_epoch)
-        record = {"stage": "grasp", "epoch": epoch + 1, "train_loss": float(np.mean(losses))}
-        record |= validate_grasps(head, held_features, held_boxes, priors, period, device)
-        state["history"].append(record)
-        state["epoch"] = epoch + 1
-        progress.on_epoch(record)
-        optimizer_state = {"optimizer": optimizer.state_dict(), "schedule": schedule.state_dict()}
-        save_checkpoint(
-            checkpoint,
-            model,
-            meta
-            | {
-                "stage": "grasp",
-                "epoch": epoch + 1,
-                "history": state["history"],
-                "optimizer": optimizer_state,
-            },
+        figures = validate_grasps(head, held_features, held_boxes, priors, period, device)
+        _end_epoch(
+            "grasp", epoch, losses, figures, state, progress, (checkpoint, model, meta), (optimizer, schedule)
         )
 
 
