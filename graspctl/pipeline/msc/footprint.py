@@ -47,27 +47,34 @@ class FootprintPlanner:
         clock.lap("footprints")
         picks = spread_maxima(best, quality.points, options.max_grasps, options.separation_m)
         grasps: list[Grasp] = []
+        depth = quality.points[..., 2]
+        pixels_per_m = capture.intrinsics.fx / depth[np.isfinite(depth)].mean() if len(picks) else 0.0
         for row, col in picks:
             theta, active = float(best_theta[row, col]), best_active[row, col]
-            placed = self.hand_on_cups(quality, capture, row, col, theta, active)
-            if placed is None:
+            view = self.hand_on_cups(quality, capture, row, col, theta, active, pixels_per_m)
+            if view is None:
                 continue
-            view, centre = placed
             score = float(best[row, col])
-            grasp = multi_cup_grasp(view, layout, centre, theta, active, "", score, {"footprint": score})
+            grasp = multi_cup_grasp(view, layout, np.zeros(2), theta, active, "", score, {"footprint": score})
             grasps.append(grasp)
         clock.lap("selection")
         params = options.to_params() | {"detections": "none"}
         return GraspPlan.ranked(capture, PLANNER_NAME, self.gripper.name, grasps, params, clock.laps)
 
-    def hand_on_cups(self, quality, capture: Capture, row: int, col: int, theta: float, active: np.ndarray):
+    def hand_on_cups(
+        self,
+        quality,
+        capture: Capture,
+        row: int,
+        col: int,
+        theta: float,
+        active: np.ndarray,
+        pixels_per_m: float,
+    ):
         """The hand on its active cups (the footprint's centre cell may lie over a gap): the surface
-        viewpoint there and the hand centre's offset in it; None without depth under the active cups."""
-        cells_per_m = (
-            capture.intrinsics.fx / quality.points[..., 2][np.isfinite(quality.points[..., 2])].mean()
-        )
+        viewpoint centred on the hand, or None without depth under the active cups."""
         offsets = (
-            self.layout.cup_offsets(np.zeros((1, 2)), np.array([theta]))[0] * cells_per_m / quality.stride
+            self.layout.cup_offsets(np.zeros((1, 2)), np.array([theta]))[0] * pixels_per_m / quality.stride
         )
         cells = np.round(offsets[active.astype(bool)] + [col, row]).astype(int)
         h, w = quality.quality.shape
@@ -85,7 +92,7 @@ class FootprintPlanner:
         ray = np.linalg.solve(K, [col * quality.stride, row * quality.stride, 1.0])
         centre = ray * (normal @ anchor) / (normal @ ray)
         axis = np.linalg.solve(K, [(col + 1) * quality.stride, row * quality.stride, 1.0]) - ray
-        return view_at(centre, normal, axis, K), np.zeros(2)
+        return view_at(centre, normal, axis, K)
 
     def footprint_response(self, quality: np.ndarray, points: np.ndarray, capture: Capture):
         """Per cell: the best footprint score over rotations and scales (the summed quality of its

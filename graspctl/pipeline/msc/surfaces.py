@@ -157,11 +157,11 @@ def object_surfaces(
 
 
 def surface_from_mask(
-    object_id: str, mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics, stride: int = 2
+    object_id: str, mask: np.ndarray, grid: np.ndarray, intrinsics: CameraIntrinsics, stride: int
 ) -> Surface | None:
-    """A surface for a given mask (a predicted one): its plane fitted to the depth inside it, with the
-    points furthest from a first fit trimmed; None when the mask holds too little depth."""
-    grid = strided_points(depth, intrinsics, stride)
+    """A surface for a given mask (a predicted one): its plane fitted to the depth inside it (`grid`, the
+    capture's `strided_points` at `stride`), with the points furthest from a first fit trimmed; None
+    when the mask holds too little depth."""
     points = grid[mask[::stride, ::stride] & np.isfinite(grid[..., 2])]
     if len(points) < 12:
         return None

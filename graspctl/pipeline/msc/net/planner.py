@@ -33,6 +33,7 @@ from graspctl.pipeline.timing import StageClock
 
 PLANNER_NAME = "msc-net"
 PRE_NMS = 200  # the strongest cells that enter non-maximum suppression
+GRID_STRIDE = 2  # depth pixels used for surface planes and the hand's clearance
 
 
 @dataclass(frozen=True)
@@ -91,17 +92,20 @@ class NetPlanner:
         image = network_input(capture, self.model.config)[None].to(self.device)
         (prototypes, outputs), features = self.model(image)
         clock.lap("network")
-        found = self.detect_surfaces(prototypes[0], [o[0] for o in outputs], capture)
+        grid = strided_points(capture.depth, capture.intrinsics, GRID_STRIDE)
+        found = self.detect_surfaces(prototypes[0], [o[0] for o in outputs], capture, grid)
         clock.lap("surfaces")
-        grasps = self.grasps_on(found, features, capture)
+        grasps = self.grasps_on(found, features, capture, grid)
         clock.lap("grasps")
         params = self.options.to_params() | {"detections": "none", "device": self.device}
         return GraspPlan.ranked(
             capture, PLANNER_NAME, self.gripper.name, grasps, params, clock.laps, self.options.max_grasps
         )
 
-    def detect_surfaces(self, prototypes, outputs, capture: Capture) -> list[DetectedSurface]:
-        """Surface masks at the image's resolution, with their planes from depth."""
+    def detect_surfaces(
+        self, prototypes, outputs, capture: Capture, grid: np.ndarray
+    ) -> list[DetectedSurface]:
+        """Surface masks at the image's resolution, with their planes from depth (`grid`)."""
         found = []
         region = (
             capture.instance_mask > 0
@@ -111,12 +115,14 @@ class NetPlanner:
         for mask, score in detect_masks(self.model, prototypes, outputs, capture.depth.shape, self.options):
             if region is not None and region[mask].mean() < 0.5:
                 continue
-            surface = surface_from_mask("", mask, capture.depth, capture.intrinsics)
+            surface = surface_from_mask("", mask, grid, capture.intrinsics, GRID_STRIDE)
             if surface is not None and surface.normal @ -surface.view.centre > 0:
                 found.append(DetectedSurface(mask, score, surface))
         return found
 
-    def grasps_on(self, found: list[DetectedSurface], features, capture: Capture) -> list[Grasp]:
+    def grasps_on(
+        self, found: list[DetectedSurface], features, capture: Capture, grid: np.ndarray
+    ) -> list[Grasp]:
         """For each surface, the grasp head's boxes best first (`candidates` of them) turned into hand
         poses; the first whose cups activate on the mask and whose hand clears its surroundings is the
         surface's grasp (the paper's robot likewise checks the network's candidates for collisions)."""
@@ -124,7 +130,6 @@ class NetPlanner:
             return []
         options, layout = self.options, self.layout
         scores, poses = self.candidate_poses(found, features, capture.depth.shape, _focal(capture))
-        grid = strided_points(capture.depth, capture.intrinsics, 2)
         up = up_in_camera(capture.T_world_camera)
         heights = np.array([f.surface.view.centre @ up for f in found])
         span = max(float(np.ptp(heights)), 1e-9)
@@ -143,7 +148,14 @@ class NetPlanner:
                 if not active.any():
                     continue
                 if not hand_clear(
-                    view, centre[None], turn, layout, grid, capture.intrinsics, 2, options.clearance_m
+                    view,
+                    centre[None],
+                    turn,
+                    layout,
+                    grid,
+                    capture.intrinsics,
+                    GRID_STRIDE,
+                    options.clearance_m,
                 )[0]:
                     continue
                 level = (heights[i] - heights.min()) / span
