@@ -68,6 +68,10 @@ def test_metrics_on_a_hand_built_configuration():
     fingers = np.array([[0.05, 0, -0.04], [0.05, 0, 0.04], [0.05, 0.02, 0.05]])  # thumb low, two above
     centroids = np.array([[0.01, 0, 0.0], [0.09, 0, 0.0], [0.01, 0, 0.06]])
     assert encapsulation_metric(centroids, fingers).tolist() == [2, 1, 0]
+    # the same configuration for a gripper whose fingers oppose along -y and whose palm lies towards -z:
+    # opposition axes x' = z, y' = -x, z' = -y map it back onto the one above
+    axes = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+    assert encapsulation_metric(centroids @ axes.T, fingers @ axes.T, axes).tolist() == [2, 1, 0]
     psi = np.array([[1.0, 2.0, 3.0, 2.0]])
     assert total_metric(psi, weights)[0] == pytest.approx(1000 + 2 + 3000 + 4000)
 
@@ -81,7 +85,16 @@ def test_hand_models_wrap_their_grippers():
         assert len(model.ellipsoids) == ellipsoids and len(model.support) == regions  # the paper's n_e, n_sr
         assert model.sphere_centres.shape == (fingers, 10, 3)
         assert model.ellipsoids.inside(model.cloud).any(axis=0).all()  # every gripper point is wrapped
-    panda = hand_model("panda")
+    panda, allegro = hand_model("panda"), hand_model("allegro")
+    # the metric's opposition axes: the Allegro's thumb opposes along z with its palm towards -x; the
+    # Panda's jaws oppose along -y (the first finger sits at +y) with the hand's base towards -z
+    assert allegro.opposition_axes == pytest.approx(np.eye(3))
+    assert panda.opposition_axes == pytest.approx(np.array([[0, -1, 0], [0, 0, -1], [1, 0, 0]]))
+    # the hand's support regions tile its palm's face: equal quarters side by side, touching in the middle
+    quarters = allegro.support
+    assert np.ptp(quarters.offsets[:, 0]) < 1e-9 and np.ptp(quarters.semi_axes, axis=0) == pytest.approx(0)
+    face = np.ptp(quarters.offsets[:, 1:], axis=0)
+    assert face == pytest.approx(2 * quarters.semi_axes[0, 1:])
     # the jaws' support regions lie outside every ellipsoid: an object can touch them without colliding
     assert not panda.ellipsoids.inside(panda.support.offsets).any()
     assert panda.workspace_centroid[:2] == pytest.approx([0, 0], abs=2e-3)  # between the jaws

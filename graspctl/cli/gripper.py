@@ -112,7 +112,8 @@ def _show_spheres_model(spec, png: Path | None, console: Console) -> None:
     table = Table("part", "count", "detail", title="spheres planner model", title_justify="left")
     table.add_row("gripper cloud", str(len(model.cloud)), "points at the pre-grasp configuration")
     table.add_row("special ellipsoids", str(len(model.ellipsoids)), "palm slabs and fingers")
-    table.add_row("support regions", str(len(model.support)), "grasping side of palm and fingers")
+    where = "the jaws' inner faces" if spec.kind == "parallel" else "the palm's face, in quarters"
+    table.add_row("support regions", str(len(model.support)), where)
     for finger, radii in enumerate(model.sphere_radii):
         detail = f"radii {radii.min() * 1000:.0f}-{radii.max() * 1000:.0f} mm"
         table.add_row(f"finger {finger} workspace spheres", str(len(radii)), detail)

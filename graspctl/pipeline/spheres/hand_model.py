@@ -43,6 +43,19 @@ class HandModel:
     finger_centroids: np.ndarray  # (F, 3)
     workspace_centroid: np.ndarray  # (3,)
 
+    @property
+    def opposition_axes(self) -> np.ndarray:
+        """3x3, columns x', y', z' among the base frame's signed axes: z' the one nearest the direction
+        from the thumb's workspace centroid to the other fingers' (the Allegro's z, the Panda's -y), x'
+        the one nearest the direction from the base's origin to the workspace centroid, away from the
+        palm (the Allegro's x, the Panda's z). The encapsulation metric is written in these axes."""
+        signed = np.vstack([np.eye(3), -np.eye(3)])
+        opposition = self.finger_centroids[1:].mean(axis=0) - self.finger_centroids[0]
+        z = signed[np.argmax(signed @ opposition)]
+        across = signed[np.abs(signed @ z) < 0.5]
+        x = across[np.argmax(across @ self.workspace_centroid)]
+        return np.column_stack([x, np.cross(z, x), z])
+
 
 def _chains(kinematics: GripperKinematics, tips: list[str]) -> list[set[str]]:
     """For each fingertip, the frames from it up to (not including) the frames every finger shares."""
@@ -119,10 +132,10 @@ def build_hand_model(spec: GripperSpec, seed: int = 0) -> HandModel:
             parts.append(enclosing(members))
     parts += [enclosing(points) for points in finger_points if len(points) >= 4]
     ellipsoids = _stack(parts)
-    support_fingers = finger_points if spec.kind == "parallel" else finger_points[1:]  # hands: not the thumb
-    regions = [_slab(points, workspace_centroid) for points in support_fingers if len(points)]
-    if spec.kind != "parallel":
-        regions.insert(0, _slab(palm_points, workspace_centroid))
+    if spec.kind == "parallel":  # the jaws' inner faces
+        regions = [_slab(points, workspace_centroid) for points in finger_points if len(points)]
+    else:  # a hand's palm (section III-C: "contact with ... the palm in case of robotic hand")
+        regions = _quarters(_slab(palm_points, workspace_centroid))
     centres, radii = zip(*(_spheres(points, rng) for points in workspaces), strict=True)
     return HandModel(
         name=spec.name,
@@ -136,6 +149,21 @@ def build_hand_model(spec: GripperSpec, seed: int = 0) -> HandModel:
         finger_centroids=np.stack([w.mean(axis=0) for w in workspaces]),
         workspace_centroid=workspace_centroid,
     )
+
+
+def _quarters(slab: SpecialEllipsoids) -> list[SpecialEllipsoids]:
+    """The slab cut in two along each of its two long axes: four support regions, so that the
+    multi-region reward (Algorithm 1) favours an object resting on the palm's whole face."""
+    centre, half = slab.offsets[0], slab.semi_axes[0]
+    long_axes = np.argsort(half)[1:]
+    parts = []
+    for signs in itertools.product((-1.0, 1.0), repeat=2):
+        offset, semi = centre.copy(), half.copy()
+        for axis, sign in zip(long_axes, signs, strict=True):
+            semi[axis] = half[axis] / 2
+            offset[axis] += sign * semi[axis]
+        parts.append(SpecialEllipsoids.axis_aligned(offset[None], semi[None]))
+    return parts
 
 
 def _stack(parts: list[SpecialEllipsoids]) -> SpecialEllipsoids:
@@ -191,7 +219,7 @@ def hand_model(name: str) -> HandModel:
 
 
 _BUILT: dict[str, HandModel] = {}
-CACHE_VERSION = 1  # raise when the model's construction changes
+CACHE_VERSION = 2  # raise when the model's construction changes
 
 
 def hand_model_for(spec: GripperSpec) -> HandModel:

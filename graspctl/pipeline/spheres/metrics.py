@@ -48,15 +48,20 @@ def support_metric(points_per_region: np.ndarray) -> np.ndarray:
     return counts.sum(axis=-1) + xi
 
 
-def encapsulation_metric(object_centroids: np.ndarray, finger_centroids: np.ndarray) -> np.ndarray:
+def encapsulation_metric(
+    object_centroids: np.ndarray, finger_centroids: np.ndarray, axes: np.ndarray | None = None
+) -> np.ndarray:
     """Eq. (6): 1 when the object centroid lies between the thumb's workspace centroid and every other
     finger's along z (cond 1), 2 when it also lies no further out along x than any of them (cond 2,
-    towards the palm), else 0. `finger_centroids` (F, 3), thumb first. The paper's cond 2 compares a z
-    with an x for the middle finger; x throughout is meant."""
-    centroid = np.asarray(object_centroids, dtype=float).reshape(-1, 3)
-    thumb, others = finger_centroids[0], finger_centroids[1:]
+    towards the palm), else 0. `finger_centroids` (F, 3), thumb first; `axes` (columns x, y, z) the
+    gripper's opposition axes (`HandModel.opposition_axes`), the gripper frame itself by default. The
+    paper's cond 2 compares a z with an x for the middle finger; x throughout is meant."""
+    axes = np.eye(3) if axes is None else axes
+    centroid = np.asarray(object_centroids, dtype=float).reshape(-1, 3) @ axes
+    fingers = np.asarray(finger_centroids, dtype=float) @ axes
+    thumb, others = fingers[0], fingers[1:]
     between = (centroid[:, 2] > thumb[2]) & np.all(centroid[:, None, 2] < others[None, :, 2], axis=1)
-    palm = np.all(centroid[:, None, 0] <= finger_centroids[None, :, 0], axis=1)
+    palm = np.all(centroid[:, None, 0] <= fingers[None, :, 0], axis=1)
     return np.where(between & palm, 2.0, np.where(between, 1.0, 0.0))
 
 

@@ -192,6 +192,6 @@ def _metrics(
     psi2 = sphere_metric(on_finger, spheres)
     psi3 = support_metric(regions)
     object_centroids = (centroid - translations) @ rotation
-    psi4 = encapsulation_metric(object_centroids, model.finger_centroids)
+    psi4 = encapsulation_metric(object_centroids, model.finger_centroids, model.opposition_axes)
     psi = np.stack([psi1, psi2, psi3, psi4], axis=1)
     return np.column_stack([psi, total_metric(psi, options.weights)])
