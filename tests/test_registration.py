@@ -112,6 +112,20 @@ def test_synthetic_views_with_true_poses_give_the_mesh(synthetic, tmp_path):
         assert distance.mean() < 0.003
 
 
+@pytest.mark.parametrize("index", [8, 15])
+def test_synthetic_views_without_poses_align_globally(index):
+    # seed 1: scene 15 is a tall square box seen from opposite sides (it looks the same turned half
+    # round, only the table's texture tells), scene 8 a small box whose views' object centroids differ
+    # by 2 cm; both within 1 degree and 3 mm of the true relative poses
+    captures = render_scene(SynthOptions("single-3view", seed=1), index)
+    result = register(views_from_captures("s", captures, use_poses=False))
+    assert result.initial_from == "global registration"
+    truth = np.array([np.linalg.inv(captures[0].T_world_camera) @ c.T_world_camera for c in captures])
+    for estimate, true in zip(result.T_ref_view, truth, strict=True):
+        error = np.linalg.inv(true) @ estimate
+        assert _rotation_deg(error) < 1.0 and np.linalg.norm(error[:3, 3]) < 0.003
+
+
 def test_evaluate_reports_the_pose_error_put_in_by_hand(tmp_path):
     """A registration whose view 1 is turned 2 degrees about z and shifted 1 mm: evaluate says so."""
     from scipy.spatial.transform import Rotation

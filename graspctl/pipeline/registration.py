@@ -30,7 +30,8 @@ class RegistrationOptions:
     icp_iterations: int = 15
     use_color: bool = True
     min_fitness: float = 0.3
-    good_object_fit: float = 0.6  # an ICP schedule whose object points fit this well is not second-guessed
+    reconcile_tolerance: float = 0.02  # relative RMSE change taken as noise after a global alignment
+    good_fit: float = 0.6  # an ICP schedule that fits this well is not second-guessed (see _refine)
     table_threshold_m: float = 0.005
     min_object_height_m: float = 0.006
     max_object_height_m: float = 0.35
@@ -40,9 +41,12 @@ class RegistrationOptions:
     table_points: int = 500
     table_radius_m: float = 0.25  # table points kept around the object
     roi_radius_m: float = 0.3  # each view is cropped to this radius around its median point
-    crop_margin_m: float = 0.05  # table kept around the object for global registration
-    yaw_step_deg: float = 5.0
+    crop_margin_m: float = 0.1  # table kept around the object for global registration
+    yaw_step_deg: float = 10.0
     yaw_hypotheses: int = 3
+    scan_points: int = 600  # source crop points scored per yaw and shift
+    scan_shift_m: float = 0.03  # shifts along the table searched around the centroids' agreement
+    scan_shift_step_m: float = 0.01
     color_tolerance: float = 0.015  # mean RGB difference (0-1) that still counts as the same surface
     seed: int = 0
 
@@ -141,13 +145,20 @@ def register(views: ViewSet, options: RegistrationOptions = RegistrationOptions(
         "pairwise to the reference": _spanning(initial, graph_edges, views.reference),
         "initial": initial,
     }
-    # keep the reconciliation that leaves no view pair worse off than it started (the initial always does)
+    # the first reconciliation that leaves no view pair worse off than it started, else the initial;
+    # given poses are a measurement and must never be made worse, while a global alignment
+    # is already refined view by view, and RMSE changes within the tolerance are noise there
+    # (a pair without inliers at the start, views placed apart, cannot be made worse)
+    tolerance = 0.0 if views.T_ref_view is not None else options.reconcile_tolerance
+    limits = [e.initial_rmse_m * (1 + tolerance) if e.initial_fitness > 0 else np.inf for e in edges]
     scored = {name: _edge_scores(prepared, edges, p, options) for name, p in candidates.items()}
-    chosen = min(
-        scored,
-        key=lambda n: max(
-            r / max(e.initial_rmse_m, 1e-9) for e, (_, r) in zip(edges, scored[n], strict=True)
+    chosen = next(
+        (
+            name
+            for name, scores in scored.items()
+            if all(rmse <= limit for limit, (_, rmse) in zip(limits, scores, strict=True))
         ),
+        "initial",
     )
     poses = candidates[chosen]
     for edge, (fitness, rmse) in zip(edges, scored[chosen], strict=True):
@@ -202,7 +213,7 @@ def _prepare(cloud: PointCloud, options: RegistrationOptions) -> _View:
     keep = np.linalg.norm(points - center, axis=1) < options.roi_radius_m
     colors = None if cloud.colors is None else cloud.colors[finite][keep]
     full = PointCloud(points[keep], colors).to_open3d()
-    coarse = [_level(full, max(options.voxel_m, scale / 4), options) for scale in options.icp_scales_m[:-1]]
+    coarse = [_level(full, max(options.voxel_m, scale / 3), options) for scale in options.icp_scales_m[:-1]]
     fine = _level(full, options.voxel_m, options)
     plane, _ = fine.segment_plane(options.table_threshold_m, 3, 500)
     plane = np.asarray(plane) / np.linalg.norm(plane[:3])
@@ -319,68 +330,147 @@ def _same_up(transform: np.ndarray, source: _TableFrame, target: _TableFrame, ma
 def _yaw_hypotheses(
     source: _TableFrame, target: _TableFrame, options: RegistrationOptions
 ) -> list[np.ndarray]:
-    """The best rotations about the table normal (object centroids made to agree), scored by how much of
-    the source crop lands on the target crop with the same colour (a box looks the same turned half
-    round; the table's texture around it does not), as source-view-to-target-view transforms."""
+    """The best rotations about the table normal, each with its best shift along the table, scored by
+    how much of the source crop lands on the target crop with the same colour (a box looks the same
+    turned half round; the table's texture around it does not), as source-view-to-target-view
+    transforms. Shifts are searched around the one that makes the object centroids agree (partial views
+    see different sides, so those centroids differ by centimetres, as much as the texture's cells);
+    each distinct peak of the coarse scan is then scanned again finely around itself."""
     from scipy.spatial import cKDTree
 
     tree = cKDTree(target.crop)
+    step = max(1, len(source.crop) // options.scan_points)
+    scan = _Scan(source.crop[::step], None if source.crop_colors is None else source.crop_colors[::step])
+    coarse_step, fine_step = np.radians(options.yaw_step_deg), np.radians(options.yaw_step_deg / 4)
+    reach = options.scan_shift_m
     scored = []
-    for yaw in np.radians(np.arange(0, 360, options.yaw_step_deg)):
-        turn = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
-        shift = target.object_xy.mean(axis=0) - source.object_xy.mean(axis=0) @ turn.T
-        shift[2] = 0.0  # both stand on the table
-        in_table = np.eye(4)
-        in_table[:3, :3], in_table[:3, 3] = turn, shift
-        scored.append((_agreement(source, target, tree, in_table, options), in_table))
+    for yaw in np.arange(0, 2 * np.pi, coarse_step):
+        centred = target.object_xy.mean(axis=0) - source.object_xy.mean(axis=0) @ _turn(yaw).T
+        centred[2] = 0.0  # both stand on the table
+        share, shift = scan.best(yaw, centred, reach, options.scan_shift_step_m, target, tree, options)
+        scored.append((share, shift, yaw))
     scored.sort(key=lambda item: -item[0])
-    return [
-        target.T_view_table @ t @ invert(source.T_view_table) for _, t in scored[: options.yaw_hypotheses]
-    ]
+    peaks: list[tuple] = []
+    for item in scored:  # distinct peaks: neighbours of a kept yaw are the same hypothesis
+        if all(_angle_between(item[2], other[2]) > 2 * coarse_step for other in peaks):
+            peaks.append(item)
+        if len(peaks) == options.yaw_hypotheses:
+            break
+    hypotheses = []
+    for _, shift, yaw in peaks:
+        near, fine_shift = options.scan_shift_step_m, options.scan_shift_step_m / 4
+        fine = [
+            (*scan.best(y, shift, near, fine_shift, target, tree, options), y)
+            for y in yaw + fine_step * np.arange(-2, 3)
+        ]
+        _, best_shift, best_yaw = max(fine, key=lambda item: item[0])
+        in_table = np.eye(4)
+        in_table[:3, :3], in_table[:3, 3] = _turn(best_yaw), best_shift
+        hypotheses.append(target.T_view_table @ in_table @ invert(source.T_view_table))
+    return hypotheses
+
+
+@dataclass
+class _Scan:
+    """A subsample of a source crop, scored against a target crop under many turns and shifts."""
+
+    points: np.ndarray
+    colors: np.ndarray | None
+
+    def best(self, yaw: float, centre: np.ndarray, reach: float, step: float, target, tree, options):
+        """(share on the target, shift) for the best shift on a square grid of `step` within `reach`
+        of `centre`, the source turned by `yaw` about the table normal."""
+        offsets = np.arange(-reach, reach + 1e-9, step)
+        shifts = centre + np.array([[dx, dy, 0.0] for dx in offsets for dy in offsets])
+        moved = (self.points @ _turn(yaw).T)[None] + shifts[:, None]
+        colors = None if self.colors is None else np.tile(self.colors, (len(shifts), 1))
+        same = _same_surface(moved.reshape(-1, 3), colors, target, tree, options).reshape(len(shifts), -1)
+        shares = same.mean(axis=1)
+        best = int(np.argmax(shares))
+        return float(shares[best]), shifts[best]
+
+
+def _turn(yaw: float) -> np.ndarray:
+    return np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
+
+
+def _angle_between(a: float, b: float) -> float:
+    return abs((a - b + np.pi) % (2 * np.pi) - np.pi)
 
 
 def _agreement(source: _TableFrame, target: _TableFrame, tree, in_table: np.ndarray, options) -> float:
-    """Share of the source crop within the RANSAC distance of the target crop (and of the same colour,
-    when both have colours) after `in_table` (a transform between the two table frames)."""
+    """Share of the source crop on the target crop after `in_table` (a transform between the two table
+    frames)."""
     moved = source.crop @ in_table[:3, :3].T + in_table[:3, 3]
+    return float(_same_surface(moved, source.crop_colors, target, tree, options).mean())
+
+
+def _same_surface(moved: np.ndarray, colors, target: _TableFrame, tree, options) -> np.ndarray:
+    """Whether each moved source point lies within the RANSAC distance of the target crop, and has the
+    same colour when both have colours."""
     distance, index = tree.query(moved, distance_upper_bound=options.ransac_distance_m)
     matched = np.isfinite(distance)
-    if source.crop_colors is None or target.crop_colors is None:
-        return float(matched.mean())
+    if colors is None or target.crop_colors is None:
+        return matched
     same = np.zeros(len(moved), bool)
-    difference = np.abs(source.crop_colors[matched] - target.crop_colors[index[matched]]).mean(axis=1)
+    difference = np.abs(colors[matched] - target.crop_colors[index[matched]]).mean(axis=1)
     same[matched] = difference < options.color_tolerance
-    return float(same.mean())
+    return same
 
 
 def _refine(source: _View, target: _View, start: np.ndarray, options: RegistrationOptions):
     """Coarse-to-fine ICP: coloured when both views have colours, else point-to-point (point-to-plane
     spins a scene of a table and a round object about its axis, a direction it cannot observe). Each
     schedule from the coarsest, the next one, ... the finest alone is run from the start, and the result
-    whose object points (those above the table) fit best at the finest scale is kept, never one worse
-    than the start. Returns the transform, its information matrix, fitness and inlier RMSE."""
+    that fits best at the finest scale is kept, never one worse than the start. The fit is the share of
+    points landing on the target with the same colour (a slide along the table misplaces its texture),
+    or without colours the share of the object's points landing on the target (the table fits a slid
+    alignment too; objects do not). Returns the transform, its information matrix, fitness and inlier
+    RMSE."""
     import open3d as o3d
 
     reg = o3d.pipelines.registration
     final = options.icp_scales_m[-1]
-
-    def object_fit(transform: np.ndarray) -> float:  # the table fits a slid alignment too; objects do not
-        return reg.evaluate_registration(source.objects, target.fine, final, transform).fitness
-
-    transform, best = start, object_fit(start)
+    fit = _FitScore(source, target, options)
+    transform, best = start, fit(start)
     for k in range(len(options.icp_scales_m)):  # coarsest first; a coarse pass can slide off
         try:
             candidate = _icp(source, target, start, options, options.icp_scales_m[k:])
         except RuntimeError:  # Open3D: no correspondences at this distance from the start
             continue
-        score = object_fit(candidate)
+        score = fit(candidate)
         if score > best + 1e-6:
             transform, best = candidate, score
-        if best >= options.good_object_fit:
+        if best >= options.good_fit:
             break
     check = reg.evaluate_registration(source.fine, target.fine, final, transform)
     info = reg.get_information_matrix_from_point_clouds(source.fine, target.fine, final, transform)
     return transform, info, check.fitness, check.inlier_rmse
+
+
+class _FitScore:
+    """How well a transform puts the source view on the target, at the finest ICP scale."""
+
+    def __init__(self, source: _View, target: _View, options: RegistrationOptions) -> None:
+        from scipy.spatial import cKDTree
+
+        self.distance = options.icp_scales_m[-1]
+        self.tolerance = options.color_tolerance
+        self.colored = options.use_color and source.fine.has_colors() and target.fine.has_colors()
+        chosen = source.fine if self.colored else source.objects
+        self.points = np.asarray(chosen.points)
+        self.colors = np.asarray(chosen.colors) if self.colored else None
+        self.target_colors = np.asarray(target.fine.colors) if self.colored else None
+        self.tree = cKDTree(np.asarray(target.fine.points))
+
+    def __call__(self, transform: np.ndarray) -> float:
+        moved = self.points @ transform[:3, :3].T + transform[:3, 3]
+        distance, index = self.tree.query(moved, distance_upper_bound=self.distance)
+        matched = np.isfinite(distance)
+        if not self.colored:
+            return float(matched.mean())
+        difference = np.abs(self.colors[matched] - self.target_colors[index[matched]]).mean(axis=1)
+        return float((difference < self.tolerance).sum() / len(moved))
 
 
 def _icp(source: _View, target: _View, start: np.ndarray, options: RegistrationOptions, scales) -> np.ndarray:
