@@ -408,12 +408,18 @@ def _agreement(source: _TableFrame, target: _TableFrame, tree, in_table: np.ndar
 def _same_surface(moved: np.ndarray, colors, target: _TableFrame, tree, options) -> np.ndarray:
     """Whether each moved source point lies within the RANSAC distance of the target crop, and has the
     same colour when both have colours."""
-    distance, index = tree.query(moved, distance_upper_bound=options.ransac_distance_m)
-    matched = np.isfinite(distance)
-    if colors is None or target.crop_colors is None:
+    return _landing(moved, colors, tree, target.crop_colors, options.ransac_distance_m, options)
+
+
+def _landing(moved: np.ndarray, colors, tree, target_colors, distance: float, options) -> np.ndarray:
+    """Whether each moved point has a target point (in `tree`) within `distance`, of the same colour
+    (within `color_tolerance`) when both sides have colours."""
+    found, index = tree.query(moved, distance_upper_bound=distance)
+    matched = np.isfinite(found)
+    if colors is None or target_colors is None:
         return matched
     same = np.zeros(len(moved), bool)
-    difference = np.abs(colors[matched] - target.crop_colors[index[matched]]).mean(axis=1)
+    difference = np.abs(colors[matched] - target_colors[index[matched]]).mean(axis=1)
     same[matched] = difference < options.color_tolerance
     return same
 
@@ -454,23 +460,19 @@ class _FitScore:
     def __init__(self, source: _View, target: _View, options: RegistrationOptions) -> None:
         from scipy.spatial import cKDTree
 
-        self.distance = options.icp_scales_m[-1]
-        self.tolerance = options.color_tolerance
-        self.colored = options.use_color and source.fine.has_colors() and target.fine.has_colors()
-        chosen = source.fine if self.colored else source.objects
+        self.options = options
+        colored = options.use_color and source.fine.has_colors() and target.fine.has_colors()
+        chosen = source.fine if colored else source.objects
         self.points = np.asarray(chosen.points)
-        self.colors = np.asarray(chosen.colors) if self.colored else None
-        self.target_colors = np.asarray(target.fine.colors) if self.colored else None
+        self.colors = np.asarray(chosen.colors) if colored else None
+        self.target_colors = np.asarray(target.fine.colors) if colored else None
         self.tree = cKDTree(np.asarray(target.fine.points))
 
     def __call__(self, transform: np.ndarray) -> float:
         moved = self.points @ transform[:3, :3].T + transform[:3, 3]
-        distance, index = self.tree.query(moved, distance_upper_bound=self.distance)
-        matched = np.isfinite(distance)
-        if not self.colored:
-            return float(matched.mean())
-        difference = np.abs(self.colors[matched] - self.target_colors[index[matched]]).mean(axis=1)
-        return float((difference < self.tolerance).sum() / len(moved))
+        final = self.options.icp_scales_m[-1]
+        landed = _landing(moved, self.colors, self.tree, self.target_colors, final, self.options)
+        return float(landed.mean())
 
 
 def _icp(source: _View, target: _View, start: np.ndarray, options: RegistrationOptions, scales) -> np.ndarray:
