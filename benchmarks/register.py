@@ -1,6 +1,6 @@
 """Registration time per object on the six real three-view sets (about 100k points per view), with reading;
 with --synthetic N, pose errors on N single-3view scenes whose camera poses are perturbed by 5 degrees and
-2 cm, and on N with no poses given.
+2 cm, and on N with no poses given, and the object cloud's mean distance to the true mesh.
 
 Usage: .venv/bin/python benchmarks/register.py [--synthetic 20]
 Target: at most 1 s per object on the 2-core reference machine; within 1 degree and 3 mm on synthetic views.
@@ -20,6 +20,7 @@ from scipy.spatial.transform import Rotation
 
 from graspctl.io.threeview import find_sets, read_three_view
 from graspctl.pipeline.registration import RegistrationFailed, ViewSet, register, views_from_captures
+from graspctl.synth.catalog import parametric_classes
 from graspctl.synth.generate import SynthOptions, render_scene
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "sorour-3view"
@@ -50,14 +51,16 @@ def real() -> None:
 
 def synthetic(count: int) -> None:
     rng = np.random.default_rng(0)
+    options = SynthOptions("single-3view", seed=1)
+    catalog = {**parametric_classes(), **options.ycb()}
     print(
         f"\n{'synthetic poses':16s} {'sets':>4s} {'within 1 deg/3 mm':>17s} {'rot median/max deg':>19s} "
-        f"{'trans median/max mm':>20s} {'s/set':>6s}"
+        f"{'trans median/max mm':>20s} {'mesh mean/max mm':>17s} {'s/set':>6s}"
     )
     for mode in ("perturbed", "none"):
-        rotation, translation, good, times = [], [], 0, []
+        rotation, translation, good, times, distances = [], [], 0, [], []
         for index in range(count):
-            captures = render_scene(SynthOptions("single-3view", seed=1), index)
+            captures = render_scene(options, index)
             views = views_from_captures(f"s{index}", captures, use_poses=mode == "perturbed")
             truth = np.array([np.linalg.inv(captures[0].T_world_camera) @ c.T_world_camera for c in captures])
             if mode == "perturbed":
@@ -80,10 +83,24 @@ def synthetic(count: int) -> None:
             rotation += angles
             translation += shifts
             good += all(a < 1 and t < 3 for a, t in zip(angles, shifts, strict=True))
+            distances.append(_mesh_distance(result.object_cloud.points, captures[0], catalog) * 1e3)
         print(
             f"{mode:16s} {count:4d} {good:17d} {np.median(rotation):9.2f}/{np.max(rotation):<9.2f} "
-            f"{np.median(translation):10.1f}/{np.max(translation):<9.1f} {np.mean(times):6.2f}"
+            f"{np.median(translation):10.1f}/{np.max(translation):<9.1f} "
+            f"{np.mean(distances):8.2f}/{np.max(distances):<8.2f} {np.mean(times):6.2f}"
         )
+
+
+def _mesh_distance(points: np.ndarray, reference, catalog) -> float:
+    """Mean distance of the object cloud (reference camera frame) to the object's true mesh."""
+    import open3d as o3d
+
+    label = reference.labels.objects[0]
+    mesh = catalog[label.class_name].mesh
+    scene = o3d.t.geometry.RaycastingScene()
+    moved = mesh.vertices @ label.pose[:3, :3].T + label.pose[:3, 3]
+    scene.add_triangles(moved.astype(np.float32), mesh.triangles.astype(np.uint32))
+    return float(scene.compute_distance(o3d.core.Tensor(points.astype(np.float32))).numpy().mean())
 
 
 def _unit(vector: np.ndarray) -> np.ndarray:
