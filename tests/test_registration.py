@@ -58,6 +58,20 @@ def test_real_sets_register_without_getting_worse_and_find_the_object(tmp_path):
         assert np.ptp(obj[:, :2], axis=0).max() < 0.25, name
 
 
+def test_a_real_set_without_poses_or_colours_warns_that_shape_alone_aligned_it(tmp_path):
+    # the real PCDs carry no colours; without their tf file global alignment goes by shape alone
+    data, out = shared_data("sorour-3view"), tmp_path / "reg"
+    command = [sys.executable, "-m", "graspctl", "register-views", str(data), "--name", "banana"]
+    run = subprocess.run(
+        [*command, "--no-poses", "-o", str(out), "-q"], capture_output=True, text=True, timeout=300
+    )
+    assert run.returncode == 0, run.stderr
+    assert "banana: the views have neither poses nor colours" in run.stderr
+    report = json.loads((out / "banana" / "registration.json").read_text())
+    assert report["initial_alignment"] == "global registration"
+    assert any("neither poses nor colours" in w for w in report["warnings"])
+
+
 def test_refinement_stays_near_the_recorded_transforms():
     views = read_three_view(shared_data("sorour-3view"), "coffee_jar")
     result = register(ViewSet("coffee_jar", views.views, views.T_ref_view, views.reference_view))

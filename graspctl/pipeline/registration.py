@@ -165,6 +165,11 @@ def register(views: ViewSet, options: RegistrationOptions = RegistrationOptions(
         edge.fitness, edge.inlier_rmse_m = fitness, rmse
     clock.lap("pose_graph")
     warnings = []
+    if initial_from == "global registration" and not all(view.fine.has_colors() for view in prepared_views):
+        warnings.append(
+            "the views have neither poses nor colours: global alignment went by shape alone, and an "
+            "object that looks the same turned (a box, a can) can merge wrongly; give poses if they exist"
+        )
     for edge in edges:
         if edge.fitness < options.min_fitness:
             message = (
@@ -339,8 +344,9 @@ def _yaw_hypotheses(
     from scipy.spatial import cKDTree
 
     tree = cKDTree(target.crop)
-    step = max(1, len(source.crop) // options.scan_points)
-    scan = _Scan(source.crop[::step], None if source.crop_colors is None else source.crop_colors[::step])
+    scored_points = _scored_points(source)
+    step = max(1, len(scored_points) // options.scan_points)
+    scan = _Scan(scored_points[::step], None if source.crop_colors is None else source.crop_colors[::step])
     coarse_step, fine_step = np.radians(options.yaw_step_deg), np.radians(options.yaw_step_deg / 4)
     reach = options.scan_shift_m
     scored = []
@@ -401,8 +407,14 @@ def _angle_between(a: float, b: float) -> float:
 def _agreement(source: _TableFrame, target: _TableFrame, tree, in_table: np.ndarray, options) -> float:
     """Share of the source crop on the target crop after `in_table` (a transform between the two table
     frames)."""
-    moved = source.crop @ in_table[:3, :3].T + in_table[:3, 3]
+    moved = _scored_points(source) @ in_table[:3, :3].T + in_table[:3, 3]
     return float(_same_surface(moved, source.crop_colors, target, tree, options).mean())
+
+
+def _scored_points(frame: _TableFrame) -> np.ndarray:
+    """The crop when it has colours (the table's texture tells turned views apart), else the object's
+    points alone (a plain table matches itself under any turn and would outvote the object)."""
+    return frame.crop if frame.crop_colors is not None else frame.object_xy
 
 
 def _same_surface(moved: np.ndarray, colors, target: _TableFrame, tree, options) -> np.ndarray:
