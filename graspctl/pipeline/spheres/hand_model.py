@@ -8,7 +8,7 @@ import hashlib
 import itertools
 import os
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -43,7 +43,7 @@ class HandModel:
     finger_centroids: np.ndarray  # (F, 3)
     workspace_centroid: np.ndarray  # (3,)
 
-    @property
+    @cached_property
     def opposition_axes(self) -> np.ndarray:
         """3x3, columns x', y', z' among the base frame's signed axes: z' the one nearest the direction
         from the thumb's workspace centroid to the other fingers' (the Allegro's z, the Panda's -y), x'
