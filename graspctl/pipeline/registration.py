@@ -259,7 +259,7 @@ def _global_alignment(views: list[_View], reference: int, options: RegistrationO
     frames = [_table_frame(v, c, options) for v, c in zip(views, crops, strict=True)]
     poses = np.repeat(np.eye(4)[None], len(views), axis=0)
     target = crops[reference]
-    trees = {reference: cKDTree(frames[reference].crop)}
+    tree = cKDTree(frames[reference].crop)  # the reference crop, scored against by every view
     for k, crop in enumerate(crops):
         if k == reference:
             continue
@@ -278,14 +278,14 @@ def _global_alignment(views: list[_View], reference: int, options: RegistrationO
             ],
             reg.RANSACConvergenceCriteria(options.ransac_iterations, 0.999),
         )
-        hypotheses = [ransac.transformation, *_yaw_hypotheses(frames[k], frames[reference], options)]
+        hypotheses = [ransac.transformation, *_yaw_hypotheses(frames[k], frames[reference], tree, options)]
         best, best_fit = hypotheses[0], -1.0
         for start in hypotheses:
             if not _same_up(start, frames[k], frames[reference]):
                 continue  # turned over: the table would be upside down
             transform, _, _, _ = _refine(views[k], views[reference], start, options)
             in_table = invert(frames[reference].T_view_table) @ transform @ frames[k].T_view_table
-            fit = _agreement(frames[k], frames[reference], trees[reference], in_table, options)
+            fit = _agreement(frames[k], frames[reference], tree, in_table, options)
             if fit > best_fit and _same_up(transform, frames[k], frames[reference]):
                 best, best_fit = transform, fit
         poses[k] = best
@@ -333,17 +333,15 @@ def _same_up(transform: np.ndarray, source: _TableFrame, target: _TableFrame, ma
 
 
 def _yaw_hypotheses(
-    source: _TableFrame, target: _TableFrame, options: RegistrationOptions
+    source: _TableFrame, target: _TableFrame, tree, options: RegistrationOptions
 ) -> list[np.ndarray]:
     """The best rotations about the table normal, each with its best shift along the table, scored by
     how much of the source crop lands on the target crop with the same colour (a box looks the same
     turned half round; the table's texture around it does not), as source-view-to-target-view
     transforms. Shifts are searched around the one that makes the object centroids agree (partial views
     see different sides, so those centroids differ by centimetres, as much as the texture's cells);
-    each distinct peak of the coarse scan is then scanned again finely around itself."""
-    from scipy.spatial import cKDTree
-
-    tree = cKDTree(target.crop)
+    each distinct peak of the coarse scan is then scanned again finely around itself. `tree` holds
+    the target crop."""
     scored_points = _scored_points(source)
     step = max(1, len(scored_points) // options.scan_points)
     scan = _Scan(scored_points[::step], None if source.crop_colors is None else source.crop_colors[::step])
