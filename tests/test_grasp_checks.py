@@ -148,3 +148,24 @@ def test_hand_grasps_need_a_free_pose_and_antipodal_jaws():
     assert not verdict.valid and "inside box" in verdict.reason  # the palm would be in the box
     turned = Grasp("box", "hand", target - np.eye(3) @ model.workspace_centroid, np.eye(3), 1.0)
     assert not _check(turned, _scene(BOX), panda).valid  # across the 8 cm side: the jaws land on the box
+
+
+def test_narrowest_width_is_the_smaller_side_seen_from_above_at_any_yaw():
+    cuboid = Cuboid.from_pose_extents(_yaw(30.0), np.array([0, 0, 0.95]), np.array([0.09, 0.04, 0.1]))
+    turned = ObjectLabel("box", "box", make_transform(cuboid.axes, cuboid.centroid), cuboid=cuboid)
+    assert _scene(turned).narrowest_width("box") == pytest.approx(0.04, abs=1e-4)
+    lying = _label("flat", (0.1, 0.15, 0.03), (0, 0, 0.985))  # 3 cm tall, but 10 cm across at its narrowest
+    assert _scene(lying).narrowest_width("flat") == pytest.approx(0.1, abs=1e-4)
+
+
+def test_grasping_volume_is_the_opening_for_jaws_and_the_thumb_reach_for_a_hand():
+    from graspctl.pipeline.spheres.hand_model import hand_model
+    from graspctl.reports.grasp_metrics import grasp_span_m
+
+    assert grasp_span_m(load_gripper("panda")) == 0.08
+    allegro = hand_model("allegro")
+    span = grasp_span_m(load_gripper("allegro"))
+    centroids = allegro.finger_centroids
+    assert span > np.linalg.norm(centroids[1:] - centroids[0], axis=1).max()  # beyond the centroids
+    assert span < 0.4  # and within the hand's size
+    assert grasp_span_m(load_gripper("schmalz")) is None  # a suction tool closes around nothing

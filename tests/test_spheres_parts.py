@@ -160,3 +160,32 @@ def test_hand_models_are_cached_on_disk_and_read_back_unchanged(tmp_path, monkey
     files[0].write_bytes(b"damaged")
     monkeypatch.setattr(models, "_BUILT", {})
     assert np.array_equal(models.hand_model_for(spec).cloud, built.cloud)  # rebuilt, not an error
+
+
+def test_object_frame_lies_along_a_box_faces_where_principal_axes_do_not():
+    from graspctl.pipeline.spheres.search import object_frame
+
+    # a 5 x 5.5 x 10 cm box standing on a table, turned 30 degrees, seen without its bottom: the two
+    # near-equal sides leave its principal axes wherever the partial views put them
+    rng = np.random.default_rng(3)
+    half = np.array([0.025, 0.0275, 0.05])
+    points = rng.uniform(-half, half, (20000, 3))
+    face = rng.integers(0, 5, len(points))  # 0-3 the sides, 4 the top
+    axis = np.where(face < 2, 0, np.where(face < 4, 1, 2))
+    sign = np.where(face % 2 == 0, 1.0, -1.0)
+    sign[face == 4] = 1.0
+    points[np.arange(len(points)), axis] = sign * half[axis]
+    points = points[(face != 1) | (rng.random(len(points)) < 0.3)][:500]  # one side barely seen
+    a = np.radians(30)
+    turn = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    cloud = points @ turn.T + [0.3, 0.1, 0.05]
+    _, axes, box = object_frame(cloud)
+    # every frame axis is within 2 degrees of one of the box's edges
+    assert np.abs(axes.T @ turn).max(axis=1) == pytest.approx(np.ones(3), abs=1 - np.cos(np.radians(2)))
+    assert np.sort(np.ptp(box, axis=0)) == pytest.approx(np.sort(2 * half), abs=0.002)
+    assert np.linalg.det(axes) == pytest.approx(1.0)
+    principal = np.linalg.svd(cloud - cloud.mean(axis=0), full_matrices=False)[2]
+    assert np.abs(principal @ turn).max(axis=1).min() < np.cos(np.radians(5))  # 5 degrees off or more
+    flat = np.column_stack([rng.random((50, 2)), np.zeros(50)])  # no hull: the principal axes stand in
+    _, axes, _ = object_frame(flat)
+    assert abs(axes[2, 2]) == pytest.approx(1.0)

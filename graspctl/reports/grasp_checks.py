@@ -141,6 +141,15 @@ class GroundTruthScene:
                 return object_id
         return None
 
+    def narrowest_width(self, object_id: str) -> float:
+        """The object's smallest extent across the table's normal (every degree of a half turn): the
+        opening a gripper needs to close around it from above or from the side."""
+        vertices = self.meshes[object_id][0]
+        flat = vertices @ np.column_stack(plane_basis(self.up / np.linalg.norm(self.up)))
+        angles = np.radians(np.arange(180))
+        extents = np.ptp(flat @ np.stack([np.cos(angles), np.sin(angles)]), axis=0)
+        return float(extents.min())
+
     def label(self, object_id: str) -> ObjectLabel:
         return self.labels.by_id(object_id)
 

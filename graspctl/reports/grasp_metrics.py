@@ -52,6 +52,7 @@ def _score_file(path: Path, ground, mesh_root, gripper: GripperSpec, options: Ch
             | {"target": verdict.target, "object_id": plan.best.object_id, "score": plan.best.score}
             | {"off_target": verdict.off_target}
         )
+    capture_row |= _volume_fields(scene, gripper)
     picked: set[str] = set()
     seen: set[str] = set()
     object_rows = []
@@ -72,6 +73,28 @@ def _score_file(path: Path, ground, mesh_root, gripper: GripperSpec, options: Ch
 
 
 _MESHES: dict = {}  # ground-truth meshes read so far, per process
+
+
+def _volume_fields(scene: GroundTruthScene, gripper: GripperSpec) -> dict:
+    """For a scene of one object (the spheres paper's protocol): its narrowest width and whether it is
+    within the gripper's grasping volume (at most the gripper's span)."""
+    span = grasp_span_m(gripper)
+    if span is None or len(scene.labels.objects) != 1:
+        return {}
+    width = scene.narrowest_width(scene.labels.objects[0].object_id)
+    return {"narrowest_width_m": width, "within_volume": width <= span}
+
+
+def grasp_span_m(gripper: GripperSpec) -> float | None:
+    """The widest object the gripper can close around: a jaw gripper's opening, a hand's reach between
+    thumb and fingers (its spheres model); None for suction and magnetic tools."""
+    if gripper.kind == "parallel":
+        return gripper.max_opening_m
+    if gripper.kind == "hand" and gripper.urdf is not None:
+        from graspctl.pipeline.spheres.hand_model import hand_model_for
+
+        return hand_model_for(gripper).span_m
+    return None
 
 
 def score_grasps(
@@ -115,10 +138,16 @@ def score_grasps(
         for capture, reason in read_failures(folder).items():
             labels = truth.by_capture.get(capture)
             expected = len(labels.labels.objects) if labels is not None else 0
+            volume = (
+                _volume_fields(GroundTruthScene(labels.labels, truth.mesh_root, _MESHES), grippers[key[1]])
+                if labels is not None
+                else {}
+            )
             groups[key].append(
                 {"capture": capture, "planner": key[0], "gripper": key[1], "detections": key[2], "file": None}
                 | {"time_s": None, "labelled_objects": expected, "objects_picked": 0, "modality": None}
                 | {"valid": False, "reason": f"failed: {reason}"}
+                | volume
             )
             report.notes.append(f"{folder}: capture {capture} failed to plan ({reason}); scored as a failure")
     captures = []
@@ -155,6 +184,10 @@ def score_grasps(
             / max(sum(r["labelled_objects"] for r in rows), 1),
             "main_failure": failures.most_common(1)[0][0] if failures else None,
         }
+        within = [r["valid"] for r in rows if r.get("within_volume")]
+        if any("within_volume" in r for r in rows):  # the paper's robot results count such objects only
+            record["n_within_volume"] = len(within)
+            record["success_rate_within_volume"] = float(np.mean(within)) if within else float("nan")
         if chosen.get("multi_cup"):  # the multi-cup paper's motivation: cups on objects not picked
             record["n_multi_cup"] = chosen["multi_cup"]
             record["off_target_rate"] = float(np.mean([bool(r.get("off_target")) for r in rows]))

@@ -56,6 +56,13 @@ class HandModel:
         x = across[np.argmax(across @ self.workspace_centroid)]
         return np.column_stack([x, np.cross(z, x), z])
 
+    @cached_property
+    def span_m(self) -> float:
+        """The farthest apart a sphere of the thumb's workspace and one of another finger's lie: the
+        widest object the hand can reach across between thumb and finger."""
+        thumb, others = self.sphere_centres[0], self.sphere_centres[1:].reshape(-1, 3)
+        return float(np.linalg.norm(thumb[:, None] - others[None], axis=2).max())
+
 
 def _chains(kinematics: GripperKinematics, tips: list[str]) -> list[set[str]]:
     """For each fingertip, the frames from it up to (not including) the frames every finger shares."""

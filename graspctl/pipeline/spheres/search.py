@@ -57,9 +57,22 @@ def metric_grid(model: HandModel, power: float):
 
 
 def object_frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Centroid, principal axes (columns, right-handed) and the box (low, high corners) in those axes."""
+    """Centroid, the axes of the object's bounding box (columns, right-handed) and the box (low, high
+    corners) in those axes.
+
+    The box is the smallest one found over the cloud's convex hull (Open3D's minimal oriented box): its
+    faces lie along a box's or a carton's faces, and the orientation grid of 90-degree steps is taken in
+    it, so a jaw closes square to them. Principal axes miss a cuboid's faces by 10-30 degrees when the
+    cloud lacks its bottom or two of its sides are nearly equal; they remain for clouds too flat for a
+    hull."""
     centroid = points.mean(axis=0)
-    axes = np.linalg.svd(points - centroid, full_matrices=False)[2].T
+    spread = np.linalg.svd(points - centroid, full_matrices=False)
+    axes = spread[2].T
+    if len(points) >= 4 and spread[1][-1] > 1e-6 * spread[1][0]:
+        import open3d as o3d
+
+        box = o3d.geometry.OrientedBoundingBox.create_from_points_minimal(o3d.utility.Vector3dVector(points))
+        axes = np.asarray(box.R, dtype=float).copy()
     if np.linalg.det(axes) < 0:
         axes[:, 2] *= -1
     local = (points - centroid) @ axes
