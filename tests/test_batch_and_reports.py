@@ -7,6 +7,8 @@ import shutil
 from pathlib import Path
 
 import cv2
+import pandas as pd
+import pytest
 
 from tests.test_cli import run
 
@@ -103,6 +105,16 @@ def test_demo_command_runs_the_whole_job(tmp_path):
     assert {("grasps", g, "ground_truth") for g in ("hcg", "panda", "schmalz")} <= kinds
     spheres = json.loads((tmp_path / "demo" / "single-3view" / "report" / "report.json").read_text())
     assert {r["gripper"] for r in spheres["rows"] if r["kind"] == "grasps"} == {"panda", "allegro"}
+    captures = pd.read_csv(tmp_path / "demo" / "single-3view" / "report" / "grasp_captures.csv")
+    for row in (r for r in spheres["rows"] if r["kind"] == "grasps"):
+        mine = captures[captures.gripper == row["gripper"]]
+        span = 0.08 if row["gripper"] == "panda" else 0.2  # the Allegro reaches farther than any object
+        within = mine[mine.narrowest_width_m <= span]
+        assert row["n_within_volume"] == len(within) == mine.within_volume.sum()
+        expected = within.valid.mean() if len(within) else None  # NaN is written as null
+        assert row["success_rate_within_volume"] == pytest.approx(expected)
+    # the demo's two objects are 8.0 and 9.1 cm at their narrowest: beyond the Panda's 8 cm, within the hand
+    assert [r["n_within_volume"] for r in spheres["rows"] if r["kind"] == "grasps"] == [2, 0]
     cups = json.loads((tmp_path / "demo" / "msc-bin" / "report" / "report.json").read_text())
     planners = {r["planner"] for r in cups["rows"] if r["kind"] == "grasps"}
     assert planners == {"msc", "msc-net", "msc-single", "msc-footprint"}
