@@ -79,9 +79,9 @@ def object_frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return centroid, axes, np.stack([local.min(axis=0), local.max(axis=0)])
 
 
-def position_samples(points: np.ndarray, count: int) -> np.ndarray:
-    """About `count` points on a regular grid filling the object's box (k per axis, k^3 <= count)."""
-    centroid, axes, box = object_frame(points)
+def position_samples(centroid: np.ndarray, axes: np.ndarray, box: np.ndarray, count: int) -> np.ndarray:
+    """About `count` points on a regular grid filling the object's box (`object_frame`'s; k per axis,
+    k^3 <= count)."""
     k = max(1, round(count ** (1 / 3)))
     grid = np.stack(np.meshgrid(*(np.linspace(box[0, i], box[1, i], k) for i in range(3)), indexing="ij"), -1)
     return centroid + grid.reshape(-1, 3) @ axes.T
@@ -112,8 +112,8 @@ def search(
     options = options or SpheresOptions()
     start = time.perf_counter()
     points = np.asarray(object_points, dtype=float)
-    centroid, axes, _ = object_frame(points)
-    positions = position_samples(points, options.positions)
+    centroid, axes, box = object_frame(points)
+    positions = position_samples(centroid, axes, box, options.positions)
     rotations = orientation_samples(model, kind, options, axes)
     grid = metric_grid(model, options.power)
     job = _Job(model, grid, points, centroid, positions, table_plane, options)
