@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The CI regression benchmark: plan the bundled demo scenes (fixed seed) with the hybrid gripper from
-# ground-truth detections, and the multi-cup bin with msc (ground-truth masks) and msc-net (RGB-D),
-# and gate each report against its committed baseline in benchmarks/baselines.
+# ground-truth detections, the multi-cup bin with msc (ground-truth masks) and msc-net (RGB-D), and the
+# three-view objects with the spheres planner (Panda and Allegro, registered inline), and gate each
+# report against its committed baseline in benchmarks/baselines.
 # Exit 1 when a row lost more than 2 points of success rate or got more than 2x slower.
 # Refresh the baselines (after an intended change): bash scripts/regression.sh --update
 set -euo pipefail
@@ -11,8 +12,12 @@ demo=$(.venv/bin/python -c "import graspctl, pathlib; print(pathlib.Path(graspct
 out=$(mktemp -d)
 trap 'rm -rf "$out"' EXIT
 status=0
-for preset in tabletop dense bin double metallic msc-bin; do
-  if [ "$preset" = msc-bin ]; then
+for preset in tabletop dense bin double metallic msc-bin single-3view; do
+  if [ "$preset" = single-3view ]; then
+    for gripper in panda allegro; do
+      $G plan "$demo/$preset" --planner spheres --gripper $gripper -o "$out/$preset/grasps-$gripper" -q
+    done
+  elif [ "$preset" = msc-bin ]; then
     $G plan "$demo/$preset" --planner msc --gt-detections --gripper msc4 -o "$out/$preset/grasps-msc" -q
     $G plan "$demo/$preset" --planner msc-net --gripper msc4 -o "$out/$preset/grasps-msc-net" -q
   else
