@@ -185,4 +185,7 @@ def test_spheres_plans_every_real_object_collision_free_with_both_grippers(tmp_p
             assert heights.min() > 0, (gripper, name)  # above the table
             local = (cloud.points - grasp.position) @ grasp.rotation
             assert not model.ellipsoids.inside(local).any(), (gripper, name)  # clear of the object cloud
+            # some finger can reach the object (the real mug's best pose reached nothing once)
+            gaps = np.linalg.norm(local[:, None, None] - model.sphere_centres[None], axis=3)
+            assert (gaps < model.sphere_radii[None]).any(), (gripper, name)
             assert cv2.imread(str(out / f"{name}.png")) is not None

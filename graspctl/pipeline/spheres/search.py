@@ -186,8 +186,11 @@ class _Job:
             p = positions[keep]
             t = p - rotation @ model.workspace_centroid
             scores = _metrics(model, self.grid, rotated, taus[keep], self.centroid, p, rotation, t, options)
-            k = int(np.argmax(scores[:, 4]))
-            if scores[k, 4] > best[0]:
+            # section III-B relaxes "every finger reaches the object" so that small objects can be held
+            # by some fingers; a pose where no finger's workspace holds an object point grasps nothing
+            total = np.where(scores[:, 1] > 0, scores[:, 4], -np.inf)
+            k = int(np.argmax(total))
+            if total[k] > best[0]:
                 best = (scores[k, 4], (rotation, t[k]), scores[k])
             timing["metrics"] += time.perf_counter() - clock
         return (*best, free_count, timing)
