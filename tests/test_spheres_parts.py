@@ -189,3 +189,36 @@ def test_object_frame_lies_along_a_box_faces_where_principal_axes_do_not():
     flat = np.column_stack([rng.random((50, 2)), np.zeros(50)])  # no hull: the principal axes stand in
     _, axes, _ = object_frame(flat)
     assert abs(axes[2, 2]) == pytest.approx(1.0)
+
+
+def test_metric_grid_counts_agree_with_the_exact_sphere_and_region_tests():
+    from graspctl.pipeline.spheres.hand_model import hand_model
+    from graspctl.pipeline.spheres.metric_grid import VOXEL_M, build_metric_grid
+
+    model = hand_model("allegro")
+    grid = build_metric_grid(model, 10.0)
+    rng = np.random.default_rng(5)
+    low, high = grid.origin - 0.03, grid.origin + np.array(grid.shape) * VOXEL_M + 0.03  # some off the grid
+    points = rng.uniform(low, high, (400, 3))
+    shifts = rng.normal(0, 0.01, (150, 3))  # more than one chunk of candidates
+    on_finger, spheres, regions = grid.tally(points, shifts)
+    for n in (0, 70, 149):
+        local = points - shifts[n]
+        exact_on, exact_spheres = points_in_spheres(model.sphere_centres, model.sphere_radii, local[None])
+        exact_regions = model.support.inside(local, 10.0).sum(axis=1)
+        # a voxel's centre stands for its points: only those within a voxel of a surface may differ
+        assert np.abs(on_finger[n] - exact_on[0]).max() <= 0.02 * len(points)
+        assert np.abs(spheres[n] - exact_spheres[0]).max() <= 1
+        assert np.abs(regions[n] - exact_regions).max() <= 0.01 * len(points)
+    # points well inside each thin support slab (its middle, away from its rim) count in that slab alone
+    support = model.support
+    thin = np.argmin(support.semi_axes, axis=1)
+    middles = []
+    for offset, semi, axis in zip(support.offsets, support.semi_axes, thin, strict=True):
+        reach = 0.7 * semi
+        reach[axis] = 0.0005
+        middles.append(rng.uniform(offset - reach, offset + reach, (50, 3)))
+    regions = grid.tally(np.concatenate(middles), np.zeros((1, 3)))[2]
+    assert regions[0].tolist() == [50] * len(support)
+    far = grid.tally(points, np.array([[1.0, 1.0, 1.0], [-1.0, -1.0, -1.0]]))  # every point off the grid
+    assert all(not part.any() for part in far)

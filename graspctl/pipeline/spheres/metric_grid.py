@@ -12,6 +12,7 @@ import numpy as np
 from graspctl.pipeline.spheres.hand_model import HandModel
 
 VOXEL_M = 0.0025
+CHUNK = 64  # candidates per lookup: their (CHUNK, M) temporaries stay in the processor's cache
 SPHERE_BITS = 10  # one per workspace sphere of a finger (n_sp <= 10)
 POPCOUNT = np.array([bin(v).count("1") for v in range(1 << SPHERE_BITS)], dtype=np.int64)
 
@@ -20,26 +21,34 @@ POPCOUNT = np.array([bin(v).count("1") for v in range(1 << SPHERE_BITS)], dtype=
 class MetricGrid:
     origin: np.ndarray
     shape: tuple[int, int, int]
-    masks: np.ndarray  # (X * Y * Z,) int64
+    masks: np.ndarray  # (X * Y * Z + 1,) int64, the last one empty (for points off the grid)
     fingers: int
     regions: int
 
     def lookup(self, points: np.ndarray, shifts: np.ndarray) -> np.ndarray:
         """The masks (N, M) of points (M, 3) moved by -shifts (N, 3), in the gripper frame; 0 off the grid.
 
-        Indices are taken as unsigned, so one comparison per axis rejects both sides of the grid."""
+        One axis at a time in 32-bit integers (the grid has far fewer than 2^31 voxels), so that the
+        (N, M) temporaries stay small; indices are taken as unsigned, so one comparison per axis rejects
+        both sides of the grid, and a point off the grid reads the empty voxel kept past the end."""
         scale = np.float32(1.0 / VOXEL_M)
         base = ((points - self.origin) * scale).astype(np.float32)
-        index = (
-            np.floor(base[None] - (shifts * scale).astype(np.float32)[:, None])
-            .astype(np.int64)
-            .view(np.uint64)
-        )
-        nx, ny, nz = (np.uint64(v) for v in self.shape)
-        x, y, z = index[..., 0], index[..., 1], index[..., 2]
-        inside = (x < nx) & (y < ny) & (z < nz)
-        flat = np.where(inside, (x * ny + y) * nz + z, np.uint64(0))
-        return np.where(inside, self.masks[flat], 0)
+        moved = (shifts * scale).astype(np.float32)
+        flat = np.zeros((len(shifts), len(points)), np.uint32)
+        inside = np.ones(flat.shape, bool)
+        strides = (self.shape[1] * self.shape[2], self.shape[2], 1)
+        for axis, (size, stride) in enumerate(zip(self.shape, strides, strict=True)):
+            index = np.floor(base[None, :, axis] - moved[:, axis, None]).astype(np.int32).view(np.uint32)
+            inside &= index < size
+            flat += index * np.uint32(stride)
+        return self.masks[np.where(inside, flat, np.uint32(len(self.masks) - 1))]
+
+    def tally(self, points: np.ndarray, shifts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`counts` of the `lookup` masks, CHUNK candidates at a time."""
+        parts = [
+            self.counts(self.lookup(points, shifts[s : s + CHUNK])) for s in range(0, len(shifts), CHUNK)
+        ]
+        return tuple(np.concatenate(part) for part in zip(*parts, strict=True))
 
     def counts(self, masks: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """From candidates' point masks (N, M): n_o^f and n_sp^f (N, F), and points per support region
@@ -78,4 +87,4 @@ def build_metric_grid(model: HandModel, power: float) -> MetricGrid:
     inside = model.support.inside(centres, power)
     for region in range(len(model.support)):
         masks[inside[region]] |= np.int64(1) << (SPHERE_BITS * fingers + region)
-    return MetricGrid(low, shape, masks, fingers, len(model.support))
+    return MetricGrid(low, shape, np.append(masks, np.int64(0)), fingers, len(model.support))

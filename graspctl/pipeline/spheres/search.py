@@ -203,8 +203,7 @@ def _metrics(
     (object points in each gripper frame: `rotated` - tau), the sphere and support counts looked up in
     the metric grid."""
     psi1 = centroid_metric(np.linalg.norm(positions - centroid, axis=1), options.weights)
-    masks = grid.lookup(rotated, taus)
-    on_finger, spheres, regions = grid.counts(masks)
+    on_finger, spheres, regions = grid.tally(rotated, taus)
     psi2 = sphere_metric(on_finger, spheres)
     psi3 = support_metric(regions)
     object_centroids = (centroid - translations) @ rotation
