@@ -222,3 +222,21 @@ def test_metric_grid_counts_agree_with_the_exact_sphere_and_region_tests():
     assert regions[0].tolist() == [50] * len(support)
     far = grid.tally(points, np.array([[1.0, 1.0, 1.0], [-1.0, -1.0, -1.0]]))  # every point off the grid
     assert all(not part.any() for part in far)
+
+
+@pytest.mark.parametrize("power", [2.0, 10.0])
+def test_collision_query_agrees_with_the_power_sum_at_every_point(power):
+    from scipy.spatial import cKDTree
+
+    from graspctl.pipeline.spheres.search import _any_within_one
+
+    rng = np.random.default_rng(int(power))
+    points = rng.uniform(-3, 3, (40, 3))
+    queries = rng.uniform(-3.5, 3.5, (4000, 3))
+    sums = (np.abs(queries[:, None] - points[None]) ** power).sum(axis=2)  # (4000, 40)
+    expected = (sums < 1.0).any(axis=1)
+    assert 0.05 < expected.mean() < 0.95  # both answers occur
+    near = np.abs(sums.min(axis=1) ** (1 / power) - 1) < 0.05
+    assert near.sum() > 20  # and queries close to an ellipsoid's surface, where the cube tests cannot decide
+    tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
+    assert np.array_equal(_any_within_one(tree, queries, power), expected)

@@ -172,12 +172,16 @@ class _Job:
                 )
                 keep &= lowest > options.table_clearance_m
             rotated = points @ rotation
+            trees = {}  # ellipsoids of the same semi-axes (the palm's slabs, alike fingers) share one
             for centre, semi in zip(model.ellipsoids.offsets, model.ellipsoids.semi_axes, strict=True):
                 if not keep.any():
                     break
-                tree = cKDTree((rotated - centre) / semi)
-                distance, _ = tree.query(taus[keep] / semi, k=1, p=options.power, distance_upper_bound=1.0)
-                keep[np.flatnonzero(keep)[distance < 1.0]] = False
+                if tuple(semi) not in trees:
+                    trees[tuple(semi)] = cKDTree(rotated / semi, balanced_tree=False, compact_nodes=False)
+                queries = (taus[keep] + centre) / semi
+                keep[np.flatnonzero(keep)[_any_within_one(trees[tuple(semi)], queries, options.power)]] = (
+                    False
+                )
             timing["collision"] += time.perf_counter() - clock
             if not keep.any():
                 continue
@@ -194,6 +198,19 @@ class _Job:
                 best = (scores[k, 4], (rotation, t[k]), scores[k])
             timing["metrics"] += time.perf_counter() - clock
         return (*best, free_count, timing)
+
+
+def _any_within_one(tree, queries: np.ndarray, power: float) -> np.ndarray:
+    """For each query, whether a tree point lies within power-l distance 1 of it (inside the unit
+    special ellipsoid). That ball lies inside the unit cube and holds the cube of half-side 3^(-1/l), so
+    the cheaper Chebyshev distance settles most queries and the power-l distance only the rest."""
+    chebyshev, _ = tree.query(queries, k=1, p=np.inf, distance_upper_bound=1.0)
+    hit = chebyshev < 3.0 ** (-1.0 / power)
+    unsure = np.flatnonzero(~hit & (chebyshev < 1.0))
+    if len(unsure):
+        exact, _ = tree.query(queries[unsure], k=1, p=power, distance_upper_bound=1.0)
+        hit[unsure] = exact < 1.0
+    return hit
 
 
 def _metrics(
