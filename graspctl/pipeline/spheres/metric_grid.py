@@ -1,7 +1,8 @@
 """A voxel grid in the gripper frame that tells, for any point, which workspace spheres and support
-regions hold it: bit 10 f + s for sphere s of finger f, bit 10 F + r for support region r. The metrics
-of millions of candidates then cost one lookup per object point (2.5 mm voxels: a point within half a
-voxel of a sphere's or region's surface may be counted on the wrong side)."""
+regions hold it: in `masks` bit 10 f + s for sphere s of finger f, in `flags` bit f for any sphere of
+finger f and bit F + r for support region r. The metrics of millions of candidates then cost one lookup
+per object point (2.5 mm voxels: a point within half a voxel of a sphere's or region's surface may be
+counted on the wrong side)."""
 
 from __future__ import annotations
 
@@ -22,15 +23,17 @@ class MetricGrid:
     origin: np.ndarray
     shape: tuple[int, int, int]
     masks: np.ndarray  # (X * Y * Z + 1,) int64, the last one empty (for points off the grid)
+    flags: np.ndarray  # (X * Y * Z + 1,) uint16: bit f in some sphere of finger f, bit F + r in region r
     fingers: int
     regions: int
 
-    def lookup(self, points: np.ndarray, shifts: np.ndarray) -> np.ndarray:
-        """The masks (N, M) of points (M, 3) moved by -shifts (N, 3), in the gripper frame; 0 off the grid.
+    def voxels(self, points: np.ndarray, shifts: np.ndarray) -> np.ndarray:
+        """Flat voxel indices (N, M) of points (M, 3) moved by -shifts (N, 3), in the gripper frame; the
+        empty voxel past the end for points off the grid.
 
         One axis at a time in 32-bit integers (the grid has far fewer than 2^31 voxels), so that the
         (N, M) temporaries stay small; indices are taken as unsigned, so one comparison per axis rejects
-        both sides of the grid, and a point off the grid reads the empty voxel kept past the end."""
+        both sides of the grid."""
         scale = np.float32(1.0 / VOXEL_M)
         base = ((points - self.origin) * scale).astype(np.float32)
         moved = (shifts * scale).astype(np.float32)
@@ -41,32 +44,34 @@ class MetricGrid:
             index = np.floor(base[None, :, axis] - moved[:, axis, None]).astype(np.int32).view(np.uint32)
             inside &= index < size
             flat += index * np.uint32(stride)
-        return self.masks[np.where(inside, flat, np.uint32(len(self.masks) - 1))]
+        return np.where(inside, flat, np.uint32(len(self.masks) - 1))
 
     def tally(self, points: np.ndarray, shifts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """`counts` of the `lookup` masks, CHUNK candidates at a time."""
+        """`counts` for the candidates' shifts, CHUNK candidates at a time."""
         parts = [
-            self.counts(self.lookup(points, shifts[s : s + CHUNK])) for s in range(0, len(shifts), CHUNK)
+            self.counts(self.voxels(points, shifts[s : s + CHUNK])) for s in range(0, len(shifts), CHUNK)
         ]
         return tuple(np.concatenate(part) for part in zip(*parts, strict=True))
 
-    def counts(self, masks: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """From candidates' point masks (N, M): n_o^f and n_sp^f (N, F), and points per support region
-        (N, R)."""
-        on_finger, spheres = [], []
-        for finger in range(self.fingers):
-            bits = (masks >> (SPHERE_BITS * finger)) & ((1 << SPHERE_BITS) - 1)
-            on_finger.append(np.count_nonzero(bits, axis=1))
-            spheres.append(POPCOUNT[np.bitwise_or.reduce(bits, axis=1)])
-        base = SPHERE_BITS * self.fingers
-        regions = [np.count_nonzero(masks & (np.int64(1) << (base + r)), axis=1) for r in range(self.regions)]
-        return np.stack(on_finger, axis=1), np.stack(spheres, axis=1), np.stack(regions, axis=1)
+    def counts(self, voxels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """From candidates' point voxels (N, M): n_o^f and n_sp^f (N, F), and points per support region
+        (N, R). The points per finger and region count one flag bit each; a finger's active spheres are
+        the bits of its field in the union of the points' masks."""
+        flags = self.flags[voxels]
+        per_bit = np.stack(
+            [np.count_nonzero(flags & np.uint16(1 << b), axis=1) for b in range(self.fingers + self.regions)],
+            axis=1,
+        )
+        touched = np.bitwise_or.reduce(self.masks[voxels], axis=1)
+        fields = (touched[:, None] >> (SPHERE_BITS * np.arange(self.fingers))) & ((1 << SPHERE_BITS) - 1)
+        return per_bit[:, : self.fingers], POPCOUNT[fields], per_bit[:, self.fingers :]
 
 
 def build_metric_grid(model: HandModel, power: float) -> MetricGrid:
     fingers, count = model.sphere_centres.shape[:2]
-    if count > SPHERE_BITS or SPHERE_BITS * fingers + len(model.support) > 63:
-        raise ValueError("too many workspace spheres or support regions for one 64-bit mask")
+    regions = len(model.support)
+    if count > SPHERE_BITS or SPHERE_BITS * fingers > 63 or fingers + regions > 16:
+        raise ValueError("too many fingers, workspace spheres or support regions for the grid's bit masks")
     low = np.minimum(
         (model.sphere_centres - model.sphere_radii[..., None]).reshape(-1, 3).min(axis=0),
         (model.support.offsets - model.support.semi_axes).min(axis=0),
@@ -77,14 +82,15 @@ def build_metric_grid(model: HandModel, power: float) -> MetricGrid:
     )
     shape = tuple(int(v) for v in np.ceil((high - low) / VOXEL_M) + 1)
     centres = low + (np.indices(shape).reshape(3, -1).T + 0.5) * VOXEL_M
-    masks = np.zeros(len(centres), np.int64)
+    masks = np.zeros(len(centres) + 1, np.int64)  # the extra last voxel stays empty
+    flags = np.zeros(len(centres) + 1, np.uint16)
     for finger in range(fingers):
         for sphere in range(count):
             d2 = np.sum((centres - model.sphere_centres[finger, sphere]) ** 2, axis=1)
-            masks[d2 < model.sphere_radii[finger, sphere] ** 2] |= np.int64(1) << (
-                SPHERE_BITS * finger + sphere
-            )
+            within = np.flatnonzero(d2 < model.sphere_radii[finger, sphere] ** 2)
+            masks[within] |= np.int64(1) << (SPHERE_BITS * finger + sphere)
+            flags[within] |= np.uint16(1 << finger)
     inside = model.support.inside(centres, power)
-    for region in range(len(model.support)):
-        masks[inside[region]] |= np.int64(1) << (SPHERE_BITS * fingers + region)
-    return MetricGrid(low, shape, np.append(masks, np.int64(0)), fingers, len(model.support))
+    for region in range(regions):
+        flags[np.flatnonzero(inside[region])] |= np.uint16(1 << (fingers + region))
+    return MetricGrid(low, shape, masks, flags, fingers, regions)
