@@ -29,7 +29,8 @@ from graspctl.io.sources import open_captures
 from graspctl.pipeline.gt_detections import detections_from_labels
 from graspctl.pipeline.msc.footprint import FootprintPlanner
 from graspctl.pipeline.msc.geometric import MscPlanner
-from graspctl.pipeline.msc.net.planner import NetOptions, NetPlanner
+from graspctl.pipeline.msc.net.options import NetOptions
+from graspctl.pipeline.msc.net.planner import NetPlanner
 from graspctl.pipeline.msc.single_cup import SingleCupPlanner
 from graspctl.reports.grasp_checks import CheckOptions, GroundTruthScene, check_grasp
 from graspctl.synth.generate import SynthOptions, write_dataset

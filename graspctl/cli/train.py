@@ -10,8 +10,6 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from graspctl.errors import InputError
 from graspctl.grippers.registry import load_gripper
-from graspctl.pipeline.msc.net.train import Progress as TrainProgress
-from graspctl.pipeline.msc.net.train import TrainOptions, train_msc_net
 
 MODELS = ("msc",)
 
@@ -35,6 +33,9 @@ def train_command(
     Example: graspctl synth --preset msc-bin --count 900 --seed 1000 -o data/msc-train;
     graspctl train msc data/msc-train -o msc_net.pt
     """
+    from graspctl.pipeline.msc.net.train import Progress as TrainProgress  # loads PyTorch: only when training
+    from graspctl.pipeline.msc.net.train import TrainOptions, train_msc_net
+
     if model not in MODELS:
         raise InputError(Path(model), f"unknown model; choose one of {', '.join(MODELS)}")
     if not dataset.exists():

@@ -19,10 +19,18 @@ from graspctl.pipeline.batch import BatchResult, finished_when_valid, run_per_ca
 from graspctl.pipeline.gt_detections import detections_from_labels
 from graspctl.pipeline.msc.footprint import FootprintOptions, FootprintPlanner
 from graspctl.pipeline.msc.geometric import MscOptions, MscPlanner
-from graspctl.pipeline.msc.net.planner import NetOptions, NetPlanner
+from graspctl.pipeline.msc.net.options import NetOptions
 from graspctl.pipeline.msc.single_cup import SingleCupOptions, SingleCupPlanner
 from graspctl.pipeline.multimodal import MultimodalOptions, MultimodalPlanner
 from graspctl.pipeline.spheres.search import SpheresOptions
+
+
+def _net_planner(gripper: GripperSpec, options: NetOptions):
+    """msc-net's planner, imported when it is used: loading PyTorch takes longer than most plans."""
+    from graspctl.pipeline.msc.net.planner import NetPlanner
+
+    return NetPlanner(gripper, options)
+
 
 # planner name: (options type, planner type); spheres plans registered view sets, not captures
 PLANNER_TYPES = {
@@ -31,7 +39,7 @@ PLANNER_TYPES = {
     "msc": (MscOptions, MscPlanner),
     "msc-single": (SingleCupOptions, SingleCupPlanner),
     "msc-footprint": (FootprintOptions, FootprintPlanner),
-    "msc-net": (NetOptions, NetPlanner),
+    "msc-net": (NetOptions, _net_planner),
 }
 PLANNERS = tuple(PLANNER_TYPES)
 DEPTH_ONLY = ("msc-single", "msc-footprint", "msc-net")  # planners that take no detections

@@ -5,7 +5,7 @@ the grasp head turned back into a hand pose on the surface, and the cups activat
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -15,7 +15,6 @@ from graspctl.core.capture import Capture
 from graspctl.core.grasp import Grasp, GraspPlan
 from graspctl.grippers.spec import GripperSpec
 from graspctl.pipeline.msc.cups import (
-    ACTIVATION_THRESHOLD,
     CupLayout,
     activation,
     disk_samples,
@@ -25,6 +24,7 @@ from graspctl.pipeline.msc.cups import (
 from graspctl.pipeline.msc.homography import feature_scale
 from graspctl.pipeline.msc.net.checkpoint import load_network
 from graspctl.pipeline.msc.net.model import LEVELS, surface_grids, warp_features
+from graspctl.pipeline.msc.net.options import NetOptions
 from graspctl.pipeline.msc.net.samples import MASK_STRIDE, network_input
 from graspctl.pipeline.msc.net.targets import decode_boxes, decode_grasps
 from graspctl.pipeline.msc.scoring import hand_clear
@@ -36,28 +36,6 @@ PRE_NMS = 200  # the strongest cells that enter non-maximum suppression
 GRID_STRIDE = 2  # depth pixels used for surface planes and the hand's clearance
 
 
-@dataclass(frozen=True)
-class NetOptions:
-    checkpoint: str | None = None  # None: the checkpoint that ships with graspctl
-    surface_threshold: float = 0.4  # objectness above which a surface is detected
-    nms_iou: float = 0.5
-    max_surfaces: int = 30
-    mask_threshold: float = 0.5
-    mask_margin_px: int = 2  # cups are activated on the predicted mask shrunk by this much
-    grasp_threshold: float = 0.05  # boxes scoring lower are not grasps
-    candidates: int = 5  # boxes per surface tried, best first
-    threshold: float = ACTIVATION_THRESHOLD
-    disk_samples: int = 32
-    clearance_m: float = 0.005
-    height_weight: float = 0.5
-    max_grasps: int = 20
-    device: str = "auto"  # cpu, cuda, or auto (a GPU when there is one)
-    use_instance_mask: bool = False  # only surfaces mostly on the capture's instance mask (a workspace)
-
-    def to_params(self) -> dict:
-        return asdict(self)
-
-
 @dataclass
 class DetectedSurface:
     mask: np.ndarray  # full-resolution
@@ -66,16 +44,16 @@ class DetectedSurface:
 
 
 class NetPlanner:
-    def __init__(self, gripper: GripperSpec, options: NetOptions = NetOptions()) -> None:
-        self.gripper, self.options = gripper, options
+    def __init__(self, gripper: GripperSpec, options: NetOptions | None = None) -> None:
+        self.gripper, self.options = gripper, options or NetOptions()
         self.layout = CupLayout.of(gripper)
-        device = options.device
+        device = self.options.device
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
         self.device = device
-        self.model, meta = load_network(options.checkpoint, device)
+        self.model, meta = load_network(self.options.checkpoint, device)
         self.period = float(meta.get("theta_period", self.layout.symmetry_period()))
-        self.samples = disk_samples(options.disk_samples)
+        self.samples = disk_samples(self.options.disk_samples)
         self._warm_up()
 
     @torch.no_grad()

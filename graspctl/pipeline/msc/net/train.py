@@ -202,7 +202,8 @@ def _train_masks(model, training, validation, options, state, checkpoint, meta, 
 def validate_masks(model, samples: list[Sample], device) -> dict:
     """Loss and surface recall (share of labelled surfaces that a detected mask covers with IoU >= 0.5)
     on held-out samples."""
-    from graspctl.pipeline.msc.net.planner import NetOptions, detect_masks
+    from graspctl.pipeline.msc.net.options import NetOptions
+    from graspctl.pipeline.msc.net.planner import detect_masks
 
     model.eval()
     rng = np.random.default_rng(0)

@@ -1,0 +1,29 @@
+"""The options of `msc-net`, apart from its planner so that reading them does not load PyTorch."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+from graspctl.pipeline.msc.cups import ACTIVATION_THRESHOLD
+
+
+@dataclass(frozen=True)
+class NetOptions:
+    checkpoint: str | None = None  # None: the checkpoint that ships with graspctl
+    surface_threshold: float = 0.4  # objectness above which a surface is detected
+    nms_iou: float = 0.5
+    max_surfaces: int = 30
+    mask_threshold: float = 0.5
+    mask_margin_px: int = 2  # cups are activated on the predicted mask shrunk by this much
+    grasp_threshold: float = 0.05  # boxes scoring lower are not grasps
+    candidates: int = 5  # boxes per surface tried, best first
+    threshold: float = ACTIVATION_THRESHOLD
+    disk_samples: int = 32
+    clearance_m: float = 0.005
+    height_weight: float = 0.5
+    max_grasps: int = 20
+    device: str = "auto"  # cpu, cuda, or auto (a GPU when there is one)
+    use_instance_mask: bool = False  # only surfaces mostly on the capture's instance mask (a workspace)
+
+    def to_params(self) -> dict:
+        return asdict(self)
