@@ -165,12 +165,15 @@ def test_spheres_plans_every_real_object_collision_free_with_both_grippers(tmp_p
     from graspctl.pipeline.spheres.planner import object_clouds
 
     data = shared_data("sorour-3view")
-    clouds = {c.name: c for c in object_clouds(data)}
+    registered = tmp_path / "registered"
+    assert run("register-views", data, "-o", registered, "-q").returncode == 0
+    clouds = {c.name: c for c in object_clouds(registered)}
     assert len(clouds) == 6
-    for gripper, extra in (("panda", []), ("allegro", ["--param", "grid_steps=4"])):
+    # the Panda plans on the raw view sets (registered inline), the Allegro on register-views' output
+    for gripper, source, extra in (("panda", data, []), ("allegro", registered, ["--param", "grid_steps=4"])):
         out = tmp_path / gripper
         result = run(
-            "plan", data, "--planner", "spheres", "--gripper", gripper, "-o", out, "-q", "--png", *extra
+            "plan", source, "--planner", "spheres", "--gripper", gripper, "-o", out, "-q", "--png", *extra
         )
         assert result.returncode == 0, result.stderr
         model = hand_model(gripper)

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from graspctl.pipeline.spheres.hand_model import HandModel
+from graspctl.pipeline.spheres.special_ellipsoid import SpecialEllipsoids
 
 VOXEL_M = 0.0025
 CHUNK = 64  # candidates per lookup: their (CHUNK, M) temporaries stay in the processor's cache
@@ -69,28 +70,37 @@ class MetricGrid:
 
 def build_metric_grid(model: HandModel, power: float) -> MetricGrid:
     fingers, count = model.sphere_centres.shape[:2]
-    regions = len(model.support)
+    support = model.support
+    regions = len(support)
     if count > SPHERE_BITS or SPHERE_BITS * fingers > 63 or fingers + regions > 16:
         raise ValueError("too many fingers, workspace spheres or support regions for the grid's bit masks")
-    low = np.minimum(
-        (model.sphere_centres - model.sphere_radii[..., None]).reshape(-1, 3).min(axis=0),
-        (model.support.offsets - model.support.semi_axes).min(axis=0),
-    )
-    high = np.maximum(
-        (model.sphere_centres + model.sphere_radii[..., None]).reshape(-1, 3).max(axis=0),
-        (model.support.offsets + model.support.semi_axes).max(axis=0),
-    )
+    # each shape's axis-aligned bounding box: a sphere's centre +- radius, a region's box turned
+    sphere_reach = np.repeat(model.sphere_radii[..., None], 3, axis=2).reshape(-1, 3)
+    region_reach = np.einsum("nij,nj->ni", np.abs(support.rotations), support.semi_axes)
+    centres = np.concatenate([model.sphere_centres.reshape(-1, 3), support.offsets])
+    reach = np.concatenate([sphere_reach, region_reach])
+    low, high = (centres - reach).min(axis=0), (centres + reach).max(axis=0)
     shape = tuple(int(v) for v in np.ceil((high - low) / VOXEL_M) + 1)
-    centres = low + (np.indices(shape).reshape(3, -1).T + 0.5) * VOXEL_M
-    masks = np.zeros(len(centres) + 1, np.int64)  # the extra last voxel stays empty
-    flags = np.zeros(len(centres) + 1, np.uint16)
-    for finger in range(fingers):
-        for sphere in range(count):
-            d2 = np.sum((centres - model.sphere_centres[finger, sphere]) ** 2, axis=1)
-            within = np.flatnonzero(d2 < model.sphere_radii[finger, sphere] ** 2)
+    masks = np.zeros(int(np.prod(shape)) + 1, np.int64)  # the extra last voxel stays empty
+    flags = np.zeros(len(masks), np.uint16)
+    for shape_index, (centre, half) in enumerate(zip(centres, reach, strict=True)):
+        # only the voxels of the shape's bounding box can hold its inside
+        first = np.clip(np.floor((centre - half - low) / VOXEL_M).astype(int), 0, None)
+        last = np.minimum(np.ceil((centre + half - low) / VOXEL_M).astype(int) + 1, shape)
+        cells = np.stack(
+            np.meshgrid(*(np.arange(a, b) for a, b in zip(first, last, strict=True)), indexing="ij"), -1
+        ).reshape(-1, 3)
+        points = low + (cells + 0.5) * VOXEL_M
+        flat = np.ravel_multi_index(cells.T, shape)
+        if shape_index < fingers * count:
+            finger, sphere = divmod(shape_index, count)
+            within = flat[np.sum((points - centre) ** 2, axis=1) < model.sphere_radii[finger, sphere] ** 2]
             masks[within] |= np.int64(1) << (SPHERE_BITS * finger + sphere)
             flags[within] |= np.uint16(1 << finger)
-    inside = model.support.inside(centres, power)
-    for region in range(regions):
-        flags[np.flatnonzero(inside[region])] |= np.uint16(1 << (fingers + region))
+        else:
+            region = shape_index - fingers * count
+            one = SpecialEllipsoids(
+                support.offsets[region], support.semi_axes[region], support.rotations[region]
+            )
+            flags[flat[one.inside(points, power)[0]]] |= np.uint16(1 << (fingers + region))
     return MetricGrid(low, shape, masks, flags, fingers, regions)

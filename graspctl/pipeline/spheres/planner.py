@@ -16,7 +16,7 @@ from graspctl.io.jsonfile import read_json_object
 from graspctl.io.pointcloud_files import read_ply
 from graspctl.io.registration_json import FILE as REGISTRATION_FILE
 from graspctl.io.registration_json import SCHEMA as REGISTRATION_SCHEMA
-from graspctl.pipeline.spheres.hand_model import build_hand_model
+from graspctl.pipeline.spheres.hand_model import hand_model_for
 from graspctl.pipeline.spheres.search import SpheresOptions, metric_grid, search
 
 PLANNER_NAME = "spheres"
@@ -71,7 +71,7 @@ class SpheresPlanner:
             )
         self.gripper = gripper
         self.options = options or SpheresOptions()
-        self.model = build_hand_model(gripper)
+        self.model = hand_model_for(gripper)  # built once, then read from the cache
         metric_grid(self.model, self.options.power)  # built here, not inside the first search's timing
 
     def gripper_points(self, plan: GraspPlan) -> np.ndarray | None:
