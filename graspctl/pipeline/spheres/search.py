@@ -172,16 +172,11 @@ class _Job:
                 )
                 keep &= lowest > options.table_clearance_m
             rotated = points @ rotation
-            trees = {}  # ellipsoids of the same semi-axes (the palm's slabs, alike fingers) share one
             for centre, semi in zip(model.ellipsoids.offsets, model.ellipsoids.semi_axes, strict=True):
                 if not keep.any():
                     break
-                if tuple(semi) not in trees:
-                    trees[tuple(semi)] = cKDTree(rotated / semi, balanced_tree=False, compact_nodes=False)
-                queries = (taus[keep] + centre) / semi
-                keep[np.flatnonzero(keep)[_any_within_one(trees[tuple(semi)], queries, options.power)]] = (
-                    False
-                )
+                tree = cKDTree((rotated - centre) / semi, balanced_tree=False, compact_nodes=False)
+                keep[np.flatnonzero(keep)[_any_within_one(tree, taus[keep] / semi, options.power)]] = False
             timing["collision"] += time.perf_counter() - clock
             if not keep.any():
                 continue
