@@ -121,8 +121,10 @@ def search(
     if options.workers > 1 and total >= PARALLEL_FROM:
         chunks = np.array_split(np.arange(len(rotations)), 4 * options.workers)
         context = multiprocessing.get_context("fork")
-        with ProcessPoolExecutor(options.workers, mp_context=context) as pool:
-            parts = list(pool.map(job.run, [rotations[c] for c in chunks]))
+        with ProcessPoolExecutor(
+            options.workers, mp_context=context, initializer=_hold_job, initargs=(job,)
+        ) as pool:
+            parts = list(pool.map(_run_held_job, [rotations[c] for c in chunks]))
     else:
         parts = [job.run(rotations)]
     best = max(parts, key=lambda part: part[0])
@@ -138,6 +140,15 @@ def search(
 
 
 PARALLEL_FROM = 200_000  # candidates; below this a second process costs more than it saves
+_HELD: list = []  # in a forked worker, its search (inherited at the fork, not pickled for every task)
+
+
+def _hold_job(job: _Job) -> None:
+    _HELD[:] = [job]
+
+
+def _run_held_job(rotations: np.ndarray):
+    return _HELD[0].run(rotations)
 
 
 @dataclass
