@@ -215,15 +215,43 @@ def test_fingertip_space_needs_seventy_percent_free_pixels():
     assert _finger_room(_depth_scene([box, deep]))
 
 
-def test_cup_fits_by_distance_transform():
+def test_cup_fits_inside_the_visible_face():
     depth = _depth_scene([((-0.03, 0.03, -0.03, 0.03), 0.9)])
     detection = Detection("0", "box", _box((0.06, 0.06, 0.1), (0, 0, 0.95)))
     view = object_view(detection, CAMERA.backproject(depth), CAMERA, ModelScenes(), 0.01)
-    pixels = np.array([[320, 240], [320 + 20, 240]])  # the centre, and 2 cm off (x = 0.03 m at 0.9 m = 20 px)
-    radius_px = np.full(2, 600.0 * 0.01 / 0.9)  # a 20 mm cup
-    assert cup_fits(view, view.visible, pixels, radius_px).tolist() == [True, False]
-    big = np.full(2, 600.0 * 0.035 / 0.9)  # a 70 mm cup never fits on a 60 mm face
-    assert cup_fits(view, view.visible, pixels, big).tolist() == [False, False]
+    surface = np.array([[0.0, 0.0, 0.9], [0.025, 0.0, 0.9], [0.015, 0.0, 0.9]])  # centre, 2.5 and 1.5 cm off
+    rotations = np.repeat(np.diag([1.0, -1.0, 1.0])[None], 3, axis=0)  # approach +z, the camera's view
+    # a 20 mm cup (+ 0.5 mm): its rim passes the face edge 3 cm out from 2.5 cm off (1 px = 1.5 mm here)
+    assert cup_fits(view, view.visible, surface, rotations, 0.0105, CAMERA).tolist() == [True, False, True]
+    # a 70 mm cup never fits on a 60 mm face
+    assert not cup_fits(view, view.visible, surface, rotations, 0.035, CAMERA).any()
+
+
+def test_cup_fits_on_a_level_top_seen_obliquely():
+    """A 6 x 16 cm top seen 60 degrees off straight down is a thin band in the image; a 30 mm cup fits
+    on it in space (the case of the real cheez-it box), 2 cm from its short edge it does not."""
+    tilt = np.radians(60)
+    # camera frame: the top's plane through (0, 0, 0.5) with its normal tilted towards the camera
+    normal = np.array([0.0, -np.sin(tilt), -np.cos(tilt)])
+    u1 = np.array([1.0, 0.0, 0.0])
+    u2 = np.cross(normal, u1)
+    rows, cols = np.indices((CAMERA.height, CAMERA.width))
+    rays = np.stack([(cols - CAMERA.cx) / CAMERA.fx, (rows - CAMERA.cy) / CAMERA.fy, np.ones(cols.shape)], -1)
+    centre = np.array([0.0, 0.0, 0.5])
+    scale = (centre @ normal) / (rays @ normal)
+    points = rays * scale[..., None]
+    local = points - centre
+    on_top = (np.abs(local @ u1) <= 0.08) & (np.abs(local @ u2) <= 0.03)
+    depth = np.where(on_top, points[..., 2], 1.5).astype(np.float32)
+    box = Cuboid.from_pose_extents(
+        np.column_stack([u1, u2, normal]), centre - 0.05 * normal, [0.16, 0.06, 0.1]
+    )
+    view = object_view(Detection("0", "box", box), CAMERA.backproject(depth), CAMERA, ModelScenes(), 0.01)
+    assert view.visible.sum() > 0
+    rotation = np.column_stack([u1, np.cross(-normal, u1), -normal])
+    surface = np.array([centre, centre + 0.07 * u1])
+    fits = cup_fits(view, view.visible, surface, np.stack([rotation, rotation]), 0.017, CAMERA)
+    assert fits.tolist() == [True, False]
 
 
 def _seal(depth_of) -> bool:

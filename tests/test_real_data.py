@@ -132,7 +132,7 @@ def test_dexnet_clutter_depth_mask_and_camera_pose():
     assert first.depth.shape == (480, 640) and np.isfinite(first.depth).all()
     assert first.depth_range() == pytest.approx((0.538, 0.817), abs=0.001)
     assert np.median(first.depth) == pytest.approx(0.727, abs=0.002)
-    assert [round(float(v.instance_mask.mean()), 3) for v in views] == pytest.approx(
+    assert [round(float((v.instance_mask > 0).mean()), 3) for v in views] == pytest.approx(
         [0.048, 0.054], abs=0.001
     )
     assert first.intrinsics.fx == 525.0 and first.intrinsics.cx == 319.5

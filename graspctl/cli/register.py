@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from graspctl.errors import InputError
+from graspctl.io.names import named_file
 from graspctl.io.registration_json import write_registration
 from graspctl.pipeline.registration import RegistrationFailed, RegistrationOptions, register
 from graspctl.pipeline.registration_views import view_sets
@@ -43,7 +44,7 @@ def register_views(
                 f"graspctl: error: {source}: set {views.name}: {err} (--allow-poor keeps it)", err=True
             )
             continue
-        folder = out / views.name
+        folder = named_file(out, views.name, "", "view set")
         write_registration(folder, result, views.view_ids, str(source))
         if png:
             from graspctl.reports.cloud_pictures import draw_views

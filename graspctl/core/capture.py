@@ -16,7 +16,9 @@ class Capture:
 
     `depth` is float32 metres with NaN where the sensor gave no reading; readers convert every source
     encoding to this so that no later stage deals with depth scales. `T_world_camera` maps camera-frame
-    points into a world frame whose z axis is up, when the source knows one.
+    points into a world frame whose z axis is up, when the source knows one. `workspace_mask` (H, W)
+    bool is the region where objects may be, when the recording declares one (GraspNet-1Billion's
+    `workspace_mask.png`): an input, not ground truth, so every stage keeps to it.
     """
 
     id: str
@@ -30,6 +32,7 @@ class Capture:
     labels: SceneLabels | None = None
     source_path: str | None = None
     source_index: int = 0
+    workspace_mask: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.color.ndim != 3 or self.color.shape[2] != 3 or self.color.dtype != np.uint8:
@@ -41,7 +44,7 @@ class Capture:
             raise ValueError(f"colour is {_size(self.color.shape)} but depth is {_size(self.depth.shape)}")
         if self.depth.shape != size:
             raise ValueError(f"images are {_size(self.depth.shape)} but the intrinsics say {_size(size)}")
-        for name in ("metallic_mask", "instance_mask"):
+        for name in ("metallic_mask", "instance_mask", "workspace_mask"):
             mask = getattr(self, name)
             if mask is not None and mask.shape != self.depth.shape:
                 raise ValueError(f"{name} is {_size(mask.shape)} but the images are {_size(size)}")

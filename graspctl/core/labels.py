@@ -39,7 +39,13 @@ class PlanarPatch:
 
 @dataclass
 class ObjectLabel:
-    """One labelled object; `pose` is 4x4 object-to-camera; `instance_id` is its instance-mask value."""
+    """One labelled object; `pose` is 4x4 object-to-camera; `instance_id` is its instance-mask value.
+
+    `points` (n, 3) are object-frame surface points, for datasets that publish points instead of a mesh
+    (YCB-Video's `points.xyz`, 6-DoF GraspNet's object cloud, a foreground mask's pixels): ground truth
+    of kind "points"; `points_partial` says they cover only the side the camera saw. `mesh` names a
+    triangle mesh (kind "mesh") or, for display, the point file.
+    """
 
     object_id: str
     class_name: str
@@ -51,9 +57,11 @@ class ObjectLabel:
     instance_id: int | None = None
     visible_fraction: float | None = None
     patches: list[PlanarPatch] = field(default_factory=list)
+    points: np.ndarray | None = None
+    points_partial: bool = False
 
     def to_dict(self) -> dict:
-        return {
+        data = {
             "object_id": self.object_id,
             "class_name": self.class_name,
             "pose": np.asarray(self.pose).tolist(),
@@ -65,10 +73,15 @@ class ObjectLabel:
             "visible_fraction": self.visible_fraction,
             "patches": [p.to_dict() for p in self.patches],
         }
+        if self.points is not None:
+            data["points"] = np.asarray(self.points).tolist()
+            data["points_partial"] = self.points_partial
+        return data
 
     @classmethod
     def from_dict(cls, data: dict) -> ObjectLabel:
         cuboid = data.get("cuboid")
+        points = data.get("points")
         return cls(
             object_id=str(data["object_id"]),
             class_name=str(data["class_name"]),
@@ -80,6 +93,8 @@ class ObjectLabel:
             instance_id=data.get("instance_id"),
             visible_fraction=data.get("visible_fraction"),
             patches=[PlanarPatch.from_dict(p) for p in data.get("patches", [])],
+            points=None if points is None else np.asarray(points, dtype=float).reshape(-1, 3),
+            points_partial=bool(data.get("points_partial", False)),
         )
 
 
@@ -93,6 +108,11 @@ class SceneLabels:
     objects: list[ObjectLabel]
     table_plane: np.ndarray | None = None
     extras: dict = field(default_factory=dict)
+
+    @property
+    def ground_truth_kind(self) -> str:
+        """ "points" when any object is known by points only, else "mesh" (a mesh, or a cuboid box)."""
+        return "points" if any(o.points is not None for o in self.objects) else "mesh"
 
     def by_id(self, object_id: str) -> ObjectLabel:
         for obj in self.objects:

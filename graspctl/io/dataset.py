@@ -18,6 +18,7 @@ from graspctl.core.labels import SceneLabels
 from graspctl.errors import CaptureFailure, InputError
 from graspctl.io.jsonfile import read_json_object
 from graspctl.io.labels_json import read_labels
+from graspctl.io.names import named_file
 
 
 @dataclass
@@ -25,6 +26,7 @@ class GroundTruth:
     capture_id: str
     labels: SceneLabels
     instance_mask: np.ndarray | None
+    rest_points: np.ndarray | None = None  # (m, 3) measured points of no labelled object (points truth)
 
 
 DATASET_FILE = "dataset.json"
@@ -79,11 +81,12 @@ class DatasetSource:
                 yield capture
                 continue
             if capture.labels is None and sidecar.is_dir():
-                labels_file = sidecar / f"{capture.id}.labels.json"
+                labels_file = named_file(sidecar, capture.id, ".labels.json")
                 if labels_file.exists():
                     capture.labels = read_labels(labels_file)
-                capture.instance_mask = _mask(sidecar / f"{capture.id}.instances.png", capture.instance_mask)
-                metallic = _mask(sidecar / f"{capture.id}.metallic.png", None)
+                instances = named_file(sidecar, capture.id, ".instances.png")
+                capture.instance_mask = _mask(instances, capture.instance_mask)
+                metallic = _mask(named_file(sidecar, capture.id, ".metallic.png"), None)
                 capture.metallic_mask = capture.metallic_mask if metallic is None else metallic > 0
             yield capture
 

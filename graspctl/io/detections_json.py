@@ -20,6 +20,7 @@ from graspctl.core.detection import Detection
 from graspctl.errors import InputError
 from graspctl.io.atomic import atomic_path, write_text_atomic
 from graspctl.io.jsonfile import read_json_object
+from graspctl.io.names import named_file
 
 SCHEMA = "graspctl.detections/1"
 SUFFIX = ".detections.json"
@@ -34,7 +35,7 @@ class DetectionSet:
 
 
 def detections_path(folder: str | Path, capture: str) -> Path:
-    return Path(folder) / f"{capture}{SUFFIX}"
+    return named_file(folder, capture, SUFFIX)
 
 
 def write_detections(folder: str | Path, result: DetectionSet) -> Path:
@@ -46,7 +47,7 @@ def write_detections(folder: str | Path, result: DetectionSet) -> Path:
         for index, detection in enumerate(result.detections):
             if detection.mask is not None:
                 label[detection.mask & (label == 0)] = index + 1
-        masks_name = f"{result.capture}.masks.png"
+        masks_name = named_file(folder, result.capture, ".masks.png").name
         with atomic_path(folder / masks_name) as tmp:
             if not cv2.imwrite(str(tmp), label):
                 raise OSError(f"cannot write {folder / masks_name}")

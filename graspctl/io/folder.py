@@ -33,6 +33,7 @@ from graspctl.io import image_codec
 from graspctl.io.atomic import atomic_path
 from graspctl.io.jsonfile import read_json_object
 from graspctl.io.labels_json import read_labels, write_labels
+from graspctl.io.names import check_name, named_file
 
 CAMERA_FILE = "camera.json"
 FRAMES_FILE = "frames.json"
@@ -57,6 +58,8 @@ class FolderSource:
             self.depth_scale = float(camera.get("depth_scale", 0.001))
         except (KeyError, TypeError, ValueError) as err:
             raise InputError(camera_path, f"bad camera description ({err})") from None
+        if not (np.isfinite(self.depth_scale) and self.depth_scale > 0):
+            raise InputError(camera_path, f"depth_scale must be a positive number, not {self.depth_scale}")
         self.frames = self._frames()
 
     def _frames(self) -> list[dict]:
@@ -65,6 +68,14 @@ class FolderSource:
             frames = read_json_object(frames_path).get("frames")
             if not isinstance(frames, list):
                 raise InputError(frames_path, "expected {'frames': [...]}")
+            seen: set[str] = set()
+            for index, frame in enumerate(frames):
+                if not isinstance(frame, dict) or "id" not in frame:
+                    raise InputError(frames_path, f"frame {index} has no id")
+                frame_id = check_name(str(frame["id"]), frames_path, f"frame {index}'s id")
+                if frame_id in seen:
+                    raise InputError(frames_path, f"frame id {frame_id!r} is listed twice")
+                seen.add(frame_id)
             return frames
         names = sorted(p.name.split(".color.")[0] for p in self.path.glob("*.color.*"))
         return [{"id": name, "stamp_ns": i} for i, name in enumerate(names)]
@@ -196,19 +207,20 @@ def write_folder(
 
 def _write_capture(folder: Path, capture: Capture, depth_format: str, depth_scale: float) -> None:
     png_fast = [cv2.IMWRITE_PNG_COMPRESSION, 1]
-    cv2.imwrite(str(folder / f"{capture.id}.color.png"), capture.color[:, :, ::-1], png_fast)
+    cv2.imwrite(str(named_file(folder, capture.id, ".color.png")), capture.color[:, :, ::-1], png_fast)
     if depth_format == "npy":
-        np.save(folder / f"{capture.id}.depth.npy", capture.depth.astype(np.float32))
+        np.save(named_file(folder, capture.id, ".depth.npy"), capture.depth.astype(np.float32))
     else:
         units = image_codec.depth_to_units(capture.depth, depth_scale)
-        cv2.imwrite(str(folder / f"{capture.id}.depth.png"), units, png_fast)
+        cv2.imwrite(str(named_file(folder, capture.id, ".depth.png")), units, png_fast)
     if capture.metallic_mask is not None:
-        cv2.imwrite(str(folder / f"{capture.id}.metallic.png"), capture.metallic_mask.astype(np.uint8) * 255)
+        metallic = capture.metallic_mask.astype(np.uint8) * 255
+        cv2.imwrite(str(named_file(folder, capture.id, ".metallic.png")), metallic)
     if capture.instance_mask is not None:
         ids = capture.instance_mask
         cv2.imwrite(
-            str(folder / f"{capture.id}.instances.png"),
+            str(named_file(folder, capture.id, ".instances.png")),
             ids.astype(np.uint16 if ids.max() > 255 else np.uint8),
         )
     if capture.labels is not None:
-        write_labels(folder / f"{capture.id}.labels.json", capture.labels)
+        write_labels(named_file(folder, capture.id, ".labels.json"), capture.labels)

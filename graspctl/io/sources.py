@@ -17,6 +17,7 @@ from graspctl.io.bag_source import BagOptions, BagSource
 from graspctl.io.dataset import DatasetSource, is_dataset
 from graspctl.io.datasets.arc2017 import ArcBinSource, is_arc_bin
 from graspctl.io.datasets.dexnet import DexNetSource, is_dexnet
+from graspctl.io.datasets.graspnet1b import GraspNet1BillionSource, is_graspnet1b
 from graspctl.io.datasets.graspnet6dof import GraspNetSource, is_graspnet_file
 from graspctl.io.datasets.ycb_video import YcbVideoSource, is_ycb_video
 from graspctl.io.folder import FolderSource, is_capture_folder
@@ -72,6 +73,7 @@ def open_captures(path: str | Path, bag_options: BagOptions | None = None) -> Ca
         (is_ycb_video, YcbVideoSource),
         (is_arc_bin, ArcBinSource),
         (is_dexnet, DexNetSource),
+        (is_graspnet1b, GraspNet1BillionSource),
     ):
         if test(path):
             return kind(path)

@@ -65,6 +65,7 @@ def run_per_capture(
         pool, own_pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork")), True
     in_flight = 2 * (jobs if executor is None else max(jobs, 8))
     pending: dict[Future, str] = {}
+    seen: set[str] = set()
 
     def settle() -> None:
         done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
@@ -82,6 +83,14 @@ def run_per_capture(
                 if on_capture:
                     on_capture(capture.capture_id)
                 continue
+            if capture.id in seen:  # its output would overwrite the first one's
+                result.failed.append(
+                    (capture.id, "capture id appears twice in the source; not processed again")
+                )
+                if on_capture:
+                    on_capture(capture.id)
+                continue
+            seen.add(capture.id)
             if finished is not None and finished(capture.id):
                 result.kept.append(capture.id)
                 if on_capture:
@@ -127,11 +136,9 @@ def finished_when_valid(
     capture's (an unfinished or damaged file is done again)."""
 
     def done(capture_id: str) -> bool:
-        path = path_of(capture_id)
-        if not path.exists():
-            return False
-        try:
-            return read(path).capture == capture_id
+        try:  # an id that cannot name a file is never done: processing it names the failure
+            path = path_of(capture_id)
+            return path.exists() and read(path).capture == capture_id
         except InputError:
             return False
 

@@ -14,6 +14,7 @@ from graspctl.grippers.spec import GripperSpec
 from graspctl.io.dataset import DatasetSource
 from graspctl.io.detections_json import detections_path, read_detections
 from graspctl.io.grasp_json import read_grasps, write_grasps
+from graspctl.io.names import named_file
 from graspctl.io.sources import close_source, open_captures
 from graspctl.pipeline.batch import BatchResult, finished_when_valid, run_per_capture, write_failures
 from graspctl.pipeline.gt_detections import detections_from_labels
@@ -58,7 +59,7 @@ class PlanRequest:
 
 
 def grasps_path(folder: str | Path, capture: str) -> Path:
-    return Path(folder) / f"{capture}{GRASPS_SUFFIX}"
+    return named_file(folder, capture, GRASPS_SUFFIX)
 
 
 def planner_options(planner: str, params: dict):
@@ -88,7 +89,10 @@ def planner_options(planner: str, params: dict):
                 values[key] = tuple(v for v in str(text).split(",") if v)
         except ValueError:
             raise InputError(Path(key), f"bad value {text!r}") from None
-    return kind(**values)
+    try:
+        return kind(**values)
+    except ValueError as err:
+        raise InputError(Path("--param"), str(err)) from None
 
 
 class PlanTask:
@@ -202,7 +206,7 @@ def _plan_objects(source: Path, request: PlanRequest, out: Path, on_capture, png
                 cloud.points,
                 cloud.table_points,
                 planner.gripper_points(plan),
-                out / f"{cloud.name}.png",
+                named_file(out, cloud.name, ".png", "view set"),
                 title,
             )
         if on_capture:

@@ -20,6 +20,8 @@ from graspctl.core.detection import Detection
 from graspctl.core.transforms import plane_basis
 from graspctl.pipeline.timing import StageClock
 
+MIN_TOP_POINTS = 20  # fewer measured points on a top cannot tell flat from curved
+
 
 @dataclass(frozen=True)
 class SegmentOptions:
@@ -37,8 +39,13 @@ class SegmentOptions:
     merge_distance_m: float = 0.015
     convex_margin_m: float = 0.002
     max_extent_m: float = 0.32  # larger regions are structure (bin walls), not objects
+    border_px: int = 2  # a region this close to the image border is cut off by it (0: never)
+    support_share: float = 0.5  # this share of a region must lie on the table's support region (0: off)
+    max_truncated_extent_m: float = 0.22  # a cut-off region this long is structure running out of view
     top_band_m: float = 0.015
     flat_rms_m: float = 0.0025
+    flat_tilt_deg: float = 15.0  # a top seen from the side is flat when its plane is this level
+    flat_max_curvature: float = 10.0  # 1/m: and this little curved (a 15 mm cup's rim lifts 1.1 mm)
     metallic_fraction: float = 0.5
     seed: int = 0
 
@@ -61,6 +68,10 @@ def segment(capture: Capture, options: SegmentOptions = SegmentOptions()) -> Seg
     threshold = max(options.min_height_m, 4.0 * _table_noise(smooth, valid, options))
     above = valid & (smooth > threshold) & (height < options.max_height_m)
     labels = instance_labels(points, capture.color, above, options)
+    normals = _normals(points)
+    support = (
+        table_support(valid & (np.abs(smooth) < options.plane_threshold_m)) if options.support_share else None
+    )
     clock.lap("instances")
     detections = []
     for index in range(1, labels.max() + 1):
@@ -70,10 +81,21 @@ def segment(capture: Capture, options: SegmentOptions = SegmentOptions()) -> Seg
         measured = mask & valid & (height > threshold)
         if measured.sum() < options.min_pixels:
             continue
+        if support is not None and (mask & support).sum() < options.support_share * mask.sum():
+            continue  # beside the table, not on it: the robot, shelves, the floor
+        if capture.workspace_mask is not None and (mask & capture.workspace_mask).sum() < 0.5 * mask.sum():
+            continue  # outside the workspace the recording declares
         top = np.percentile(height[measured], 98)
         measured &= height > 0.25 * top
         detection = _detection(
-            str(len(detections)), points[measured], height[measured], mask, plane, capture, options
+            str(len(detections)),
+            points[measured],
+            height[measured],
+            normals[measured],
+            mask,
+            plane,
+            capture,
+            options,
         )
         if detection is not None:
             detections.append(detection)
@@ -257,7 +279,7 @@ def _merge_convex(
     return merged[regions].astype(np.int32)
 
 
-def _detection(object_id, points, heights, mask, plane, capture, options) -> Detection | None:
+def _detection(object_id, points, heights, normals, mask, plane, capture, options) -> Detection | None:
     normal = plane[:3]
     u, v = plane_basis(normal)
     flat = np.column_stack([points @ u, points @ v]).astype(np.float32)
@@ -265,6 +287,8 @@ def _detection(object_id, points, heights, mask, plane, capture, options) -> Det
     (cu, cv_), (width, depth), angle = cv2.minAreaRect(flat)
     top = float(np.percentile(heights, 98))
     if max(width, depth) > options.max_extent_m or top < options.min_height_m:
+        return None
+    if max(width, depth) > options.max_truncated_extent_m and _truncated(mask, options.border_px):
         return None
     theta = np.radians(angle)
     axis_a = np.cos(theta) * u + np.sin(theta) * v
@@ -282,8 +306,33 @@ def _detection(object_id, points, heights, mask, plane, capture, options) -> Det
         cuboid=cuboid,
         metallic=metallic,
         mask=mask,
-        top_flat=_flat_top(points, heights, top, options),
+        top_flat=_flat_top(points, heights, normals, top, normal, options),
     )
+
+
+def table_support(table: np.ndarray) -> np.ndarray:
+    """The table's support region (H, W) bool: the convex hull, in the image, of the largest connected
+    region of table-plane pixels `table` (H, W) bool. Objects standing on the table lie inside it; the
+    robot's own parts, shelves and the floor beside the table do not."""
+    count, components, stats, _ = cv2.connectedComponentsWithStats(table.astype(np.uint8), connectivity=8)
+    support = np.zeros(table.shape, np.uint8)
+    if count < 2:
+        return np.ones(table.shape, bool)
+    largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    rows, cols = np.nonzero(components == largest)
+    hull = cv2.convexHull(np.column_stack([cols, rows]).astype(np.int32))
+    cv2.fillConvexPoly(support, hull, 1)
+    return support.astype(bool)
+
+
+def _truncated(mask: np.ndarray, border_px: int) -> bool:
+    """Whether the region reaches within `border_px` of the image border, so that the camera sees only
+    part of it. A long one (over `max_truncated_extent_m`) is structure running out of view (a monitor,
+    a keyboard, the table's edge), not an object to grasp."""
+    if border_px <= 0:
+        return False
+    b = border_px
+    return bool(mask[:b].any() or mask[-b:].any() or mask[:, :b].any() or mask[:, -b:].any())
 
 
 def _without_strays(flat: np.ndarray) -> np.ndarray:
@@ -293,11 +342,58 @@ def _without_strays(flat: np.ndarray) -> np.ndarray:
     return flat[distance <= np.median(distance) + 4.0 * 1.4826 * spread + 1e-3]
 
 
-def _flat_top(points: np.ndarray, heights: np.ndarray, top: float, options: SegmentOptions) -> bool:
-    """The surface within `top_band_m` of the top fits a plane to `flat_rms_m`."""
-    band = points[heights > top - options.top_band_m]
-    if len(band) < 20:
+def _flat_top(
+    points: np.ndarray,
+    heights: np.ndarray,
+    normals: np.ndarray,
+    top: float,
+    normal: np.ndarray,
+    options: SegmentOptions,
+) -> bool:
+    """The surface within `top_band_m` of the top fits a plane to `flat_rms_m`; or, seen from the side,
+    where that band also holds the upper strip of the side faces, the points facing up (surface normal
+    within `flat_tilt_deg` of the table's) at the top's own height (within 3 `flat_rms_m` of the
+    band's commonest height) fit a level plane to `flat_rms_m` and curve by at most
+    `flat_max_curvature` (a can lying on its side has a level strip along its top, curved across).
+
+    points : (n, 3) float, heights : (n,) float above the table, normals : (n, 3) float surface normals
+    (NaN unknown), normal : (3,) the table's."""
+    in_band = heights > top - options.top_band_m
+    band = points[in_band]
+    if len(band) < MIN_TOP_POINTS:
         return False
-    centered = band - band.mean(axis=0)
-    residual = np.linalg.svd(centered, full_matrices=False)[1][2] / np.sqrt(len(band))
-    return bool(residual < options.flat_rms_m)
+    if _plane_rms(band)[0] < options.flat_rms_m:
+        return True
+    counts, edges = np.histogram(
+        heights[in_band], bins=np.arange(top - options.top_band_m, top + 0.0021, 0.002)
+    )
+    mode = (edges[np.argmax(counts)] + edges[np.argmax(counts) + 1]) / 2
+    with np.errstate(invalid="ignore"):
+        facing_up = normals[in_band] @ normal > np.cos(np.radians(options.flat_tilt_deg))
+    near = facing_up & (np.abs(heights[in_band] - mode) < 3 * options.flat_rms_m)
+    level, level_heights = band[near], heights[in_band][near]
+    if len(level) < MIN_TOP_POINTS:
+        return False
+    rms, fitted = _plane_rms(level)
+    if rms >= options.flat_rms_m or abs(fitted @ normal) < np.cos(np.radians(options.flat_tilt_deg)):
+        return False
+    return _top_curvature(level, level_heights, normal) <= options.flat_max_curvature
+
+
+def _top_curvature(points: np.ndarray, heights: np.ndarray, normal: np.ndarray) -> float:
+    """The largest principal curvature (1/m) of a quadratic height field fitted to a top's points
+    (n, 3) with their heights (n,) above the table plane of unit `normal`: about 0 for a flat top, 1/r
+    for a can of radius r lying on its side."""
+    u, v = plane_basis(normal)
+    x, y = (points - points.mean(axis=0)) @ u, (points - points.mean(axis=0)) @ v
+    design = np.column_stack([x * x, x * y, y * y, x, y, np.ones_like(x)])
+    (a, b, c, *_), *_ = np.linalg.lstsq(design, heights - heights.mean(), rcond=None)
+    hessian = np.array([[2 * a, b], [b, 2 * c]])
+    return float(np.abs(np.linalg.eigvalsh(hessian)).max())
+
+
+def _plane_rms(points: np.ndarray) -> tuple[float, np.ndarray]:
+    """RMS distance of `points` (n, 3) to their least-squares plane, and its unit normal (3,)."""
+    centered = points - points.mean(axis=0)
+    _, singular, vt = np.linalg.svd(centered, full_matrices=False)
+    return float(singular[2] / np.sqrt(len(points))), vt[2]

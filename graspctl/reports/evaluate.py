@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from graspctl.core.capture import Capture
 from graspctl.errors import InputError
 from graspctl.io.dataset import DatasetSource, GroundTruth
 from graspctl.io.detections_json import SUFFIX as DETECTIONS_SUFFIX
@@ -26,6 +27,7 @@ from graspctl.reports.grasp_checks import CheckOptions
 from graspctl.reports.grasp_metrics import score_grasps
 from graspctl.reports.overlays import best_and_worst
 from graspctl.reports.plots import summary_figures
+from graspctl.reports.points_truth import measured_rest
 from graspctl.reports.registration_metrics import score_registration
 from graspctl.reports.report import Report
 
@@ -52,15 +54,21 @@ def load_ground_truth(path: str | Path) -> Truth:
         if isinstance(source, DatasetSource):
             truth = Truth(source.scenario, {g.capture_id: g for g in source.ground_truth()}, source.path)
         else:
-            labelled = {
-                c.id: GroundTruth(c.id, c.labels, c.instance_mask) for c in source.captures() if c.labels
-            }
+            labelled = {c.id: _ground_truth(c) for c in source.captures() if c.labels}
             truth = Truth(source.format, labelled, None)
     finally:
         close_source(source)
     if not truth.by_capture:
         raise InputError(path, "holds no labelled captures")
     return truth
+
+
+def _ground_truth(capture: Capture) -> GroundTruth:
+    """A real capture's labels; when they are points, also the measured rest of its scene."""
+    rest = None
+    if capture.labels.ground_truth_kind == "points":
+        rest = measured_rest(capture, capture.labels, capture.instance_mask)
+    return GroundTruth(capture.id, capture.labels, capture.instance_mask, rest)
 
 
 def evaluate(results: str | Path, labels: str | Path, options: EvaluateOptions = EvaluateOptions()) -> Report:

@@ -30,11 +30,13 @@ from graspctl.core.labels import ObjectLabel, SceneLabels
 from graspctl.core.transforms import plane_basis
 from graspctl.grippers.spec import GripperSpec
 from graspctl.io.mesh_files import read_mesh
+from graspctl.reports.points_truth import MEASURED_ID
 from graspctl.synth.meshes import box
 
 TABLE_ID = "table"
 BACK_M = 0.05  # cups and magnets are checked from this far behind their contact
 STATIC_ID = "static"
+OBSTACLES = (TABLE_ID, STATIC_ID, MEASURED_ID)  # bodies that are never a grasp's target
 
 
 @dataclass(frozen=True)
@@ -59,7 +61,11 @@ class Verdict:
 
 
 class GroundTruthScene:
-    """The labelled bodies of one capture, in the camera frame, in one ray-casting scene."""
+    """The labelled bodies of one capture, in the camera frame, in one ray-casting scene (ground truth of
+    kind "mesh"; `points_truth.PointsGroundTruthScene` answers the same questions from points)."""
+
+    kind = "mesh"
+    contact_band_m = 0.001  # pad rays this close behind the first touch are part of the contact patch
 
     def __init__(self, labels: SceneLabels, mesh_root: Path | None, mesh_cache: dict | None = None) -> None:
         import open3d as o3d
@@ -104,6 +110,10 @@ class GroundTruthScene:
         t[t > length] = np.inf
         names = [self.ids[g] if np.isfinite(d) else None for g, d in zip(geometry, t, strict=True)]
         return t, names, hits["primitive_normals"].numpy().astype(float)
+
+    def unobserved(self, points: np.ndarray, names: list[str | None], direction: np.ndarray) -> np.ndarray:
+        """Meshes are whole: every contact is observed (see `PointsGroundTruthScene.unobserved`)."""
+        return np.zeros(len(names), bool)
 
     def is_free(self, object_id: str, options: CheckOptions) -> bool:
         """No other object touches this one from above (rests on it)."""
@@ -157,7 +167,7 @@ class GroundTruthScene:
 def _object_mesh(obj: ObjectLabel, mesh_root: Path | None, cache: dict):
     if obj.mesh is None:
         if obj.cuboid is None:
-            raise ValueError(f"object {obj.object_id} has neither a mesh nor a cuboid")
+            raise ValueError(f"object {obj.object_id} has only a pose (no mesh, points or cuboid)")
         local = Cuboid.from_pose_extents(np.eye(3), np.zeros(3), obj.cuboid.extents)
         mesh = box(tuple(local.extents), spacing=1.0)
         return mesh.vertices, mesh.triangles
@@ -211,7 +221,7 @@ def _two_finger(grasp: Grasp, scene, gripper: GripperSpec, options: CheckOptions
     grid_a = np.linspace(-length / 2, length / 2, 5)
     grid_h = np.linspace(-height / 2, height / 2, 5)
     grid_t = np.linspace(-thickness / 2, thickness / 2, 3)
-    contacts, normals, targets = [], [], []
+    contacts, normals, targets, observed = [], [], [], []
     for side in (1.0, -1.0):
         inner = grasp.position + side * binormal * open_width / 2
         # descent: the fingertip's footprint swept from above to its final place
@@ -229,23 +239,36 @@ def _two_finger(grasp: Grasp, scene, gripper: GripperSpec, options: CheckOptions
         if not np.isfinite(t).any():
             return Verdict(False, "a finger closes on nothing")
         first = t.min()
-        touching = np.flatnonzero(t <= first + 0.001)
+        touching = np.flatnonzero(t <= first + scene.contact_band_m)
         bodies = {names[i] for i in touching}
-        if len(bodies) != 1 or next(iter(bodies)) in (TABLE_ID, STATIC_ID):
+        if len(bodies) != 1 or next(iter(bodies)) in OBSTACLES:
             return Verdict(False, f"a finger first touches {', '.join(sorted(map(str, bodies)))}")
         points = pad.reshape(-1, 3)[touching] - side * binormal * t[touching, None]
         normal = hit_normals[touching].mean(axis=0)
         contacts.append(points.mean(axis=0))
         normals.append(normal / np.linalg.norm(normal))
         targets.append(next(iter(bodies)))
+        hidden = scene.unobserved(points, [names[i] for i in touching], -side * binormal)
+        observed.append(not hidden.mean() > 0.5)
     if targets[0] != targets[1]:
         return Verdict(False, f"the fingers touch different objects ({targets[0]}, {targets[1]})")
+    if not any(observed):
+        return Verdict(False, "neither contact was observed", targets[0])
+    cone = np.arctan(options.friction)
+    if not all(observed):  # the hidden side's surface is unknown: the seen contact must face the closing
+        k = observed.index(True)
+        side = 1.0 if k == 0 else -1.0
+        angle = np.arccos(np.clip(side * binormal @ normals[k], -1, 1))
+        if angle > cone:
+            return Verdict(
+                False, f"observed contact outside the friction cone ({np.degrees(angle):.0f} deg)", targets[0]
+            )
+        return Verdict(True, "antipodal (one contact unobserved)", targets[0])
     line = contacts[1] - contacts[0]
     distance = np.linalg.norm(line)
     if distance < 1e-6:
         return Verdict(False, "the fingers meet", targets[0])
     line /= distance
-    cone = np.arctan(options.friction)
     angle_first = np.arccos(np.clip(line @ -normals[0], -1, 1))
     angle_second = np.arccos(np.clip(-line @ -normals[1], -1, 1))
     if max(angle_first, angle_second) > cone:
@@ -285,7 +308,7 @@ def _landing(points: np.ndarray, approach: np.ndarray, scene, options: CheckOpti
     target = names[0]
     if not np.isfinite(t[0]):
         return Verdict(False, f"nothing under the {tool}"), None, t, names, normals
-    if target in (TABLE_ID, STATIC_ID):
+    if target in OBSTACLES:
         return Verdict(False, f"{tool} on the {target}"), None, t, names, normals
     if abs(t[0] - BACK_M) > options.reach_m:
         failure = Verdict(False, f"{tool} {abs(t[0] - BACK_M) * 1000:.0f} mm off the surface", target)
@@ -317,7 +340,7 @@ def _multi_cup(grasp: Grasp, scene, gripper: GripperSpec, options: CheckOptions)
     if not len(grasp.contacts):
         return Verdict(False, "no active cup", grasp.object_id or None)
     t, names, _ = scene.cast(grasp.contacts - approach * BACK_M, approach, 2 * BACK_M)
-    landed = [n for n, d in zip(names, t, strict=True) if n not in (None, TABLE_ID, STATIC_ID)]
+    landed = [n for n, d in zip(names, t, strict=True) if n is not None and n not in OBSTACLES]
     landed = [n for n, d in zip(names, t, strict=True) if n in landed and d <= BACK_M + options.reach_m]
     if grasp.object_id in scene.meshes:
         target = grasp.object_id

@@ -18,9 +18,11 @@ from graspctl.core.grasp import MODALITIES
 from graspctl.errors import InputError
 from graspctl.grippers.registry import load_gripper
 from graspctl.grippers.spec import GripperSpec
+from graspctl.io.dataset import GroundTruth
 from graspctl.io.grasp_json import read_grasps
 from graspctl.pipeline.batch import read_failures
 from graspctl.reports.grasp_checks import CheckOptions, GroundTruthScene, check_grasp
+from graspctl.reports.points_truth import PointsGroundTruthScene
 from graspctl.reports.report import Report
 
 MIN_VISIBLE = 0.1  # objects less visible than this are not expected to be picked
@@ -29,11 +31,15 @@ MIN_VISIBLE = 0.1  # objects less visible than this are not expected to be picke
 def _score_file(path: Path, ground, mesh_root, gripper: GripperSpec, options: CheckOptions):
     """One grasp file against its capture's ground truth: (group key, capture row, object rows)."""
     plan = read_grasps(path)
-    scene = GroundTruthScene(ground.labels, mesh_root, _MESHES)
+    try:
+        scene = ground_truth_scene(ground, mesh_root)
+    except ValueError as err:
+        raise InputError(path, f"cannot be scored against capture {plan.capture}'s labels: {err}") from None
     detections = str(plan.planner_params.get("detections", "-"))
     key = (plan.planner, plan.gripper, detections)
     row = {"capture": plan.capture, "planner": plan.planner, "gripper": plan.gripper, "file": str(path)}
     row |= {"detections": detections, "time_s": plan.timing_s.get("total")}
+    row["ground_truth"] = scene.kind
     row["labelled_objects"] = sum(
         o.visible_fraction is None or o.visible_fraction >= MIN_VISIBLE for o in ground.labels.objects
     )
@@ -73,6 +79,16 @@ def _score_file(path: Path, ground, mesh_root, gripper: GripperSpec, options: Ch
 
 
 _MESHES: dict = {}  # ground-truth meshes read so far, per process
+
+
+def ground_truth_scene(
+    ground: GroundTruth, mesh_root: Path | None
+) -> GroundTruthScene | PointsGroundTruthScene:
+    """The scene grasps are checked in: meshes at their poses, or, when the dataset publishes points,
+    the objects' points and the measured rest of the scene."""
+    if ground.labels.ground_truth_kind == "points":
+        return PointsGroundTruthScene(ground.labels, ground.rest_points)
+    return GroundTruthScene(ground.labels, mesh_root, _MESHES)
 
 
 def _volume_fields(scene: GroundTruthScene, gripper: GripperSpec) -> dict:
@@ -139,7 +155,7 @@ def score_grasps(
             labels = truth.by_capture.get(capture)
             expected = len(labels.labels.objects) if labels is not None else 0
             volume = (
-                _volume_fields(GroundTruthScene(labels.labels, truth.mesh_root, _MESHES), grippers[key[1]])
+                _volume_fields(ground_truth_scene(labels, truth.mesh_root), grippers[key[1]])
                 if labels is not None
                 else {}
             )
@@ -183,6 +199,7 @@ def score_grasps(
             "object_coverage": sum(r["objects_picked"] for r in rows)
             / max(sum(r["labelled_objects"] for r in rows), 1),
             "main_failure": failures.most_common(1)[0][0] if failures else None,
+            "ground_truth": ",".join(sorted({str(r.get("ground_truth", "-")) for r in rows})),
         }
         within = [r["valid"] for r in rows if r.get("within_volume")]
         if any("within_volume" in r for r in rows):  # the paper's robot results count such objects only

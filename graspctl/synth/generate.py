@@ -23,6 +23,7 @@ from graspctl.io.dataset import DATASET_FILE, DATASET_SCHEMA, container_name
 from graspctl.io.folder import write_folder
 from graspctl.io.labels_json import write_labels
 from graspctl.io.mesh_files import write_mesh_ply
+from graspctl.io.names import named_file
 from graspctl.synth.catalog import ObjectClass, default_ycb_root, mesh_file_name, ycb_classes
 from graspctl.synth.labelling import scene_labels
 from graspctl.synth.presets import PRESETS, build_layout, sample_cameras
@@ -166,6 +167,8 @@ def _parametric() -> dict[str, ObjectClass]:
 
 def _write_sidecar(folder: Path, capture: Capture) -> None:
     folder.mkdir(exist_ok=True)
-    write_labels(folder / f"{capture.id}.labels.json", capture.labels)
-    cv2.imwrite(str(folder / f"{capture.id}.instances.png"), capture.instance_mask.astype(np.uint16))
-    cv2.imwrite(str(folder / f"{capture.id}.metallic.png"), capture.metallic_mask.astype(np.uint8) * 255)
+    write_labels(named_file(folder, capture.id, ".labels.json"), capture.labels)
+    instances = capture.instance_mask.astype(np.uint16)
+    cv2.imwrite(str(named_file(folder, capture.id, ".instances.png")), instances)
+    metallic = capture.metallic_mask.astype(np.uint8) * 255
+    cv2.imwrite(str(named_file(folder, capture.id, ".metallic.png")), metallic)

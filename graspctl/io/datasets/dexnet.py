@@ -14,6 +14,8 @@ import numpy as np
 
 from graspctl.core.camera import CameraIntrinsics
 from graspctl.core.capture import Capture
+from graspctl.core.cuboid import Cuboid
+from graspctl.core.labels import ObjectLabel, SceneLabels
 from graspctl.core.transforms import is_rigid, make_transform
 from graspctl.errors import InputError
 from graspctl.io import image_codec
@@ -47,6 +49,40 @@ def read_rigid_transform(path: Path) -> np.ndarray:
     return transform
 
 
+MIN_OBJECT_PIXELS = 50  # smaller foreground specks are mask noise, not objects
+
+
+def foreground_objects(
+    foreground: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics
+) -> tuple[np.ndarray, SceneLabels]:
+    """Each connected region of a foreground mask (H, W) bool as one labelled object known by its
+    measured points (ground truth of kind "points"): the instance ids (H, W) uint8 (0 background, k for
+    the k-th region of at least `MIN_OBJECT_PIXELS`) and the labels."""
+    count, components = cv2.connectedComponents(foreground.astype(np.uint8), connectivity=8)
+    points = intrinsics.backproject(depth)
+    instances = np.zeros(foreground.shape, np.uint8)
+    objects = []
+    for component in range(1, count):
+        region = (components == component) & np.isfinite(depth)
+        if region.sum() < MIN_OBJECT_PIXELS:
+            continue
+        instance = len(objects) + 1
+        instances[components == component] = instance
+        surface = points[region].astype(float)
+        objects.append(
+            ObjectLabel(
+                object_id=str(instance),
+                class_name="unknown",
+                pose=np.eye(4),
+                cuboid=Cuboid.from_points(surface),
+                instance_id=instance,
+                points=surface,
+                points_partial=True,
+            )
+        )
+    return instances, SceneLabels(objects)
+
+
 class DexNetSource:
     format = "dexnet"
 
@@ -75,14 +111,19 @@ class DexNetSource:
             if color is None:
                 raise InputError(self.path / f"color_{frame}.png", "missing or undecodable colour image")
             mask = cv2.imread(str(self.path / f"segmask_{frame}.png"), cv2.IMREAD_UNCHANGED)
+            depth = image_codec.to_depth_metres(depth, 1.0)
+            instances, labels = None, None
+            if mask is not None:
+                instances, labels = foreground_objects(mask > 0, depth, self.intrinsics)
             yield Capture(
                 id=f"{frame}",
                 stamp_ns=index,
                 color=np.ascontiguousarray(color[:, :, ::-1]),
-                depth=image_codec.to_depth_metres(depth, 1.0),
+                depth=depth,
                 intrinsics=self.intrinsics,
                 T_world_camera=self.T_world_camera,
-                instance_mask=None if mask is None else (mask > 0).astype(np.uint8),
+                instance_mask=instances,
+                labels=labels,
                 source_path=str(self.path),
                 source_index=index,
             )

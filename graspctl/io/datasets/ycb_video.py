@@ -81,6 +81,7 @@ class YcbVideoSource:
                     cuboid=Cuboid.from_model_points(pose, self.model_points(name)),
                     instance_id=int(class_id),
                     mesh=str(self.path / "models" / name / "points.xyz"),
+                    points=self.model_points(name),
                 )
             )
         return Capture(

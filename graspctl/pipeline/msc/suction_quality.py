@@ -125,7 +125,8 @@ def _edge_distance_m(depth: np.ndarray, intrinsics: CameraIntrinsics, options: Q
 
 def workspace(capture, options: QualityOptions) -> np.ndarray | None:
     """The region cups may go: the objects of the capture's instance mask when asked for (Dex-Net's
-    segmask input), else everywhere."""
+    segmask input), within the capture's declared workspace when it has one, else everywhere."""
+    region = capture.workspace_mask
     if options.use_instance_mask and capture.instance_mask is not None:
-        return capture.instance_mask > 0
-    return None
+        region = capture.instance_mask > 0 if region is None else region & (capture.instance_mask > 0)
+    return region

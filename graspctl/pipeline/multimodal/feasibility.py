@@ -9,10 +9,13 @@ import cv2
 import numpy as np
 
 from graspctl.core.camera import CameraIntrinsics
+from graspctl.core.cuboid import Cuboid
 from graspctl.pipeline.multimodal.visibility import ObjectView
 
 RECTANGLE_GRID = 6  # samples per rectangle side: the rectangle's pixels, sampled evenly
 MIN_KNOWN_SHARE = 0.5  # below this share of valid depth the test cannot tell, and fails
+EDGE_PX = 2  # pixels at a face's edge in the image that may belong to what lies behind it
+CUP_FIT_RINGS = 4  # rings of the disc sampled for the cup-inside-the-face test (12, 24, 36, 48 points)
 
 
 def measured_at(points: np.ndarray, intrinsics: CameraIntrinsics, where: np.ndarray) -> np.ndarray:
@@ -53,6 +56,8 @@ def fingertip_space(
     clearance_m: float = 0.003,
     descent_m: float = 0.0,
     descent_free_share: float = 0.95,
+    hidden_by: Cuboid | None = None,
+    shadow_tolerance_m: float = 0.01,
 ) -> np.ndarray:
     """Whether both fingertips can descend `affordance_depth` below the face at each candidate.
 
@@ -70,6 +75,15 @@ def fingertip_space(
     and up to that far above it along the approach must be free to `descent_free_share` as well: the
     way down, where a tilted approach passes over neighbours. Samples out of the camera's view do not
     count against the way down; neighbours and bin walls are the obstacles.
+
+    `hidden_by` is the target's own cuboid: a sample the camera cannot see because the target itself
+    stands in front of it (the measured point in front of it lies within `shadow_tolerance_m` of that
+    cuboid) is taken as free, unless it lies inside the cuboid. Every object seen from the side hides
+    the space behind it, where the far fingertip goes; anything else hiding a sample (a neighbour, a
+    wall, a hole in the depth beside another object) still counts as occupied.
+
+    surface : (n, 3) float, rotations : (n, 3, 3) float, half_spans, affordance_depth : (n,) float,
+    points : (H, W, 3) float camera-frame points; returns (n,) bool.
     """
     n = len(surface)
     if n == 0:
@@ -89,10 +103,13 @@ def fingertip_space(
             centre[:, None] + gu[None, :, None] * axis[:, None] + gv[None, :, None] * binormal[:, None]
         )
         samples = rectangle[None] - heights[:, :, None, None] * approach[None, :, None]  # (levels, n, s, 3)
-        measured = measured_at(points, intrinsics, samples)[..., 2]
+        occluders = measured_at(points, intrinsics, samples)
+        measured = occluders[..., 2]
         known = np.isfinite(measured)
         with np.errstate(invalid="ignore"):
             free = known & (measured >= samples[..., 2] + clearance_m)
+        if hidden_by is not None:
+            free |= _in_own_shadow(hidden_by, samples, occluders, known & ~free, shadow_tolerance_m)
         count = known.sum(axis=2)
         seen = count >= MIN_KNOWN_SHARE * samples.shape[2]
         landing = free[0].sum(axis=1) >= free_share * np.maximum(count[0], 1)
@@ -104,6 +121,17 @@ def fingertip_space(
         way = free[1:].sum(axis=2) >= descent_free_share * np.maximum(count[1:], 1)
         ok &= np.all(~seen[1:] | way, axis=0)
     return ok
+
+
+def _in_own_shadow(
+    body: Cuboid, samples: np.ndarray, occluders: np.ndarray, hidden: np.ndarray, tolerance_m: float
+) -> np.ndarray:
+    """Of the `hidden` samples (..., 3), those whose occluder (the measured point in front, same shape)
+    lies on `body` (within `tolerance_m` of its cuboid) while the sample itself lies outside it."""
+    out = np.zeros(hidden.shape, bool)
+    if hidden.any():
+        out[hidden] = body.contains(occluders[hidden], tol=tolerance_m) & ~body.contains(samples[hidden])
+    return out
 
 
 def face_region(view: ObjectView, center: np.ndarray, normal: np.ndarray, band_m: float) -> np.ndarray:
@@ -122,14 +150,36 @@ def face_region(view: ObjectView, center: np.ndarray, normal: np.ndarray, band_m
     return closed.astype(bool) & view.projected
 
 
-def cup_fits(view: ObjectView, region: np.ndarray, pixels: np.ndarray, radius_px: np.ndarray) -> np.ndarray:
-    """A circle of the cup's radius (in pixels at each candidate's depth) lies inside `region` (a
-    window-sized mask): the distance transform at the candidate pixel reaches the radius."""
-    if len(pixels) == 0:
+def cup_fits(
+    view: ObjectView,
+    region: np.ndarray,
+    surface: np.ndarray,
+    rotations: np.ndarray,
+    radius_m: float,
+    intrinsics: CameraIntrinsics,
+) -> np.ndarray:
+    """The cup's disc of `radius_m`, laid on the face plane (spanned by each candidate's axis and
+    binormal) at its surface point, lies inside `region` (a window-sized mask) wherever it projects.
+
+    Sampling the disc in space rather than a circle in the image keeps the test true for an oblique
+    camera, which sees a level top foreshortened into a thin band. The region loses `EDGE_PX` pixels
+    all round first: its outermost pixels mix the face with what lies behind its edge.
+
+    surface : (n, 3) float, rotations : (n, 3, 3) float; returns (n,) bool.
+    """
+    n = len(surface)
+    if n == 0:
         return np.zeros(0, bool)
-    padded = np.pad(region.astype(np.uint8), 1)
-    distance = cv2.distanceTransform(padded, cv2.DIST_L2, 5)[1:-1, 1:-1]
-    return _lookup_values(view, distance, pixels) >= radius_px
+    # a face's outermost pixels mix it with what lies behind its edge (flying pixels): not a place for the rim
+    size = 2 * EDGE_PX + 1
+    region = cv2.erode(region.astype(np.uint8), np.ones((size, size), np.uint8)).astype(bool)
+    disc = _disc_pattern(rings=CUP_FIT_RINGS, per_ring=12) * radius_m
+    axis, binormal = rotations[:, :, 0], rotations[:, :, 1]
+    samples = surface[:, None] + disc[None, :, :1] * axis[:, None] + disc[None, :, 1:] * binormal[:, None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        pixels = np.rint(intrinsics.project(samples.reshape(-1, 3)))
+    pixels = np.nan_to_num(pixels, nan=-1, posinf=-1, neginf=-1).astype(int)
+    return view.lookup(region, pixels).reshape(n, len(disc)).all(axis=1)
 
 
 def _lookup_values(view: ObjectView, values: np.ndarray, pixels: np.ndarray) -> np.ndarray:

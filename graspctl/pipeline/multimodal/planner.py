@@ -22,14 +22,16 @@ Choices where the text is vague, each made so that the grasp succeeds on a real 
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
 
 from graspctl.core.capture import Capture
+from graspctl.core.cuboid import Cuboid
 from graspctl.core.detection import Detection
 from graspctl.core.grasp import Grasp, GraspPlan
+from graspctl.core.option_checks import all_non_negative, at_least, non_negative, one_of, within
 from graspctl.core.sat import cuboids_intersect
 from graspctl.grippers.spec import GripperSpec
 from graspctl.pipeline.multimodal.cad_checks import close_on_model, seal_on_model
@@ -45,6 +47,7 @@ from graspctl.pipeline.multimodal.finger_ik import FingerPlacement
 from graspctl.pipeline.multimodal.magnetic import MetalRegion, metal_regions
 from graspctl.pipeline.multimodal.refinement import (
     corrected_face,
+    hidden_side_widths,
     pixels_of,
     refined_widths,
     surface_points,
@@ -70,6 +73,8 @@ from graspctl.pipeline.timing import StageClock
 
 PLANNER_NAME = "multimodal"
 STACKED_HEIGHT_M = 0.005  # an object whose bottom is this much above another's, touching it, rests on it
+MIN_SAMPLE_STEP_M = 0.001  # lambda and delta below this would sample a face finer than depth resolves
+PLANNED_MODALITIES = ("two_finger", "suction", "double_suction", "double_object_suction", "magnetic")
 
 
 @dataclass(frozen=True)
@@ -97,10 +102,27 @@ class MultimodalOptions:
     magnet_max_height_m: float = 0.02
     magnet_max_size_m: float = 0.25
     magnet_margin_m: float = 0.003
+    own_shadow_free: bool = True  # space the target itself hides from the camera is taken as free
+    shadow_tolerance_m: float = 0.01  # an occluding point this close to the target's cuboid is the target
     modalities: tuple[str, ...] | None = None  # restrict the gripper's modalities
     max_grasps_per_object: int = 10  # per modality; 0 keeps every feasible candidate
     object_weights: ObjectWeights = field(default_factory=ObjectWeights)
     grasp_weights: GraspWeights = field(default_factory=GraspWeights)
+
+    def __post_init__(self) -> None:
+        at_least("stride_m", self.stride_m, MIN_SAMPLE_STEP_M)
+        at_least("ring_step_m", self.ring_step_m, MIN_SAMPLE_STEP_M)
+        within("up_angle_deg", self.up_angle_deg, 0, 90)
+        within("seal_tilt_deg", self.seal_tilt_deg, 0, 90)
+        within("free_share", self.free_share, 0, 1)
+        within("friction_margin", self.friction_margin, 0, 1)
+        all_non_negative(self, [f.name for f in fields(self) if f.name.endswith(("_m", "_kg_m3"))])
+        non_negative("friction", self.friction)
+        if isinstance(self.max_grasps_per_object, bool) or not isinstance(self.max_grasps_per_object, int):
+            raise ValueError(f"max_grasps_per_object must be an integer, not {self.max_grasps_per_object!r}")
+        non_negative("max_grasps_per_object", self.max_grasps_per_object)
+        for modality in self.modalities or ():
+            one_of("modalities", modality, PLANNED_MODALITIES)
 
     def to_params(self) -> dict:
         params = asdict(self)
@@ -327,8 +349,23 @@ class MultimodalPlanner:
             surface, candidates.rotations, candidates.widths, affordance, view, intrinsics
         )
         surface = surface + offsets[:, None] * candidates.rotations[:, :, 1]
+        if options.own_shadow_free:
+            widths, shifts = hidden_side_widths(
+                surface,
+                candidates.rotations,
+                widths,
+                affordance - spec.fingertip_size_m[0] / 2,
+                frame.points,
+                intrinsics,
+                result.detection.cuboid,
+                spec.max_opening_m - 2 * options.finger_clearance_m,
+                options.shadow_tolerance_m,
+            )
+            surface = surface + shifts[:, None] * candidates.rotations[:, :, 1]
         clock.lap("refinement")
-        room = self._finger_room(surface, candidates.rotations, widths, affordance, frame)
+        room = self._finger_room(
+            surface, candidates.rotations, widths, affordance, frame, result.detection.cuboid
+        )
         fits = widths + 2 * options.finger_clearance_m <= spec.max_opening_m
         feasible = room & fits
         result.counts["two_finger_feasible"] = int(feasible.sum())
@@ -345,7 +382,9 @@ class MultimodalPlanner:
             )
             # the fingertips now go where the model's contacts put them: room for them there too
             tops = centres - grasp_depth[:, None] * candidates.rotations[:, :, 2]
-            feasible &= self._finger_room(tops, candidates.rotations, widths, affordance, frame)
+            feasible &= self._finger_room(
+                tops, candidates.rotations, widths, affordance, frame, result.detection.cuboid
+            )
             result.counts["two_finger_on_model"] = int(feasible.sum())
             clock.lap("cad_refinement")
         numerosity = feasible.sum() / max(result.counts["two_finger_candidates"], 1)
@@ -385,7 +424,9 @@ class MultimodalPlanner:
         clock.lap("kinematics")
         return grasps
 
-    def _finger_room(self, surface, rotations, widths, affordance, frame: _Frame) -> np.ndarray:
+    def _finger_room(
+        self, surface, rotations, widths, affordance, frame: _Frame, target: Cuboid | None = None
+    ) -> np.ndarray:
         """Room for both open fingertips (the planned opening plus clearance) beside the object."""
         options, spec = self.options, self.gripper
         half_spans = widths / 2 + spec.fingertip_size_m[1] / 2 + options.finger_clearance_m
@@ -400,6 +441,8 @@ class MultimodalPlanner:
             options.rectangle_margin_m,
             options.free_share,
             descent_m=options.descent_m,
+            hidden_by=target if options.own_shadow_free else None,
+            shadow_tolerance_m=options.shadow_tolerance_m,
         )
 
     def _on_model(self, detection, feasible, centres, rotations, widths, contacts):
@@ -449,15 +492,19 @@ class MultimodalPlanner:
         on the model."""
         options, intrinsics, view = self.options, frame.intrinsics, result.view
         radius = self.gripper.cup_diameters_m[0] / 2
-        pixels = pixels_of(intrinsics, surface)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            radius_px = intrinsics.fx * (radius + options.cup_margin_m) / surface[:, 2]
         fits = np.zeros(len(surface), bool)
         for face in faces:
             on_face = face_of == face.index
             if on_face.any():
                 region = face_region(view, face.center, face.normal, options.seal_band_m)
-                fits[on_face] = cup_fits(view, region, pixels[on_face], radius_px[on_face])
+                fits[on_face] = cup_fits(
+                    view,
+                    region,
+                    surface[on_face],
+                    rotations[on_face],
+                    radius + options.cup_margin_m,
+                    intrinsics,
+                )
         flat = np.zeros(len(surface), bool)
         if fits.any():
             flat[fits] = seal_surface(

@@ -10,6 +10,7 @@ from dataclasses import replace
 import numpy as np
 
 from graspctl.core.camera import CameraIntrinsics
+from graspctl.core.cuboid import Cuboid
 from graspctl.pipeline.multimodal.faces import Face
 from graspctl.pipeline.multimodal.visibility import ObjectView
 
@@ -122,3 +123,53 @@ def refined_widths(
     high = np.maximum(widths / 2, right)
     low = np.maximum(widths / 2, left)
     return high + low, (high - low) / 2
+
+
+def hidden_side_widths(
+    surface: np.ndarray,
+    rotations: np.ndarray,
+    widths: np.ndarray,
+    depth_m: np.ndarray,
+    points: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    body: Cuboid,
+    max_width_m: float,
+    tolerance_m: float = 0.01,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Openings widened where the object's far side is hidden from the camera, and the centre shifts.
+
+    An oblique camera sees an object's front but not its back: a cuboid boxed from the visible points
+    is too thin along the view, and the fingertip planned at its far face could land inside the real
+    object. Where exactly one contact (`depth_m` below the surface along the approach, `widths / 2` out
+    along -/+ binormal) is hidden behind the object itself (the measured point in front of it lies on
+    `body`, nearer the centre than that contact by more than `tolerance_m`), the opening grows by up
+    to the visible width (as far again behind as the camera sees in front), within `max_width_m`, on
+    the hidden side only.
+
+    surface : (n, 3) float, rotations : (n, 3, 3) float, widths, depth_m : (n,) float,
+    points : (H, W, 3) float; returns widths (n,) and centre shifts along the binormal (n,).
+    """
+    binormal, approach = rotations[:, :, 1], rotations[:, :, 2]
+    hidden = []
+    for side in (-1.0, 1.0):
+        contact = surface + side * (widths / 2)[:, None] * binormal + depth_m[:, None] * approach
+        pixels = pixels_of(intrinsics, contact)
+        cols, rows = pixels[:, 0], pixels[:, 1]
+        inside = (cols >= 0) & (cols < intrinsics.width) & (rows >= 0) & (rows < intrinsics.height)
+        measured = np.full(contact.shape, np.nan)
+        measured[inside] = points[rows[inside], cols[inside]]
+        with np.errstate(invalid="ignore"):
+            behind = np.isfinite(measured[:, 2]) & (measured[:, 2] < contact[:, 2] - WIDTH_STEP_M * 3)
+        on_body = np.zeros(len(contact), bool)
+        if behind.any():
+            on_body[behind] = body.contains(measured[behind], tol=tolerance_m)
+        # the far face itself, seen edge-on past the top (a camera above the object), bounds the width;
+        # a nearer part of the object in front of the contact (its front, seen from the side) does not
+        lateral = np.einsum("nk,nk->n", measured - surface, binormal) * side
+        with np.errstate(invalid="ignore"):
+            unobserved = lateral < widths / 2 - tolerance_m
+        hidden.append(behind & on_body & unobserved)
+    one_side = hidden[0] ^ hidden[1]
+    extra = np.where(one_side, np.clip(np.minimum(widths, max_width_m - widths), 0.0, None), 0.0)
+    shift = np.where(hidden[1], 1.0, -1.0) * extra / 2
+    return widths + extra, shift

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from graspctl.core.option_checks import at_least, non_negative, one_of, within
 from graspctl.pipeline.spheres.hand_model import HandModel
 from graspctl.pipeline.spheres.metric_grid import build_metric_grid
 from graspctl.pipeline.spheres.metrics import (
@@ -24,6 +25,10 @@ from graspctl.pipeline.spheres.metrics import (
 )
 from graspctl.pipeline.spheres.orientations import grid_rotations, uniform_rotations
 
+MAX_POSITIONS = 100_000  # position samples; with the Allegro's 2916 rotations a search is then ~3e8 poses
+MAX_GRID_STEPS = 36  # orientation grid steps per axis (10-degree steps)
+SAMPLINGS = ("grid", "uniform")
+
 
 @dataclass(frozen=True)
 class SpheresOptions:
@@ -34,6 +39,15 @@ class SpheresOptions:
     table_clearance_m: float = 0.0
     workers: int = 2  # processes for large searches (the Allegro's full grid)
     weights: MetricWeights = field(default_factory=MetricWeights)
+
+    def __post_init__(self) -> None:
+        within("positions", self.positions, 1, MAX_POSITIONS)
+        if self.grid_steps is not None:
+            within("grid_steps", self.grid_steps, 1, MAX_GRID_STEPS)
+        one_of("sampling", self.sampling, SAMPLINGS)
+        at_least("power", self.power, 2)
+        non_negative("table_clearance_m", self.table_clearance_m)
+        within("workers", self.workers, 1, 64)
 
 
 @dataclass

@@ -3,8 +3,12 @@ gripper it was trained for, training state for resuming, and the history of loss
 
 from __future__ import annotations
 
+import pickle
+import re
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import torch
 
 from graspctl.errors import InputError
@@ -15,12 +19,24 @@ SCHEMA = "graspctl.msc-net/1"
 PACKAGED = Path(__file__).resolve().parents[3] / "data" / "msc_net.pt"
 
 
+def plain(value: Any) -> Any:
+    """`value` with numpy scalars and arrays turned into Python numbers and tensors, so that the file
+    loads with `torch.load(weights_only=True)`, which admits only tensors and plain data."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return torch.from_numpy(np.ascontiguousarray(value))
+    if isinstance(value, dict):
+        return {key: plain(item) for key, item in value.items()}
+    if isinstance(value, list | tuple):
+        return type(value)(plain(item) for item in value)
+    return value
+
+
 def save_checkpoint(path: Path, model: MultipleCupSuctionNet, meta: dict) -> None:
+    content = {"schema": SCHEMA, "config": model.config.to_dict(), "state": model.state_dict()} | meta
     with atomic_path(path) as temporary:
-        torch.save(
-            {"schema": SCHEMA, "config": model.config.to_dict(), "state": model.state_dict()} | meta,
-            temporary,
-        )
+        torch.save(plain(content), temporary)
 
 
 def read_checkpoint(path: Path | None) -> dict:
@@ -29,7 +45,12 @@ def read_checkpoint(path: Path | None) -> dict:
         hint = " (train one with graspctl train msc)" if path == PACKAGED else ""
         raise InputError(path, f"checkpoint not found{hint}")
     try:
-        data = torch.load(path, map_location="cpu", weights_only=False)
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as err:
+        found = re.search(r"GLOBAL (\S+)", str(err))
+        what = f" ({found.group(1)})" if found else ""
+        problem = f"refused: the checkpoint holds more than tensors and plain data{what}"
+        raise InputError(path, problem) from None
     except Exception as err:  # torch raises many kinds for a file that is not a checkpoint
         raise InputError(path, f"not a readable checkpoint ({type(err).__name__})") from None
     if not isinstance(data, dict) or data.get("schema") != SCHEMA:

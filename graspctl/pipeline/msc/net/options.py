@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import re
 from dataclasses import asdict, dataclass
 
+from graspctl.core.option_checks import non_negative, within
 from graspctl.pipeline.msc.cups import ACTIVATION_THRESHOLD
+
+DEVICE_PATTERN = re.compile(r"auto|cpu|cuda(:\d+)?")
 
 
 @dataclass(frozen=True)
@@ -24,6 +28,17 @@ class NetOptions:
     max_grasps: int = 20
     device: str = "auto"  # cpu, cuda, or auto (a GPU when there is one)
     use_instance_mask: bool = False  # only surfaces mostly on the capture's instance mask (a workspace)
+
+    def __post_init__(self) -> None:
+        for name in ("surface_threshold", "nms_iou", "mask_threshold", "grasp_threshold", "threshold"):
+            within(name, getattr(self, name), 0, 1)
+        for name in ("max_surfaces", "candidates", "disk_samples", "max_grasps"):
+            within(name, getattr(self, name), 1, 10_000)
+        within("mask_margin_px", self.mask_margin_px, 0, 100)
+        non_negative("clearance_m", self.clearance_m)
+        non_negative("height_weight", self.height_weight)
+        if not DEVICE_PATTERN.fullmatch(str(self.device)):
+            raise ValueError(f"device must be auto, cpu, cuda or cuda:N, not {self.device!r}")
 
     def to_params(self) -> dict:
         return asdict(self)

@@ -85,11 +85,10 @@ class NetPlanner:
     ) -> list[DetectedSurface]:
         """Surface masks at the image's resolution, with their planes from depth (`grid`)."""
         found = []
-        region = (
-            capture.instance_mask > 0
-            if self.options.use_instance_mask and capture.instance_mask is not None
-            else None
-        )
+        region = capture.workspace_mask
+        if self.options.use_instance_mask and capture.instance_mask is not None:
+            objects = capture.instance_mask > 0
+            region = objects if region is None else region & objects
         for mask, score in detect_masks(self.model, prototypes, outputs, capture.depth.shape, self.options):
             if region is not None and region[mask].mean() < 0.5:
                 continue

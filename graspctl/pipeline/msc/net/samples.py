@@ -48,6 +48,45 @@ class Sample:
         label = self.surfaces[index]
         return SurfaceView(label.rotation, label.centre, self.K, d_off)
 
+    def to_plain(self) -> dict:
+        """Tensors, strings and numbers only, so that the cache loads with `weights_only=True`."""
+        return {
+            "capture": self.capture,
+            "image": self.image,
+            "surface_map": torch.from_numpy(np.ascontiguousarray(self.surface_map)),
+            "surfaces": [
+                {
+                    "rotation": torch.from_numpy(np.asarray(s.rotation, dtype=np.float64)),
+                    "centre": torch.from_numpy(np.asarray(s.centre, dtype=np.float64)),
+                    "box": torch.from_numpy(np.asarray(s.box)),
+                    "grasp": None if s.grasp is None else torch.from_numpy(np.asarray(s.grasp)),
+                }
+                for s in self.surfaces
+            ],
+            "K": torch.from_numpy(np.asarray(self.K, dtype=np.float64)),
+            "image_shape": tuple(int(v) for v in self.image_shape),
+        }
+
+    @classmethod
+    def from_plain(cls, data: dict) -> Sample:
+        surfaces = [
+            SurfaceLabel(
+                s["rotation"].numpy(),
+                s["centre"].numpy(),
+                s["box"].numpy(),
+                None if s["grasp"] is None else s["grasp"].numpy(),
+            )
+            for s in data["surfaces"]
+        ]
+        return cls(
+            str(data["capture"]),
+            data["image"],
+            data["surface_map"].numpy(),
+            surfaces,
+            data["K"].numpy(),
+            (int(data["image_shape"][0]), int(data["image_shape"][1])),
+        )
+
 
 def network_input(capture: Capture, config: NetConfig) -> torch.Tensor:
     """The network's input (channels, H, W) at its size: RGB in [0, 1], depth relative to its median,

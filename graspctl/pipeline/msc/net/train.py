@@ -114,10 +114,9 @@ def _samples(dataset: Path, checkpoint: Path, gripper: GripperSpec, config: NetC
     """Labelled samples, cached beside the checkpoint (labelling runs the geometric planner)."""
     cache = checkpoint.with_name(checkpoint.name + ".samples.pt")
     key = {"dataset": str(Path(dataset).resolve()), "gripper": gripper.name, "config": config.to_dict()}
-    if cache.is_file():
-        stored = torch.load(cache, weights_only=False)
-        if stored.get("key") == key:
-            return load_samples_from(stored)
+    cached = _read_cache(cache, key) if cache.is_file() else None
+    if cached is not None:
+        return cached
     source = open_captures(dataset)
     try:
         if not hasattr(source, "captures"):
@@ -132,12 +131,20 @@ def _samples(dataset: Path, checkpoint: Path, gripper: GripperSpec, config: NetC
     if len(samples) < 2:
         raise InputError(dataset, "too few captures to train on (need at least two)")
     with atomic_path(cache) as temporary:
-        torch.save({"key": key, "samples": [s.__dict__ for s in samples]}, temporary)
+        torch.save({"key": key, "samples": [s.to_plain() for s in samples]}, temporary)
     return samples
 
 
-def load_samples_from(stored: dict) -> list[Sample]:
-    return [Sample(**d) for d in stored["samples"]]
+def _read_cache(cache: Path, key: dict) -> list[Sample] | None:
+    """The cached samples when the cache was made for `key`, else None (they are then labelled again).
+    Loaded weights-only, so that a planted cache cannot run code."""
+    try:
+        stored = torch.load(cache, map_location="cpu", weights_only=True)
+        if not isinstance(stored, dict) or stored.get("key") != key:
+            return None
+        return [Sample.from_plain(d) for d in stored["samples"]]
+    except Exception:  # torch raises many kinds for a file that is not its archive; a bad entry too
+        return None
 
 
 def _batches(count: int, size: int, rng: np.random.Generator) -> list[np.ndarray]:

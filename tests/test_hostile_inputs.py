@@ -1,0 +1,176 @@
+"""Hostile inputs: pickles and checkpoints that would run code, capture ids that would leave the output
+folder, options that would make no sense or take memory without bound."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from graspctl.errors import InputError
+from graspctl.io.datasets.graspnet6dof import load_scene
+from graspctl.io.folder import FolderSource, write_folder
+from graspctl.io.names import named_file, unsafe_reason
+from graspctl.io.safe_pickle import load_object_npy
+from graspctl.pipeline.msc.net.checkpoint import PACKAGED, read_checkpoint
+from graspctl.pipeline.planning import planner_options
+from tests.conftest import shared_data
+from tests.test_cli import assert_input_error, run
+
+
+class _Payload:
+    """Unpickling this calls os.system: what an attacker would plant in a dataset file."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return (os.system, (f"touch {self.marker}",))
+
+
+def _hostile_npy(path: Path, marker: Path) -> None:
+    """A .npy file in 6-DoF GraspNet's layout (a pickled 0-d object array holding a dict) whose dict
+    holds the payload."""
+    array = np.empty((), dtype=object)
+    array[()] = {"depth": np.zeros((4, 4), np.float32), "payload": _Payload(marker)}
+    np.save(path, array, allow_pickle=True)
+
+
+def test_real_graspnet_scene_reads_through_the_restricted_unpickler():
+    path = shared_data("6dof-graspnet", "cheezit.npy")
+    data = load_object_npy(path)
+    reference = np.load(path, allow_pickle=True, encoding="latin1").item()
+    assert sorted(data) == sorted(reference)
+    assert np.array_equal(data["depth"], reference["depth"], equal_nan=True)
+    assert data["smoothed_object_pc"].shape == (34325, 3)
+
+
+def test_a_crafted_graspnet_npy_is_refused_and_runs_nothing(tmp_path):
+    marker = tmp_path / "ran"
+    folder = tmp_path / "scenes"
+    folder.mkdir()
+    _hostile_npy(folder / "evil.npy", marker)
+    with pytest.raises(InputError, match=r"refused to load (posix|os)\.system"):
+        load_scene(folder / "evil.npy")
+    assert not marker.exists()
+    result = run("plan", folder, "--planner", "msc-single", "--gripper", "msc4", "-o", tmp_path / "out")
+    assert not marker.exists()
+    assert "Traceback" not in result.stderr
+    assert "refused to load" in result.stderr
+
+
+def test_a_crafted_checkpoint_is_refused_and_runs_nothing(tmp_path):
+    marker = tmp_path / "ran"
+    checkpoint = tmp_path / "evil.pt"
+    torch.save({"schema": "graspctl.msc-net/1", "payload": _Payload(marker)}, checkpoint)
+    with pytest.raises(InputError, match="refused"):
+        read_checkpoint(checkpoint)
+    assert not marker.exists()
+
+
+def test_the_shipped_checkpoint_loads_weights_only():
+    data = torch.load(PACKAGED, map_location="cpu", weights_only=True)
+    assert data["schema"] == "graspctl.msc-net/1"
+    assert all(isinstance(v, torch.Tensor) for v in data["state"].values())
+
+
+def test_a_plain_pickle_with_a_bad_dtype_is_not_a_scene(tmp_path):
+    path = tmp_path / "numbers.npy"
+    np.save(path, np.arange(5.0))
+    with pytest.raises(InputError, match="expected a pickled object array"):
+        load_object_npy(path)
+    truncated = tmp_path / "cut.npy"
+    truncated.write_bytes(shared_data("6dof-graspnet", "mustard.npy").read_bytes()[:5000])
+    with pytest.raises(InputError, match="not a readable pickled"):
+        load_object_npy(truncated)
+
+
+@pytest.mark.parametrize("name", ["../escaped", "/etc/passwd", "a/b", "..", ".", "", "x\ny", "a\\b", "n\0"])
+def test_unsafe_names_are_refused(tmp_path, name):
+    assert unsafe_reason(name) is not None
+    with pytest.raises(InputError):
+        named_file(tmp_path, name, ".grasps.json")
+
+
+@pytest.mark.parametrize("name", ["000001", "input-0", "mug_1", "scene 3", "frame:12", "..hidden"])
+def test_ordinary_names_are_kept(tmp_path, name):
+    assert named_file(tmp_path, name, ".grasps.json") == tmp_path / f"{name}.grasps.json"
+
+
+def test_a_frame_id_that_leaves_the_folder_is_refused_and_nothing_is_written_outside(tmp_path, captures):
+    data = tmp_path / "data"
+    write_folder(data, captures[:2])
+    frames = json.loads((data / "frames.json").read_text())
+    frames["frames"][0]["id"] = "../escaped"
+    (data / "frames.json").write_text(json.dumps(frames))
+    shutil.copy(data / f"{captures[0].id}.color.png", tmp_path / "escaped.color.png")
+    shutil.copy(data / f"{captures[0].id}.depth.png", tmp_path / "escaped.depth.png")
+    with pytest.raises(InputError, match="path separator"):
+        FolderSource(data)
+    out = tmp_path / "out" / "det"
+    result = run("segment", data, "-o", out, "-q")
+    assert_input_error(result, data / "frames.json", "path separator")
+    written = [p for p in tmp_path.rglob("*") if p.is_file() and not p.is_relative_to(data)]
+    assert sorted(p.name for p in written) == ["escaped.color.png", "escaped.depth.png"]
+
+
+def test_duplicate_frame_ids_are_refused(tmp_path, captures):
+    data = tmp_path / "data"
+    write_folder(data, captures[:2])
+    frames = json.loads((data / "frames.json").read_text())
+    frames["frames"][1]["id"] = frames["frames"][0]["id"]
+    (data / "frames.json").write_text(json.dumps(frames))
+    with pytest.raises(InputError, match="listed twice"):
+        FolderSource(data)
+
+
+def test_a_negative_depth_scale_is_refused(tmp_path, captures):
+    data = tmp_path / "data"
+    write_folder(data, captures[:1])
+    camera = json.loads((data / "camera.json").read_text()) | {"depth_scale": -0.001}
+    (data / "camera.json").write_text(json.dumps(camera))
+    with pytest.raises(InputError, match="depth_scale must be a positive number"):
+        FolderSource(data)
+
+
+@pytest.mark.parametrize(
+    ("planner", "key", "value", "words"),
+    [
+        ("multimodal", "stride_m", "0", "stride_m must be at least 0.001"),
+        ("multimodal", "ring_step_m", "1e-5", "ring_step_m must be at least 0.001"),
+        ("multimodal", "free_share", "nan", "free_share must be a finite number"),
+        ("multimodal", "modalities", "teleport", "modalities must be one of"),
+        ("multimodal", "max_grasps_per_object", "-1", "max_grasps_per_object must be at least 0"),
+        ("multimodal", "descent_m", "-0.2", "descent_m must be at least 0"),
+        ("spheres", "positions", "-5", "positions must lie in"),
+        ("spheres", "grid_steps", "0", "grid_steps must lie in"),
+        ("spheres", "power", "nan", "power must be a finite number"),
+        ("spheres", "sampling", "bogus", "sampling must be one of"),
+        ("msc-net", "device", "tpu9", "device must be auto, cpu, cuda"),
+    ],
+)
+def test_bad_planner_options_name_the_option(planner, key, value, words):
+    with pytest.raises(InputError, match=words):
+        planner_options(planner, {key: value})
+
+
+def test_a_bad_option_on_the_command_line_is_one_line_and_exit_2(tmp_path):
+    result = run(
+        "plan",
+        shared_data("ycb-video"),
+        "--planner",
+        "multimodal",
+        "--gripper",
+        "hcg",
+        "--gt-detections",
+        "--param",
+        "ring_step_m=1e-5",
+        "-o",
+        tmp_path / "out",
+    )
+    assert_input_error(result, Path("--param"), "ring_step_m must be at least 0.001")

@@ -1,0 +1,197 @@
+"""Ground truth given as points (real datasets): hand-made grasps on the real frames with answers known
+from the objects' published geometry, and `evaluate` scoring the real captures."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from graspctl.core.grasp import Grasp, GraspPlan
+from graspctl.grippers.registry import load_gripper
+from graspctl.io.grasp_json import write_grasps
+from graspctl.io.sources import open_captures
+from graspctl.pipeline.segmentation import SegmentOptions, fit_table_plane
+from graspctl.reports.grasp_checks import CheckOptions, check_grasp
+from graspctl.reports.points_truth import PointsGroundTruthScene, measured_rest, object_points
+from tests.conftest import shared_data
+
+
+def _capture(dataset: str, capture_id: str | None = None):
+    for capture in open_captures(shared_data(dataset)).captures():
+        if capture_id is None or capture.id == capture_id:
+            return capture
+    raise AssertionError(f"{dataset} has no capture {capture_id}")
+
+
+def _scene(capture) -> PointsGroundTruthScene:
+    return PointsGroundTruthScene(
+        capture.labels, measured_rest(capture, capture.labels, capture.instance_mask)
+    )
+
+
+def _up(capture) -> np.ndarray:
+    """The table's normal, fitted to the measured depth (these datasets give no world pose)."""
+    points = capture.intrinsics.backproject(capture.depth)
+    return fit_table_plane(points, np.isfinite(capture.depth), None, SegmentOptions())[:3]
+
+
+def _box_axes(capture, object_id: str, up: np.ndarray):
+    """A box-shaped object's axes from its model points (object frame), in the camera frame: the one
+    closest to `up` first (made to point up), then the shorter and the longer of the other two, with the
+    extents along them and the box's centre."""
+    obj = capture.labels.by_id(object_id)
+    local = np.asarray(obj.points)
+    centre_local = (local.min(axis=0) + local.max(axis=0)) / 2
+    extents = np.ptp(local, axis=0)
+    axes = obj.pose[:3, :3]
+    vertical = int(np.argmax(np.abs(axes.T @ up)))
+    sign = np.sign(axes[:, vertical] @ up)
+    others = sorted((k for k in range(3) if k != vertical), key=lambda k: extents[k])
+    centre = obj.pose[:3, :3] @ centre_local + obj.pose[:3, 3]
+    return (
+        sign * axes[:, vertical],
+        axes[:, others[0]],
+        axes[:, others[1]],
+        extents[[vertical, *others]],
+        centre,
+    )
+
+
+def _pinch(up, across, centre, height, top_depth_m, opening_m) -> Grasp:
+    """A two-finger grasp from straight above closing along `across`, the pads' centres `top_depth_m`
+    below the top face."""
+    approach = -up
+    binormal = across - (across @ up) * up
+    binormal /= np.linalg.norm(binormal)
+    axis = np.cross(binormal, approach)
+    position = centre + up * (height / 2 - top_depth_m)
+    return Grasp(
+        "2:061_foam_brick",
+        "two_finger",
+        position,
+        np.column_stack([axis, binormal, approach]),
+        1.0,
+        opening_m=opening_m,
+    )
+
+
+def _brick_pinch_axes(capture, up):
+    """The standing foam brick's axes: `across` the horizontal axis more square to the line to the mug
+    it stands against (fingers closing along it stay clear of the mug), `towards` the other."""
+    _, first, second, extents, centre = _box_axes(capture, "2:061_foam_brick", up)
+    mug = object_points(capture.labels.by_id("1:025_mug")).mean(axis=0) - centre
+    if abs(first @ mug) > abs(second @ mug):
+        first, second = second, first
+        extents = extents[[0, 2, 1]]
+    return first, second, extents, centre
+
+
+def test_a_top_down_pinch_across_the_real_foam_brick():
+    """YCB-Video's foam brick (5 x 5 x 7.8 cm, standing) by its published model points and pose: a Panda
+    pinch from above across a 5 cm side, pads 1.5 cm below the top, 1 cm wider than the brick, is valid;
+    5 cm higher the fingers close on nothing; with half the opening the pads come down on the brick;
+    closing towards the mug it stands against, a finger comes down on the mug."""
+    capture = _capture("ycb-video")
+    scene = _scene(capture)
+    assert scene.kind == "points" and scene.ids[-1] == "measured"
+    up = _up(capture)
+    across, towards, extents, centre = _brick_pinch_axes(capture, up)
+    assert np.sort(extents) == pytest.approx([0.05, 0.05, 0.078], abs=0.004)
+    panda, options = load_gripper("panda"), CheckOptions()
+    opening = extents[1] + 0.01
+
+    def verdict(closing, depth, width):
+        return check_grasp(_pinch(up, closing, centre, extents[0], depth, width), scene, panda, options)
+
+    good = verdict(across, 0.015, opening)
+    assert good.valid and good.target == "2:061_foam_brick", good.reason
+    high = verdict(across, -0.035, opening)
+    assert not high.valid and "closes on nothing" in high.reason
+    narrow = verdict(across, 0.015, opening / 2)
+    assert not narrow.valid and "2:061_foam_brick on the way down" in narrow.reason
+    blocked = verdict(towards, 0.015, extents[2] + 0.01)
+    assert not blocked.valid and "1:025_mug on the way down" in blocked.reason
+
+
+def test_a_cup_on_the_real_cheezit_top_and_off_its_edge():
+    """6-DoF GraspNet's cheez-it box by its own published points: the Schmalz 30 mm cup at the middle of
+    the box's top (the object's highest points) seals; 3 cm beyond the top's narrow edge it does not."""
+    capture = _capture("6dof-graspnet", "cheezit")
+    scene = _scene(capture)
+    up = _up(capture)
+    points = object_points(capture.labels.objects[0])
+    heights = points @ up
+    top = points[heights > heights.max() - 0.004]
+    centre = np.median(top, axis=0)
+    flat = top - centre
+    spread = np.linalg.svd(flat - flat.mean(axis=0), full_matrices=False)[2]
+    narrow = spread[1] - (spread[1] @ up) * up  # across the top's short side (the box's thickness)
+    narrow /= np.linalg.norm(narrow)
+    axis = np.cross(narrow, -up)
+    rotation = np.column_stack([axis, narrow, -up])
+    schmalz, options = load_gripper("schmalz"), CheckOptions()
+    on_top = check_grasp(Grasp("0:cheezit", "suction", centre, rotation, 1.0), scene, schmalz, options)
+    assert on_top.valid and on_top.target == "0:cheezit", on_top.reason
+    half_width = np.ptp(flat @ narrow) / 2
+    off = centre + narrow * (half_width + 0.03)
+    beyond = check_grasp(Grasp("0:cheezit", "suction", off, rotation, 1.0), scene, schmalz, options)
+    assert not beyond.valid
+
+
+def test_points_scene_casts_onto_the_published_points():
+    """A ray straight at the brick's centre from 20 cm out lands on its surface: at the distance of the
+    nearest published point along the ray, within a ball's radius."""
+    capture = _capture("ycb-video")
+    scene = _scene(capture)
+    points = object_points(capture.labels.by_id("2:061_foam_brick"))
+    centre = points.mean(axis=0)
+    direction = centre / np.linalg.norm(centre)  # from the camera through the brick's centre
+    origin = centre - 0.2 * direction
+    t, names, normals = scene.cast(origin[None], direction, 0.3)
+    assert names == ["2:061_foam_brick"]
+    along = (points - origin) @ direction
+    across = np.linalg.norm((points - origin) - along[:, None] * direction, axis=1)
+    nearest_front = along[across < 0.003].min()
+    assert t[0] == pytest.approx(nearest_front, abs=scene.radius[0] + 0.001)
+    assert normals[0] @ direction < -0.5  # facing the ray
+
+
+def test_dexnet_foreground_components_are_the_labelled_objects():
+    """Dex-Net's frame 0 foreground mask has four connected components: four objects known by points."""
+    capture = _capture("dexnet-clutter", "0")
+    assert [o.object_id for o in capture.labels.objects] == ["1", "2", "3", "4"]
+    for obj in capture.labels.objects:
+        pixels = capture.instance_mask == obj.instance_id
+        assert len(obj.points) == int((pixels & np.isfinite(capture.depth)).sum())
+        assert obj.points_partial
+
+
+def _evaluate(tmp_path, dataset: str, capture_id: str, grasp: Grasp, gripper: str) -> dict:
+    out = tmp_path / dataset / "grasps"
+    out.mkdir(parents=True)
+    plan = GraspPlan(capture_id, "hand-made", gripper, [grasp], timing_s={"total": 0.1})
+    write_grasps(out / f"{capture_id}.grasps.json", plan)
+    command = ["evaluate", out, "--labels", shared_data(dataset), "-o", tmp_path / dataset / "rep", "--json"]
+    run = subprocess.run(
+        [sys.executable, "-m", "graspctl", *map(str, command)], capture_output=True, text=True, timeout=300
+    )
+    assert run.returncode == 0, run.stderr
+    (row,) = [r for r in json.loads(run.stdout)["rows"] if r["kind"] == "grasps"]
+    return row
+
+
+def test_evaluate_scores_real_captures_by_their_points(tmp_path):
+    """`evaluate` on the real YCB-Video frame: the row says `ground_truth: points`, and the hand-made
+    valid pinch above scores 1, the one 5 cm too high 0."""
+    capture = _capture("ycb-video")
+    up = _up(capture)
+    across, _, extents, centre = _brick_pinch_axes(capture, up)
+    good = _pinch(up, across, centre, extents[0], 0.015, extents[1] + 0.01)
+    row = _evaluate(tmp_path / "good", "ycb-video", "000001", good, "panda")
+    assert row["ground_truth"] == "points" and row["success_rate"] == 1.0
+    high = _pinch(up, across, centre, extents[0], -0.035, extents[1] + 0.01)
+    assert _evaluate(tmp_path / "high", "ycb-video", "000001", high, "panda")["success_rate"] == 0.0
