@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The CI regression benchmark: plan the bundled demo scenes (fixed seed) with the hybrid gripper from
 # ground-truth detections, the multi-cup bin with msc (ground-truth masks) and msc-net (RGB-D), and the
-# three-view objects with the spheres planner (Panda and Allegro, registered inline), and gate each
+# three-view objects with the spheres planner (Panda and Allegro, registered inline), and the real
+# captures of ../shared/data (segment, multimodal with hcg, panda and schmalz, msc-net), and gate each
 # report against its committed baseline in benchmarks/baselines.
 # Exit 1 when a row lost more than 2 points of success rate or got more than 2x slower.
 # Refresh the baselines (after an intended change): bash scripts/regression.sh --update
@@ -29,6 +30,25 @@ for preset in tabletop dense bin double metallic msc-bin single-3view; do
   else
     $G evaluate "$out/$preset" --labels "$demo/$preset" -o "$out/$preset/report" --json \
       --baseline "benchmarks/baselines/$preset.json" --max-drop 0.02 --max-slowdown 2.0 > /dev/null || status=1
+  fi
+done
+# The real captures of ../shared/data (ground truth given as points): segment, then the multimodal planner
+# with each gripper and msc-net on the RGB-D alone.
+shared=../shared/data
+for real in 6dof-graspnet ycb-video dexnet-clutter; do
+  [ -d "$shared/$real" ] || { echo "regression: $shared/$real is missing" >&2; status=1; continue; }
+  $G segment "$shared/$real" -o "$out/$real/detections" -q
+  for gripper in hcg panda schmalz; do
+    $G plan "$shared/$real" --planner multimodal --gripper $gripper --detections "$out/$real/detections" \
+      -o "$out/$real/grasps-$gripper" -q
+  done
+  $G plan "$shared/$real" --planner msc-net --gripper msc4 -o "$out/$real/grasps-msc-net" -q
+  if [ "${1:-}" = "--update" ]; then
+    $G evaluate "$out/$real" --labels "$shared/$real" -o "$out/$real/report" > /dev/null
+    cp "$out/$real/report/report.json" "benchmarks/baselines/real-$real.json"
+  else
+    $G evaluate "$out/$real" --labels "$shared/$real" -o "$out/$real/report" --json \
+      --baseline "benchmarks/baselines/real-$real.json" --max-drop 0.02 --max-slowdown 2.0 > /dev/null || status=1
   fi
 done
 exit $status

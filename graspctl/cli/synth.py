@@ -27,6 +27,18 @@ def synth(
         int | None,
         typer.Option(help="Objects per scene (tabletop, dense, bin, msc-bin); default: the preset's."),
     ] = None,
+    camera: Annotated[
+        str,
+        typer.Option(
+            help="'preset' (the preset's cameras) or 'oblique' (25-90 deg above the table, 0.4-1.2 m)."
+        ),
+    ] = "preset",
+    sensor: Annotated[
+        str,
+        typer.Option(
+            help="'basic' noise, or 'stereo' (also flying pixels, projector shadow, disparity steps)."
+        ),
+    ] = "basic",
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
 ) -> None:
     """Make a labelled dataset of one preset.
@@ -34,8 +46,11 @@ def synth(
     Example: graspctl synth --preset tabletop --count 50 --seed 1 --format mcap -o data/tabletop
     """
     try:
+        if sensor not in ("basic", "stereo"):
+            raise ValueError(f"unknown sensor {sensor!r}; choose basic or stereo")
+        depth_noise = DepthNoise(enabled=noise, stereo=sensor == "stereo")
         options = SynthOptions(
-            preset, count, seed, fmt, objects, noise=DepthNoise(enabled=noise), per_scene=per_scene
+            preset, count, seed, fmt, objects, noise=depth_noise, per_scene=per_scene, camera=camera
         )
     except ValueError as err:
         raise typer.BadParameter(str(err)) from None

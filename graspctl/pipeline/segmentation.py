@@ -69,6 +69,7 @@ def segment(capture: Capture, options: SegmentOptions = SegmentOptions()) -> Seg
     above = valid & (smooth > threshold) & (height < options.max_height_m)
     labels = instance_labels(points, capture.color, above, options)
     normals = _normals(points)
+    steady = ~depth_edges(capture.depth, options.depth_edge_m)
     support = (
         table_support(valid & (np.abs(smooth) < options.plane_threshold_m)) if options.support_share else None
     )
@@ -79,6 +80,10 @@ def segment(capture: Capture, options: SegmentOptions = SegmentOptions()) -> Seg
         # geometry from pixels measured above the table (the mask also covers bridged dropouts and the
         # smoothing's fringe); the lower quarter of the object's height is left to the side walls
         measured = mask & valid & (height > threshold)
+        # pixels at a depth step mix the two surfaces (flying pixels): they float behind the object,
+        # and its footprint would reach back along the camera's rays
+        if (measured & steady).sum() >= options.min_pixels:
+            measured &= steady
         if measured.sum() < options.min_pixels:
             continue
         if support is not None and (mask & support).sum() < options.support_share * mask.sum():
@@ -133,6 +138,17 @@ def fit_table_plane(
     if normal @ normals[best] < 0:
         normal = -normal
     return np.append(normal, -normal @ center)
+
+
+def depth_edges(depth: np.ndarray, step_m: float) -> np.ndarray:
+    """Pixels (H, W) bool whose 3x3 neighbourhood of readings spans more than `step_m` of depth: where a
+    sensor mixes a near and a far surface. depth : (H, W) float, NaN missing."""
+    known = np.isfinite(depth)
+    kernel = np.ones((3, 3), np.uint8)
+    high = cv2.dilate(np.where(known, depth, -np.inf).astype(np.float32), kernel)
+    low = cv2.erode(np.where(known, depth, np.inf).astype(np.float32), kernel)
+    with np.errstate(invalid="ignore", over="ignore"):
+        return known & ((high - low) > step_m)
 
 
 def _smoothed(values: np.ndarray, valid: np.ndarray, size: int = 5) -> np.ndarray:

@@ -26,7 +26,14 @@ from graspctl.io.mesh_files import write_mesh_ply
 from graspctl.io.names import named_file
 from graspctl.synth.catalog import ObjectClass, default_ycb_root, mesh_file_name, ycb_classes
 from graspctl.synth.labelling import scene_labels
-from graspctl.synth.presets import PRESETS, build_layout, sample_cameras
+from graspctl.synth.presets import (
+    CAMERAS,
+    OBLIQUE_PRESETS,
+    OBLIQUE_RIG,
+    PRESETS,
+    build_layout,
+    sample_cameras,
+)
 from graspctl.synth.render import Body, DepthNoise, render
 
 # RealSense D435 colour camera at 640x480
@@ -46,6 +53,7 @@ class SynthOptions:
     noise: DepthNoise = field(default_factory=DepthNoise)
     ycb_root: str | None = None
     per_scene: int | None = None  # objects per scene (tabletop, dense, bin, msc-bin); None: the preset's
+    camera: str = "preset"  # "preset": the preset's own rig; "oblique": cameras as real datasets place them
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -58,6 +66,10 @@ class SynthOptions:
             raise ValueError("count must be at least 1")
         if self.per_scene is not None and self.per_scene < 1:
             raise ValueError("per-scene must be at least 1")
+        if self.camera not in CAMERAS:
+            raise ValueError(f"unknown camera {self.camera!r}; choose one of {', '.join(CAMERAS)}")
+        if self.camera == "oblique" and self.preset not in OBLIQUE_PRESETS:
+            raise ValueError(f"--camera oblique is for the {', '.join(OBLIQUE_PRESETS)} presets")
 
     def ycb(self) -> dict[str, ObjectClass]:
         if self.objects == "parametric":
@@ -69,7 +81,7 @@ def render_scene(options: SynthOptions, index: int, first_capture: int = 0) -> l
     """All captures of scene `index` (three for single-3view, one otherwise), labelled; deterministic."""
     rng = np.random.default_rng([options.seed, index])
     layout, rig = build_layout(options.preset, rng, options.ycb(), options.per_scene)
-    cameras = sample_cameras(rig, rng)
+    cameras = sample_cameras(OBLIQUE_RIG if options.camera == "oblique" else rig, rng)
     bodies = [Body(s.mesh, s.color, 0) for s in layout.static] + [
         Body(
             o.world_mesh,
@@ -82,7 +94,8 @@ def render_scene(options: SynthOptions, index: int, first_capture: int = 0) -> l
     ]
     captures = []
     for view_index, T_world_camera in enumerate(cameras):
-        view = render(bodies, options.intrinsics, T_world_camera)
+        baseline = options.noise.baseline_m if options.noise.enabled and options.noise.stereo else 0.0
+        view = render(bodies, options.intrinsics, T_world_camera, baseline)
         extras = {"preset": options.preset, "scene": index, "view": view_index, "seed": options.seed}
         labels = scene_labels(layout, T_world_camera, view, options.intrinsics, rng, extras)
         number = first_capture + view_index
@@ -91,7 +104,7 @@ def render_scene(options: SynthOptions, index: int, first_capture: int = 0) -> l
                 id=f"{number:06d}",
                 stamp_ns=number * FRAME_PERIOD_NS,
                 color=view.color,
-                depth=options.noise.apply(view, rng),
+                depth=options.noise.apply(view, rng, options.intrinsics.fx),
                 intrinsics=options.intrinsics,
                 T_world_camera=T_world_camera,
                 metallic_mask=view.metallic,
@@ -100,6 +113,18 @@ def render_scene(options: SynthOptions, index: int, first_capture: int = 0) -> l
             )
         )
     return captures
+
+
+STEREO_FIELDS = ("stereo", "baseline_m", "flying_share", "disparity_step_px")
+
+
+def _noise_description(noise: DepthNoise) -> dict:
+    """The noise model as dataset.json records it; the stereo effects only when they are on (datasets
+    made without them read as they always did)."""
+    described = asdict(noise)
+    if not noise.stereo:
+        described = {k: v for k, v in described.items() if k not in STEREO_FIELDS}
+    return described
 
 
 def views_per_scene(preset: str) -> int:
@@ -150,7 +175,8 @@ def write_dataset(
             "captures": target.name,
             "views_per_scene": views_per_scene(options.preset),
             "intrinsics": options.intrinsics.to_dict(),
-            "noise": asdict(options.noise),
+            **({"camera": options.camera} if options.camera != "preset" else {}),
+            "noise": _noise_description(options.noise),
             "classes": {
                 n: {"mass_kg": catalog[n].mass_kg, "metallic": catalog[n].metallic} for n in sorted(classes)
             },

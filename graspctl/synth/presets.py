@@ -42,6 +42,15 @@ class CameraRig:
     views: int = 1
     target_height: float = 0.0
     along_x: bool = True  # single views: the image's long side along the work area's long (x) side
+    roll_deg: float = 0.0  # the camera turned about its optical axis by up to this much either way
+    any_azimuth: bool = False  # single views: seen from any side, not only along x
+
+
+# Cameras as real datasets place them: 25-90 degrees above the table (tilt 0-65 degrees from straight
+# down), 0.4-1.2 m from the scene's centre, a few degrees of roll, from any side.
+OBLIQUE_RIG = CameraRig(distance=(0.4, 1.2), tilt_deg=(0.0, 65.0), roll_deg=5.0, any_azimuth=True)
+CAMERAS = ("preset", "oblique")
+OBLIQUE_PRESETS = ("tabletop", "dense", "bin")
 
 
 @dataclass
@@ -278,7 +287,7 @@ def build_layout(
 
 def sample_cameras(rig: CameraRig, rng: np.random.Generator) -> list[np.ndarray]:
     """Camera poses looking down at the scene centre; several views spread evenly around it."""
-    if rig.views == 1 and rig.along_x:  # right = -x or +x, give or take 15 degrees
+    if rig.views == 1 and rig.along_x and not rig.any_azimuth:  # right = -x or +x, give or take 15 degrees
         base = np.pi / 2 + np.pi * rng.integers(0, 2) + np.radians(rng.uniform(-15, 15))
     else:
         base = rng.uniform(0, 2 * np.pi)
@@ -289,8 +298,16 @@ def sample_cameras(rig: CameraRig, rng: np.random.Generator) -> list[np.ndarray]
         distance = rng.uniform(*rig.distance)
         target = np.array([*rng.uniform(-0.02, 0.02, 2), rig.target_height])
         offset = np.array([np.sin(tilt) * np.cos(azimuth), np.sin(tilt) * np.sin(azimuth), np.cos(tilt)])
-        poses.append(look_at(target + distance * offset, target, azimuth))
+        pose = look_at(target + distance * offset, target, azimuth)
+        if rig.roll_deg:
+            pose[:3, :3] = pose[:3, :3] @ _about_z(np.radians(rng.uniform(-rig.roll_deg, rig.roll_deg)))
+        poses.append(pose)
     return poses
+
+
+def _about_z(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, azimuth: float) -> np.ndarray:

@@ -3,6 +3,7 @@ RealSense-like depth noise model."""
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -32,6 +33,7 @@ class RenderedView:
     instances: np.ndarray  # uint16, 0 = background or static
     metallic: np.ndarray  # bool
     cos_view: np.ndarray  # float32, |cos| of the angle between the surface normal and the viewing ray
+    shadowed: np.ndarray | None = None  # bool: surface the projector (baseline_m along +x) cannot see
 
 
 @lru_cache(maxsize=8)
@@ -53,7 +55,12 @@ def camera_rays(intrinsics: CameraIntrinsics, T_world_camera: np.ndarray) -> np.
     return rays
 
 
-def render(bodies: list[Body], intrinsics: CameraIntrinsics, T_world_camera: np.ndarray) -> RenderedView:
+def render(
+    bodies: list[Body], intrinsics: CameraIntrinsics, T_world_camera: np.ndarray, baseline_m: float = 0.0
+) -> RenderedView:
+    """Ray-cast the bodies from the camera; with `baseline_m`, also which surface points a projector (or
+    second imager) that far along the camera's +x cannot see: an active stereo sensor measures nothing
+    there (the shadow beside every object, on the side away from the projector)."""
     import open3d as o3d
 
     scene = o3d.t.geometry.RaycastingScene()
@@ -75,7 +82,31 @@ def render(bodies: list[Body], intrinsics: CameraIntrinsics, T_world_camera: np.
     cos_view = np.abs(np.einsum("hwk,hwk->hw", normals, view)).astype(np.float32)
     points = rays[..., :3] + t[..., None] * rays[..., 3:]
     color = _shade(bodies, body_index, normals, view, points, metallic)
-    return RenderedView(depth, color, instances, metallic, cos_view)
+    shadowed = _projector_shadow(scene, T_world_camera, points, hit, baseline_m) if baseline_m > 0 else None
+    return RenderedView(depth, color, instances, metallic, cos_view, shadowed)
+
+
+SHADOW_TOLERANCE_M = 0.002  # a projector ray ending this short of its surface point still reaches it
+
+
+def _projector_shadow(
+    scene, T_world_camera: np.ndarray, points: np.ndarray, hit: np.ndarray, baseline_m: float
+):
+    """Which hit points (H, W) a projector at `baseline_m` along the camera's +x sees only through
+    another surface."""
+    import open3d as o3d
+
+    projector = T_world_camera[:3, 3] + baseline_m * T_world_camera[:3, 0]
+    targets = points[hit].astype(np.float64)
+    directions = targets - projector
+    length = np.linalg.norm(directions, axis=1)
+    rays = np.hstack([np.broadcast_to(projector, targets.shape), directions / length[:, None]]).astype(
+        np.float32
+    )
+    t = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+    shadowed = np.zeros(hit.shape, bool)
+    shadowed[hit] = t < length - SHADOW_TOLERANCE_M
+    return shadowed
 
 
 def _shade(bodies, body_index, normals, view, points, metallic) -> np.ndarray:
@@ -113,9 +144,24 @@ class DepthNoise:
     Gaussian noise with sigma = `sigma_at_half_m` * (z / 0.5 m)^2 (stereo error grows with z squared);
     missing pixels at depth discontinuities, on dark surfaces, on metal seen head-on (specular), at
     grazing angles, and a few at random. Set `enabled` false for clean depth.
+
+    `stereo` adds what real active-stereo and structured-light sensors do: at depth edges
+    `flying_share` of the pixels that are not dropped take a depth between the near and the far
+    surface (mixed pixels, floating in the air beside objects); surface the projector cannot see
+    (`RenderedView.shadowed`, rendered with `baseline_m`) has no depth; and depth is quantised in
+    disparity (steps of `disparity_step_px` at focal length `fx` and baseline `baseline_m`, so the step
+    grows with z squared: 2.6 mm at 0.8 m for a D435).
     """
 
+    @classmethod
+    def stereo_sensor(cls) -> DepthNoise:
+        return cls(stereo=True)
+
     enabled: bool = True
+    stereo: bool = False  # the active-stereo effects below (flying pixels, projector shadow, disparity steps)
+    baseline_m: float = 0.05  # projector to depth imager (the shadow) and imager baseline (the steps)
+    flying_share: float = 0.5  # edge pixels given a depth between the two surfaces they straddle
+    disparity_step_px: float = 0.125  # depth comes from disparity f * b / z rounded to this step
     sigma_at_half_m: float = 0.0008
     edge_jump_m: float = 0.015
     edge_drop: float = 0.6
@@ -126,7 +172,7 @@ class DepthNoise:
     grazing_cos: float = 0.15
     random_drop: float = 0.002
 
-    def apply(self, view: RenderedView, rng: np.random.Generator) -> np.ndarray:
+    def apply(self, view: RenderedView, rng: np.random.Generator, fx: float = 615.0) -> np.ndarray:
         depth = view.depth.copy()
         if not self.enabled:
             return depth
@@ -147,5 +193,28 @@ class DepthNoise:
         )
         chance = np.maximum(chance, (view.cos_view < self.grazing_cos) * 1.0)
         dropped = rng.random(depth.shape) < chance
+        if self.stereo:
+            depth = self._stereo(depth, view, jump & ~dropped, rng, fx)
+            if view.shadowed is not None:
+                dropped |= view.shadowed
         depth[dropped | ~valid] = np.nan
+        return depth
+
+    def _stereo(self, depth: np.ndarray, view: RenderedView, edges: np.ndarray, rng, fx: float) -> np.ndarray:
+        """Mixed pixels at `edges` (a depth drawn between the pixel's and its farthest neighbour's) and
+        disparity quantisation."""
+        filled = np.nan_to_num(view.depth, nan=np.nan)
+        padded = np.pad(filled, 1, mode="edge")
+        neighbours = np.stack([padded[1:-1, :-2], padded[1:-1, 2:], padded[:-2, 1:-1], padded[2:, 1:-1]])
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN neighbourhoods
+            far = np.nanmax(neighbours, axis=0)
+        mixed = edges & np.isfinite(far) & np.isfinite(depth) & (rng.random(depth.shape) < self.flying_share)
+        blend = rng.uniform(0.2, 0.8, depth.shape).astype(np.float32)
+        depth = np.where(mixed, depth + blend * (far - depth), depth).astype(np.float32)
+        if self.disparity_step_px > 0:
+            scale = fx * self.baseline_m
+            with np.errstate(invalid="ignore", divide="ignore"):
+                disparity = np.round(scale / depth / self.disparity_step_px) * self.disparity_step_px
+                depth = np.where(disparity > 0, scale / disparity, np.nan).astype(np.float32)
         return depth

@@ -1,0 +1,104 @@
+"""Synthetic scenes that look like real captures: cameras placed as real datasets place them, and an
+active-stereo sensor model (projector shadow, flying pixels, disparity steps), checked against geometry
+worked out by hand."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from graspctl.core.camera import CameraIntrinsics
+from graspctl.synth.generate import SynthOptions, render_scene
+from graspctl.synth.meshes import Mesh, box
+from graspctl.synth.presets import OBLIQUE_RIG, look_at, sample_cameras
+from graspctl.synth.render import Body, DepthNoise, render
+
+CAMERA = CameraIntrinsics.from_focal(640, 480, 615.0, 615.0, 319.5, 239.5)
+TABLE_Z = 0.8  # metres from the camera, which looks straight down
+
+
+def _moved(mesh: Mesh, offset) -> Mesh:
+    return Mesh(mesh.vertices + np.asarray(offset, dtype=float), mesh.triangles)
+
+
+def _scene_from_above(box_height: float = 0.1):
+    """A 1 m table 0.8 m below a camera looking straight down, with a 6 cm box of `box_height` on it."""
+    table = _moved(box((1.0, 1.0, 0.02), spacing=1.0), (0, 0, -0.01))
+    block = _moved(box((0.06, 0.06, box_height), spacing=0.02), (0, 0, box_height / 2))
+    T_world_camera = look_at(np.array([0.0, 0.0, TABLE_Z]), np.zeros(3), np.pi / 2)
+    bodies = [Body(table, (150, 150, 150), 0), Body(block, (200, 60, 60), 1)]
+    return bodies, T_world_camera
+
+
+def test_oblique_cameras_span_real_datasets_elevations_and_distances():
+    rng = np.random.default_rng(3)
+    elevations, distances, rolls = [], [], []
+    for _ in range(400):
+        (pose,) = sample_cameras(OBLIQUE_RIG, rng)
+        forward, right = pose[:3, 2], pose[:3, 0]
+        elevations.append(np.degrees(np.arcsin(-forward[2])))  # the view's angle below the horizon
+        distances.append(np.linalg.norm(pose[:3, 3]))
+        rolls.append(np.degrees(np.arcsin(right[2])))  # a level camera's x axis lies in the horizontal
+    assert min(elevations) >= 25.0 - 0.5 and max(elevations) <= 90.0
+    assert min(elevations) < 35 and max(elevations) > 80  # the whole range is used
+    assert min(distances) >= 0.4 - 0.03 and max(distances) <= 1.2 + 0.03
+    assert 0.5 < max(np.abs(rolls)) <= 5.0 + 1e-6
+
+
+def test_the_projector_shadow_lies_beside_the_box_on_the_side_away_from_the_projector():
+    """Projector 5 cm along the camera's +x: it cannot see the table just beyond the box's -x side
+    wall. The shadow is b * h / (Z - h) = 0.05 * 0.1 / 0.7 = 7.1 mm wide on the table, 5.5 px at 0.8 m."""
+    bodies, T_world_camera = _scene_from_above(0.1)
+    view = render(bodies, CAMERA, T_world_camera, baseline_m=0.05)
+    shadow = view.shadowed
+    assert shadow is not None and shadow.any()
+    rows, cols = np.nonzero(shadow)
+    box_left = 319.5 - 615.0 * 0.03 / (TABLE_Z - 0.1)  # the box top's -x edge in the image
+    assert cols.max() < 319.5  # only on the -x side of the image centre
+    row = round(239.5)
+    widths = shadow[row].sum()
+    assert widths == pytest.approx(615.0 * 0.05 * 0.1 / (TABLE_Z - 0.1) / TABLE_Z, abs=1.5)
+    assert cols[rows == row].max() <= box_left + 1
+    noisy = DepthNoise(stereo=True, random_drop=0.0, sigma_at_half_m=0.0).apply(
+        view, np.random.default_rng(0)
+    )
+    assert np.isnan(noisy[shadow]).all()
+
+
+def test_disparity_steps_grow_with_depth_squared():
+    """A flat table at 0.8 m: depth comes in steps of z^2 * 0.125 px / (f b) = 2.6 mm."""
+    bodies, T_world_camera = _scene_from_above(0.1)
+    view = render(bodies[:1], CAMERA, T_world_camera)
+    sensor = DepthNoise(stereo=True, random_drop=0.0, sigma_at_half_m=0.0015, flying_share=0.0)
+    depth = sensor.apply(view, np.random.default_rng(1), CAMERA.fx)
+    levels = np.unique(np.round(depth[np.isfinite(depth)], 6))
+    steps = np.diff(levels)
+    expected = TABLE_Z**2 * 0.125 / (615.0 * 0.05)
+    assert np.median(steps) == pytest.approx(expected, rel=0.15)
+
+
+def test_flying_pixels_float_between_the_box_top_and_the_table():
+    bodies, T_world_camera = _scene_from_above(0.1)
+    view = render(bodies, CAMERA, T_world_camera)
+    sensor = DepthNoise(
+        stereo=True, random_drop=0.0, sigma_at_half_m=0.0, disparity_step_px=0.0, edge_drop=0.0
+    )
+    depth = sensor.apply(view, np.random.default_rng(2), CAMERA.fx)
+    between = np.isfinite(depth) & (depth > TABLE_Z - 0.1 + 0.01) & (depth < TABLE_Z - 0.01)
+    assert between.sum() > 50  # along the box's outline, in the air
+    clean = DepthNoise(random_drop=0.0, sigma_at_half_m=0.0, edge_drop=0.0).apply(
+        view, np.random.default_rng(2)
+    )
+    assert not (np.isfinite(clean) & (clean > TABLE_Z - 0.09) & (clean < TABLE_Z - 0.01)).any()
+
+
+def test_an_oblique_stereo_scene_is_labelled_and_has_shadow_holes():
+    options = SynthOptions(
+        "tabletop", count=1, seed=9, objects="parametric", camera="oblique", noise=DepthNoise.stereo_sensor()
+    )
+    (capture,) = render_scene(options, 0)
+    assert capture.labels.objects
+    elevation = np.degrees(np.arcsin(-capture.T_world_camera[2, 2]))
+    assert 25 - 0.5 <= elevation <= 90
+    with pytest.raises(ValueError, match="oblique is for the"):
+        SynthOptions("single-3view", camera="oblique")
