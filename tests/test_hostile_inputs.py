@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -44,7 +45,9 @@ def _hostile_npy(path: Path, marker: Path) -> None:
 def test_real_graspnet_scene_reads_through_the_restricted_unpickler():
     path = shared_data("6dof-graspnet", "cheezit.npy")
     data = load_object_npy(path)
-    reference = np.load(path, allow_pickle=True, encoding="latin1").item()
+    with warnings.catch_warnings():  # the Python 2 pickle names numpy.core, which numpy 2 renamed
+        warnings.simplefilter("ignore", DeprecationWarning)
+        reference = np.load(path, allow_pickle=True, encoding="latin1").item()  # a trusted copy
     assert sorted(data) == sorted(reference)
     assert np.array_equal(data["depth"], reference["depth"], equal_nan=True)
     assert data["smoothed_object_pc"].shape == (34325, 3)

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from scipy import ndimage
+from scipy.spatial import cKDTree
 
 from graspctl.core.capture import Capture
 from graspctl.core.cuboid import Cuboid
@@ -20,6 +21,8 @@ from graspctl.core.detection import Detection
 from graspctl.core.transforms import plane_basis
 from graspctl.pipeline.timing import StageClock
 
+STRAY_RADIUS_M = 0.01
+STRAY_NEIGHBOURS = 5
 MIN_TOP_POINTS = 20  # fewer measured points on a top cannot tell flat from curved
 
 
@@ -352,10 +355,18 @@ def _truncated(mask: np.ndarray, border_px: int) -> bool:
 
 
 def _without_strays(flat: np.ndarray) -> np.ndarray:
-    """Drop footprint points far outside the bulk (flying pixels at depth edges stretch the rectangle)."""
+    """Drop footprint points (n, 2) far outside the bulk, and isolated ones (fewer than
+    `STRAY_NEIGHBOURS` others within `STRAY_RADIUS_M` on the table): flying pixels at depth edges and
+    stray readings stretch the minimum-area rectangle, and a few of them turn it."""
     distance = np.linalg.norm(flat - np.median(flat, axis=0), axis=1)
     spread = np.median(np.abs(distance - np.median(distance)))
-    return flat[distance <= np.median(distance) + 4.0 * 1.4826 * spread + 1e-3]
+    flat = flat[distance <= np.median(distance) + 4.0 * 1.4826 * spread + 1e-3]
+    if len(flat) > STRAY_NEIGHBOURS:
+        neighbours = cKDTree(flat).query_ball_point(flat, STRAY_RADIUS_M, return_length=True)
+        dense = flat[neighbours > STRAY_NEIGHBOURS]
+        if len(dense) >= 3:
+            return dense
+    return flat
 
 
 def _flat_top(
