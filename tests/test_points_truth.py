@@ -143,8 +143,8 @@ def test_a_cup_on_the_real_cheezit_top_and_off_its_edge():
 
 
 def test_points_scene_casts_onto_the_published_points():
-    """A ray straight at the brick's centre from 20 cm out lands on its surface: at the distance of the
-    nearest published point along the ray, within a ball's radius."""
+    """A ray straight at the brick's centre from 20 cm out lands on its surface: the hit lies within a
+    ball's radius of a published point, and no published point lies on the ray before it."""
     capture = _capture("ycb-video")
     scene = _scene(capture)
     points = object_points(capture.labels.by_id("2:061_foam_brick"))
@@ -153,10 +153,11 @@ def test_points_scene_casts_onto_the_published_points():
     origin = centre - 0.2 * direction
     t, names, normals = scene.cast(origin[None], direction, 0.3)
     assert names == ["2:061_foam_brick"]
+    hit = origin + t[0] * direction
+    assert np.linalg.norm(points - hit, axis=1).min() <= scene.radius[0] + 1e-9
     along = (points - origin) @ direction
     across = np.linalg.norm((points - origin) - along[:, None] * direction, axis=1)
-    nearest_front = along[across < 0.003].min()
-    assert t[0] == pytest.approx(nearest_front, abs=scene.radius[0] + 0.001)
+    assert not ((across < 0.001) & (along < t[0] - scene.radius[0])).any()
     assert normals[0] @ direction < -0.5  # facing the ray
 
 

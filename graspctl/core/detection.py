@@ -15,7 +15,8 @@ class Detection:
 
     `pose` (4x4 object-to-camera) and `mesh` are present when a pose estimator or the labels provide them;
     `mask` is the object's 2-D silhouette (HxW bool) when segmentation produced one; `top_flat` tells
-    planners whether suction on the top surface can seal (None when unknown).
+    planners whether suction on the top surface can seal (None when unknown); `truncated` says the
+    image border cuts the object, so its cuboid holds only the part the camera saw.
     """
 
     object_id: str
@@ -27,6 +28,7 @@ class Detection:
     mask: np.ndarray | None = None
     score: float = 1.0
     top_flat: bool | None = None
+    truncated: bool = False
 
     def to_dict(self) -> dict:
         """JSON form; the mask is stored beside the JSON by the writer, not inline."""
@@ -39,6 +41,7 @@ class Detection:
             "mesh": self.mesh,
             "score": self.score,
             "top_flat": self.top_flat,
+            "truncated": self.truncated,
         }
 
     @classmethod
@@ -54,4 +57,5 @@ class Detection:
             mask=mask,
             score=float(data.get("score", 1.0)),
             top_flat=data.get("top_flat"),
+            truncated=bool(data.get("truncated", False)),
         )

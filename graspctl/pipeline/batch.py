@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing
+import os
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
@@ -23,6 +24,37 @@ from graspctl.io.sources import close_source, open_captures
 
 FAILURES_FILE = "failures.json"
 FAILURES_SCHEMA = "graspctl.failures/1"
+MAX_PIXELS_VARIABLE = "GRASPCTL_MAX_PIXELS"
+DEFAULT_MAX_PIXELS = 2048 * 1536  # 3.1 MP: every sensor graspctl reads today is 1280x720 or smaller
+
+
+def max_pixels() -> int:
+    """The largest image (width x height) a stage takes: `GRASPCTL_MAX_PIXELS`, else 2048 x 1536. The
+    stages' memory grows with the pixel count (about 1 GB at 640x480 for segment), so a larger image
+    is refused before any work rather than taking the machine's memory."""
+    text = os.environ.get(MAX_PIXELS_VARIABLE)
+    if text is None:
+        return DEFAULT_MAX_PIXELS
+    try:
+        value = int(text)
+    except ValueError:
+        raise InputError(
+            Path(MAX_PIXELS_VARIABLE), f"must be a whole number of pixels, not {text!r}"
+        ) from None
+    if value < 1:
+        raise InputError(Path(MAX_PIXELS_VARIABLE), f"must be positive, not {value}")
+    return value
+
+
+def check_size(capture: Capture, limit: int) -> None:
+    """An InputError naming the capture's source when its image is larger than `limit` pixels."""
+    width, height = capture.intrinsics.width, capture.intrinsics.height
+    if width * height > limit:
+        raise InputError(
+            capture.source_path or capture.id,
+            f"capture {capture.id} is {width}x{height}, over the {limit}-pixel limit "
+            f"(set {MAX_PIXELS_VARIABLE} to raise it)",
+        )
 
 
 def cluster_executor(address: str) -> Executor:
@@ -59,6 +91,7 @@ def run_per_capture(
     which `finished(capture_id)` holds are skipped (their output is kept). The work goes to `executor`
     when one is given (a cluster's), else to `jobs` local processes."""
     result = BatchResult()
+    limit = max_pixels()
     captures = open_captures(source)
     pool, own_pool = executor, False
     if pool is None and jobs > 1:
@@ -91,6 +124,13 @@ def run_per_capture(
                     on_capture(capture.id)
                 continue
             seen.add(capture.id)
+            try:
+                check_size(capture, limit)
+            except InputError as err:
+                result.failed.append((capture.id, str(err)))
+                if on_capture:
+                    on_capture(capture.id)
+                continue
             if finished is not None and finished(capture.id):
                 result.kept.append(capture.id)
                 if on_capture:

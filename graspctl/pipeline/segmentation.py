@@ -13,7 +13,6 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from scipy import ndimage
-from scipy.spatial import cKDTree
 
 from graspctl.core.capture import Capture
 from graspctl.core.cuboid import Cuboid
@@ -21,8 +20,6 @@ from graspctl.core.detection import Detection
 from graspctl.core.transforms import plane_basis
 from graspctl.pipeline.timing import StageClock
 
-STRAY_RADIUS_M = 0.01
-STRAY_NEIGHBOURS = 5
 MIN_TOP_POINTS = 20  # fewer measured points on a top cannot tell flat from curved
 
 
@@ -44,7 +41,6 @@ class SegmentOptions:
     max_extent_m: float = 0.32  # larger regions are structure (bin walls), not objects
     border_px: int = 2  # a region this close to the image border is cut off by it (0: never)
     support_share: float = 0.5  # this share of a region must lie on the table's support region (0: off)
-    max_truncated_extent_m: float = 0.22  # a cut-off region this long is structure running out of view
     top_band_m: float = 0.015
     flat_rms_m: float = 0.0025
     flat_tilt_deg: float = 15.0  # a top seen from the side is flat when its plane is this level
@@ -307,8 +303,6 @@ def _detection(object_id, points, heights, normals, mask, plane, capture, option
     top = float(np.percentile(heights, 98))
     if max(width, depth) > options.max_extent_m or top < options.min_height_m:
         return None
-    if max(width, depth) > options.max_truncated_extent_m and _truncated(mask, options.border_px):
-        return None
     theta = np.radians(angle)
     axis_a = np.cos(theta) * u + np.sin(theta) * v
     axis_b = np.cross(normal, axis_a)
@@ -326,6 +320,7 @@ def _detection(object_id, points, heights, normals, mask, plane, capture, option
         metallic=metallic,
         mask=mask,
         top_flat=_flat_top(points, heights, normals, top, normal, options),
+        truncated=_truncated(mask, options.border_px),
     )
 
 
@@ -346,8 +341,8 @@ def table_support(table: np.ndarray) -> np.ndarray:
 
 def _truncated(mask: np.ndarray, border_px: int) -> bool:
     """Whether the region reaches within `border_px` of the image border, so that the camera sees only
-    part of it. A long one (over `max_truncated_extent_m`) is structure running out of view (a monitor,
-    a keyboard, the table's edge), not an object to grasp."""
+    part of it: structure running out of view (a monitor, a keyboard, the table's edge) or an object
+    the frame cuts, whose cuboid is only the part seen."""
     if border_px <= 0:
         return False
     b = border_px
@@ -355,18 +350,11 @@ def _truncated(mask: np.ndarray, border_px: int) -> bool:
 
 
 def _without_strays(flat: np.ndarray) -> np.ndarray:
-    """Drop footprint points (n, 2) far outside the bulk, and isolated ones (fewer than
-    `STRAY_NEIGHBOURS` others within `STRAY_RADIUS_M` on the table): flying pixels at depth edges and
-    stray readings stretch the minimum-area rectangle, and a few of them turn it."""
+    """Drop footprint points (n, 2) far outside the bulk (flying pixels at depth edges stretch the
+    rectangle)."""
     distance = np.linalg.norm(flat - np.median(flat, axis=0), axis=1)
     spread = np.median(np.abs(distance - np.median(distance)))
-    flat = flat[distance <= np.median(distance) + 4.0 * 1.4826 * spread + 1e-3]
-    if len(flat) > STRAY_NEIGHBOURS:
-        neighbours = cKDTree(flat).query_ball_point(flat, STRAY_RADIUS_M, return_length=True)
-        dense = flat[neighbours > STRAY_NEIGHBOURS]
-        if len(dense) >= 3:
-            return dense
-    return flat
+    return flat[distance <= np.median(distance) + 4.0 * 1.4826 * spread + 1e-3]
 
 
 def _flat_top(

@@ -22,6 +22,7 @@ from graspctl.io.detections_json import read_detections
 from graspctl.io.registration_json import FILE as REGISTRATION_FILE
 from graspctl.io.sources import close_source, open_captures
 from graspctl.pipeline.planning import GRASPS_SUFFIX
+from graspctl.reports.calibration import calibration_seconds
 from graspctl.reports.detection_metrics import CaptureResult, MatchOptions, evaluate_capture
 from graspctl.reports.grasp_checks import CheckOptions
 from graspctl.reports.grasp_metrics import score_grasps
@@ -77,6 +78,7 @@ def evaluate(results: str | Path, labels: str | Path, options: EvaluateOptions =
         raise InputError(results, "no such file or folder")
     truth = load_ground_truth(labels)
     report = Report(rows=[], inputs={"results": str(results), "labels": str(labels)})
+    report.calibration_s = calibration_seconds()
     detection_files = sorted(results.rglob(f"*{DETECTIONS_SUFFIX}")) if results.is_dir() else [results]
     detection_files = [f for f in detection_files if f.name.endswith(DETECTIONS_SUFFIX)]
     if detection_files:

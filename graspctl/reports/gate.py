@@ -2,7 +2,9 @@
 
 Rows match on kind, planner, gripper, scenario and detections. A row regresses when its success rate
 fell by more than `max_drop`, its median time grew beyond `max_slowdown` times the baseline's, or it is
-missing altogether.
+missing altogether. Times are compared in units of the calibration workload each report timed on its
+own machine (`calibration_s`), so that a machine busy with something else, slower at both, does not
+look like a slower planner; a report without one is compared in seconds.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ def _name(row: dict) -> str:
 def regressions(report: dict, baseline: dict, options: GateOptions) -> list[str]:
     """One line per regressed row (empty when the report holds up against the baseline)."""
     current = {_key(r): r for r in report["rows"]}
+    scale = speed_scale(report, baseline)
     found = []
     for old in baseline["rows"]:
         new = current.get(_key(old))
@@ -45,9 +48,21 @@ def regressions(report: dict, baseline: dict, options: GateOptions) -> list[str]
                 f"{_name(old)}: success rate {before:.3f} -> {after if after is None else round(after, 3)}"
             )
         slow, fast = new.get("time_median_s"), old.get("time_median_s")
-        if fast and slow is not None and slow > fast * options.max_slowdown:
-            found.append(f"{_name(old)}: median time {fast:.3f} s -> {slow:.3f} s (x{slow / fast:.2f})")
+        if fast and slow is not None and slow > fast * scale * options.max_slowdown:
+            machine = f", the machine x{scale:.2f}" if scale != 1.0 else ""
+            found.append(
+                f"{_name(old)}: median time {fast:.3f} s -> {slow:.3f} s (x{slow / fast:.2f}{machine})"
+            )
     return found
+
+
+def speed_scale(report: dict, baseline: dict) -> float:
+    """How much slower this report's machine ran the calibration workload than the baseline's (1.0
+    when either report lacks it)."""
+    now, then = report.get("calibration_s"), baseline.get("calibration_s")
+    if not now or not then:
+        return 1.0
+    return float(now) / float(then)
 
 
 def read_baseline(path: str | Path) -> dict:

@@ -29,9 +29,10 @@ from graspctl.core.transforms import plane_basis
 MEASURED_ID = "measured"
 POINT_RADIUS_M = 0.002  # the smallest ball around a ground-truth point
 GAP_FACTOR = 2.0  # a ray through a gap in the points is tried again with balls this much larger
+SQUARE_COSINE = 0.5  # rays within 60 degrees of a surface's normal get the surface's exact distance
 NORMAL_NEIGHBOURS = 16
 EXCLUSION_M = 0.01  # measured points this close to a labelled object's points belong to it (or its edge)
-MEASURED_VOXEL_M = 0.003  # the measured rest of the scene is thinned to one point per voxel this size
+MEASURED_VOXEL_M = 0.0015  # the measured rest of the scene is thinned to one point per voxel this size
 
 
 def object_points(obj: ObjectLabel) -> np.ndarray:
@@ -117,6 +118,15 @@ class PointsGroundTruthScene:
         normals[hit] = self.normals[point[hit]]
         facing = np.einsum("nk,nk->n", normals, directions) > 0
         normals[facing] *= -1
+        # a ball is hit up to its radius before the surface; a ray meeting the surface squarely is
+        # taken on to the surface's plane at that point, so that heights (a cup rim's gap) are not biased
+        cosine = -np.einsum("nk,nk->n", normals, directions)
+        square = hit & (cosine > SQUARE_COSINE)
+        if square.any():
+            offset = np.einsum("nk,nk->n", self.points[point[square]] - origins[square], normals[square])
+            exact = -offset / cosine[square]
+            close = np.abs(exact - t[square]) <= 2 * self.radius.max()
+            t[np.flatnonzero(square)[close]] = np.clip(exact[close], 0.0, length)
         return t, names, normals
 
     def _march(self, origins: np.ndarray, directions: np.ndarray, length: float, scale: float):

@@ -26,11 +26,13 @@ class Report:
     inputs: dict[str, str] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     figures: dict[str, bytes] = field(default_factory=dict)  # PNG plots and overlays, by name
+    calibration_s: float | None = None  # the fixed workload's time on the machine that made the report
 
     def to_dict(self) -> dict:
         return {
             "schema": SCHEMA,
             "inputs": self.inputs,
+            "calibration_s": self.calibration_s,
             "rows": [_clean(r) for r in self.rows],
             "notes": self.notes,
         }

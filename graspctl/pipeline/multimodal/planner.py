@@ -103,6 +103,7 @@ class MultimodalOptions:
     magnet_max_size_m: float = 0.25
     magnet_margin_m: float = 0.003
     own_shadow_free: bool = True  # space the target itself hides from the camera is taken as free
+    truncated_last: bool = True  # objects the image border cuts (only partly seen) are planned last
     shadow_tolerance_m: float = 0.01  # an occluding point this close to the target's cuboid is the target
     modalities: tuple[str, ...] | None = None  # restrict the gripper's modalities
     max_grasps_per_object: int = 10  # per modality; 0 keeps every feasible candidate
@@ -723,9 +724,13 @@ def _metallic_mask(
 
 
 def _ranked(objects: list[_ObjectResult], pairs: list[Grasp], options: MultimodalOptions) -> list[Grasp]:
-    """Best first: a double-object pick when preferred, then objects free-first by total score, each
-    object's grasps by preference tier and score (the target's best grasp is rank 0)."""
-    ordered = sorted(objects, key=lambda r: (not r.free, -r.scores["total"]))
+    """Best first: a double-object pick when preferred, then objects free-first by total score (those
+    cut by the image border after all others), each object's grasps by preference tier and score (the
+    target's best grasp is rank 0)."""
+    ordered = sorted(
+        objects,
+        key=lambda r: (options.truncated_last and r.detection.truncated, not r.free, -r.scores["total"]),
+    )
     grasps = list(pairs) if options.prefer_double_object else []
     for result in ordered:
         grasps += [g for _, g in sorted(result.grasps, key=lambda tg: (tg[0], -tg[1].score))]

@@ -1,0 +1,40 @@
+"""A fixed workload timed on the machine that makes a report, so that the regression gate compares
+planning times in units of this machine's speed at that moment rather than in seconds: a CI run that
+shares its cores with another process is slower at both, and the ratio holds."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+CALIBRATION_REPEATS = 5  # the best of these is the machine's speed (the others met interruptions)
+_POINTS = 20_000
+
+
+def _workload(rng: np.random.Generator) -> float:
+    """What the planners do most: array arithmetic, a k-d tree over a cloud and its queries, a Python loop."""
+    points = rng.random((_POINTS, 3))
+    tree = cKDTree(points)
+    distance, _ = tree.query(points[::4], k=8)
+    matrix = rng.random((160, 160))
+    product = matrix
+    for _ in range(10):
+        product = np.tanh(product @ matrix / 160.0)
+    total = 0.0
+    for value in distance[:, 1][:20_000].tolist():
+        total += value * value
+    return float(total + product.sum())
+
+
+def calibration_seconds(repeats: int = CALIBRATION_REPEATS) -> float:
+    """The shortest of `repeats` timings of the fixed workload, in seconds (about 0.05 s on one core of
+    the CI machine)."""
+    best = float("inf")
+    for _ in range(repeats):
+        rng = np.random.default_rng(0)
+        start = time.perf_counter()
+        _workload(rng)
+        best = min(best, time.perf_counter() - start)
+    return best

@@ -1,0 +1,74 @@
+"""The regression gate: times compared in units of a calibration workload timed on each report's own
+machine, so that a busy machine is not a slower planner, while a slower planner still fails."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from graspctl.reports.calibration import calibration_seconds
+from graspctl.reports.gate import GateOptions, regressions, speed_scale
+from tests.test_batch_and_reports import DEMO, run
+
+
+def _report(time_s: float, calibration_s: float | None, success: float = 1.0) -> dict:
+    row = {"kind": "grasps", "planner": "multimodal", "gripper": "hcg", "scenario": "double"}
+    row |= {"detections": "ground_truth", "success_rate": success, "time_median_s": time_s}
+    return {"rows": [row], "calibration_s": calibration_s}
+
+
+def test_a_planner_three_times_slower_on_the_same_machine_fails():
+    baseline = _report(1.0, 0.05)
+    found = regressions(_report(3.0, 0.05), baseline, GateOptions(max_slowdown=2.0))
+    assert len(found) == 1 and "median time 1.000 s -> 3.000 s (x3.00)" in found[0]
+
+
+def test_a_machine_three_times_slower_at_everything_passes():
+    baseline = _report(1.0, 0.05)
+    slow_machine = _report(3.0, 0.15)
+    assert speed_scale(slow_machine, baseline) == pytest.approx(3.0)
+    assert regressions(slow_machine, baseline, GateOptions(max_slowdown=2.0)) == []
+    # the planner slower still, beyond the machine's own slowdown: caught
+    assert regressions(_report(7.0, 0.15), baseline, GateOptions(max_slowdown=2.0))
+
+
+def test_reports_without_a_calibration_compare_seconds():
+    assert speed_scale(_report(1.0, None), _report(1.0, 0.05)) == 1.0
+    assert regressions(_report(3.0, None), _report(1.0, None), GateOptions(max_slowdown=2.0))
+
+
+def test_calibration_is_repeatable():
+    first, second = calibration_seconds(), calibration_seconds()
+    assert 0 < first < 1.0 and 0.5 < first / second < 2.0
+
+
+def test_a_busy_second_core_passes_the_gate(tmp_path):
+    """Plan and report on a quiet machine, then again while another process keeps a core busy: the
+    gate holds. Then the same grasps against a baseline that was really three times faster fail."""
+    quiet = tmp_path / "quiet"
+    assert run("plan", DEMO / "double", "--gt-detections", "-o", quiet / "grasps", "-q").returncode == 0
+    assert (
+        run("evaluate", quiet / "grasps", "--labels", DEMO / "double", "-o", quiet / "report").returncode == 0
+    )
+    burner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        busy = tmp_path / "busy"
+        assert run("plan", DEMO / "double", "--gt-detections", "-o", busy / "grasps", "-q").returncode == 0
+        gated = run(
+            "evaluate",
+            busy / "grasps",
+            "--labels",
+            DEMO / "double",
+            "-o",
+            busy / "report",
+            "--baseline",
+            quiet / "report" / "report.json",
+            "--max-slowdown",
+            "2.0",
+        )
+    finally:
+        burner.kill()
+        burner.wait()
+    assert gated.returncode == 0, gated.stderr
