@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import subprocess
+import sys
 import warnings
 from pathlib import Path
 
@@ -177,3 +179,24 @@ def test_a_bad_option_on_the_command_line_is_one_line_and_exit_2(tmp_path):
         tmp_path / "out",
     )
     assert_input_error(result, Path("--param"), "ring_step_m must be at least 0.001")
+
+
+def test_an_image_over_the_size_limit_is_a_named_failure_before_any_work(tmp_path, captures):
+    """With the limit below 640x480 every capture is refused by name (in failures.json); no detection
+    file is written, nothing is allocated for it."""
+    data = tmp_path / "data"
+    write_folder(data, captures[:2])
+    out = tmp_path / "det"
+    env = os.environ | {"GRASPCTL_MAX_PIXELS": "100000"}
+    result = subprocess.run(
+        [sys.executable, "-m", "graspctl", "segment", str(data), "-o", str(out), "-q"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+    )
+    assert "Traceback" not in result.stderr
+    failures = json.loads((out / "failures.json").read_text())["failures"]
+    assert [f["capture"] for f in failures] == [c.id for c in captures[:2]]
+    assert all("640x480, over the 100000-pixel limit" in f["reason"] for f in failures)
+    assert not list(out.glob("*.detections.json"))
