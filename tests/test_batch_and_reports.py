@@ -27,8 +27,9 @@ def test_one_corrupt_capture_is_reported_and_the_rest_are_planned_and_scored(tmp
     (dataset / "captures" / "000001.depth.png").write_bytes(b"\x89PNG broken")
     out = tmp_path / "grasps"
     result = run("plan", dataset, "--gt-detections", "-o", out, "-q")
-    assert result.returncode == 0, result.stderr
+    assert result.returncode == 1, result.stderr  # finished, but a capture was lost
     assert "capture 000001" in result.stderr and "Traceback" not in result.stderr
+    assert "1 of 2 captures failed" in result.stderr
     assert sorted(p.name for p in out.iterdir()) == ["000000.grasps.json", "failures.json"]
     failures = json.loads((out / "failures.json").read_text())
     assert [f["capture"] for f in failures["failures"]] == ["000001"]

@@ -81,7 +81,18 @@ def test_plan_from_detection_files_and_bad_input(tmp_path):
     assert read_grasps(out / "000000.grasps.json").planner_params["detections"] == "segment"
     (detections / "000001.detections.json").unlink()  # one capture without detections: reported, skipped
     result = run("plan", DEMO / "tabletop", "--detections", detections, "-o", tmp_path / "partial", "-q")
-    assert result.returncode == 0 and "capture 000001" in result.stderr
+    assert result.returncode == 1 and "capture 000001" in result.stderr
+    again = run(
+        "plan",
+        DEMO / "tabletop",
+        "--detections",
+        detections,
+        "-o",
+        tmp_path / "lenient",
+        "-q",
+        "--allow-failures",
+    )
+    assert again.returncode == 0 and "capture 000001" in again.stderr
     assert sorted(p.name for p in (tmp_path / "partial").iterdir()) == ["000000.grasps.json", "failures.json"]
     assert_input_error(run("plan", DEMO / "tabletop", "-o", out), DEMO / "tabletop", "--gt-detections")
     bad = run("plan", DEMO / "tabletop", "--gt-detections", "--param", "free_share=lots", "-o", out)
@@ -192,3 +203,27 @@ def test_spheres_plans_every_real_object_collision_free_with_both_grippers(tmp_p
             gaps = np.linalg.norm(local[:, None, None] - model.sphere_centres[None], axis=3)
             assert (gaps < model.sphere_radii[None]).any(), (gripper, name)
             assert cv2.imread(str(out / f"{name}.png")) is not None
+
+
+def test_a_batch_of_view_sets_with_broken_ones_plans_all_the_others(tmp_path):
+    """Among real three-view sets, one with a damaged tf file and one without any: both are named in
+    failures.json, the good set is planned, and the exit code says input was lost."""
+    folder = tmp_path / "sets"
+    folder.mkdir()
+    real = shared_data("sorour-3view")
+    for path in real.glob("mug_*"):
+        (folder / path.name).symlink_to(path)
+    for k in range(3):
+        (folder / f"broken_{k}.pcd").symlink_to(real / f"banana_{k}.pcd")
+        (folder / f"untied_{k}.pcd").symlink_to(real / f"banana_{k}.pcd")
+    (folder / "broken_tf.txt").write_text("1 0 0\nnot a matrix\n")
+    out = tmp_path / "grasps"
+    result = run("plan", folder, "--planner", "spheres", "--gripper", "panda", "-o", out, "-q")
+    assert result.returncode == 1, result.stderr
+    assert "Traceback" not in result.stderr
+    failures = {
+        f["capture"]: f["reason"] for f in json.loads((out / "failures.json").read_text())["failures"]
+    }
+    assert sorted(failures) == ["broken", "untied"]
+    assert "broken_tf.txt" in failures["broken"] and "no tf file" in failures["untied"]
+    assert read_grasps(out / "mug.grasps.json").best is not None

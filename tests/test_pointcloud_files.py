@@ -79,3 +79,32 @@ def test_truncated_and_wrong_files_name_the_file(tmp_path, cloud):
     (tmp_path / "text.ply").write_text("hello\n")
     with pytest.raises(InputError, match="not a PLY file"):
         read_ply(tmp_path / "text.ply")
+
+
+def test_an_organised_cloud_is_a_capture_with_its_own_intrinsics(tmp_path, captures):
+    """A capture saved as an organised PCD (one point per pixel, NaN where the depth has none) reads
+    back as a capture: the same depth and colour, and the camera's intrinsics fitted from the points."""
+    from graspctl.core.pointcloud import PointCloud
+    from graspctl.io.organized_cloud import capture_from_organized
+    from graspctl.io.pointcloud_files import write_pcd
+    from graspctl.io.sources import describe, open_captures
+
+    capture = captures[0]
+    points = capture.intrinsics.backproject(capture.depth).reshape(-1, 3).astype(np.float32)
+    cloud = PointCloud(points, colors=capture.color.reshape(-1, 3))
+    path = tmp_path / "frame.pcd"
+    write_pcd(path, cloud, grid=(capture.intrinsics.width, capture.intrinsics.height))
+    (read,) = list(open_captures(path).captures())
+    assert read.id == "frame"
+    assert np.array_equal(np.isnan(read.depth), np.isnan(capture.depth))
+    assert np.allclose(read.depth[~np.isnan(read.depth)], capture.depth[~np.isnan(capture.depth)], atol=1e-6)
+    assert np.array_equal(read.color, capture.color)
+    for name in ("fx", "fy", "cx", "cy"):
+        assert getattr(read.intrinsics, name) == pytest.approx(getattr(capture.intrinsics, name), abs=0.01)
+    summary = describe(path).point_clouds[0]
+    assert summary["valid_points"] == int(np.isfinite(capture.depth).sum())
+    assert all(np.isfinite(summary["bounds_min"])) and all(np.isfinite(summary["bounds_max"]))
+    scattered = PointCloud(np.random.default_rng(0).random((capture.depth.size, 3)).astype(np.float32) + 0.5)
+    write_pcd(tmp_path / "noise.pcd", scattered, grid=(capture.intrinsics.width, capture.intrinsics.height))
+    with pytest.raises(InputError, match="miss a pinhole camera"):
+        capture_from_organized(tmp_path / "noise.pcd")

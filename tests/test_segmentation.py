@@ -108,7 +108,7 @@ def test_a_corrupt_capture_is_reported_and_the_others_are_segmented(tmp_path):
         text=True,
         timeout=300,
     )
-    assert run.returncode == 0, run.stderr
+    assert run.returncode == 1, run.stderr  # finished, but a capture was lost
     assert sorted(p.name for p in (tmp_path / "det").glob("*.json")) == [
         "000000.detections.json",
         "000002.detections.json",

@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from graspctl.cli.outcome import ALLOW_FAILURES_HELP, finish_batch
 from graspctl.cli.progress import progress_bar
 from graspctl.errors import InputError
 from graspctl.grippers.registry import load_gripper
@@ -53,6 +54,7 @@ def plan_command(
     require_grasp: Annotated[
         bool, typer.Option("--require-grasp", help="Exit 1 when any capture gets no feasible grasp.")
     ] = False,
+    allow_failures: Annotated[bool, typer.Option(help=ALLOW_FAILURES_HELP)] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
 ) -> None:
     """Plan grasps on each capture from its detections and write grasp JSON (graspctl.grasps/1).
@@ -93,5 +95,7 @@ def plan_command(
         typer.echo(
             f"wrote {len(result.written)} grasp files to {out} ({len(empty)} without a feasible grasp{kept})"
         )
-    if require_grasp and (empty or result.failed):
+    what = "view sets" if planner == "spheres" else "captures"
+    finish_batch(source, len(result.written) + len(result.kept), len(result.failed), allow_failures, what)
+    if require_grasp and empty:
         raise typer.Exit(1)

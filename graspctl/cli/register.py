@@ -7,7 +7,8 @@ from typing import Annotated
 
 import typer
 
-from graspctl.errors import InputError
+from graspctl.cli.outcome import ALLOW_FAILURES_HELP, finish_batch
+from graspctl.errors import CaptureFailure
 from graspctl.io.names import named_file
 from graspctl.io.registration_json import write_registration
 from graspctl.pipeline.registration import RegistrationFailed, RegistrationOptions, register
@@ -27,6 +28,7 @@ def register_views(
     png: Annotated[
         bool, typer.Option("--png", help="Also write merged.png: each view in its own colour.")
     ] = False,
+    allow_failures: Annotated[bool, typer.Option(help=ALLOW_FAILURES_HELP)] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
 ) -> None:
     """Register three (or more) views, refine them, and extract the object above the table.
@@ -34,8 +36,12 @@ def register_views(
     Example: graspctl register-views ../shared/data/sorour-3view --name mug -o out/mug --png
     """
     options = RegistrationOptions()
-    failed = []
-    for views in view_sets(source, use_poses=not no_poses, name=name):
+    failed, written = [], 0
+    for views in view_sets(source, use_poses=not no_poses, name=name, skip_failures=True):
+        if isinstance(views, CaptureFailure):
+            failed.append(f"{views.capture_id}: {views.error.problem}")
+            typer.echo(f"graspctl: error: {views.error}", err=True)
+            continue
         try:
             result = register(views, options, allow_poor=allow_poor)
         except RegistrationFailed as err:
@@ -46,6 +52,7 @@ def register_views(
             continue
         folder = named_file(out, views.name, "", "view set")
         write_registration(folder, result, views.view_ids, str(source))
+        written += 1
         if png:
             from graspctl.reports.cloud_pictures import draw_views
 
@@ -59,5 +66,4 @@ def register_views(
             typer.echo(
                 f"{views.name}: {len(result.object_cloud)} object points, inlier RMSE mm {rmse} -> {folder}"
             )
-    if failed:
-        raise InputError(source, f"{len(failed)} view set(s) did not register")
+    finish_batch(source, written, len(failed), allow_failures, "view sets")

@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from graspctl.cli.outcome import ALLOW_FAILURES_HELP, finish_batch
 from graspctl.cli.progress import progress_bar
 from graspctl.pipeline.batch import cluster_executor, count_captures
 from graspctl.pipeline.segment_batch import segment_source
@@ -28,6 +29,7 @@ def segment_command(
     cluster: Annotated[
         str | None, typer.Option(help="Dask scheduler address (tcp://host:8786): segment on its workers.")
     ] = None,
+    allow_failures: Annotated[bool, typer.Option(help=ALLOW_FAILURES_HELP)] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
 ) -> None:
     """Find the objects of tabletop and bin scenes: table plane, instances, cuboids, flat tops, metal.
@@ -45,3 +47,4 @@ def segment_command(
     if not quiet:
         kept = f", kept {len(result.kept)} finished" if result.kept else ""
         typer.echo(f"wrote {len(result.written)} detection files to {out}{kept}")
+    finish_batch(source, len(result.written) + len(result.kept), len(result.failed), allow_failures)

@@ -206,9 +206,15 @@ def lzf_literal_stream(data: bytes) -> bytes:
     return b"".join(chunks)
 
 
-def write_pcd(path: str | Path, cloud: PointCloud, data: str = "binary") -> None:
-    """Write x y z (+ rgb packed float, + normals, + extra fields), atomically."""
+def write_pcd(
+    path: str | Path, cloud: PointCloud, data: str = "binary", grid: tuple[int, int] | None = None
+) -> None:
+    """Write x y z (+ rgb packed float, + normals, + extra fields), atomically. `grid` (width, height)
+    writes an organised cloud, its points in row order (NaN for pixels without a point)."""
     records = _records_from_cloud(cloud)
+    width, height = grid if grid is not None else (len(records), 1)
+    if width * height != len(records):
+        raise ValueError(f"a {width}x{height} grid needs {width * height} points, not {len(records)}")
     dtype = records.dtype
     fields, sizes, types, counts = [], [], [], []
     for name in dtype.names:
@@ -221,7 +227,7 @@ def write_pcd(path: str | Path, cloud: PointCloud, data: str = "binary") -> None
         "# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\n"
         f"FIELDS {' '.join(fields)}\nSIZE {' '.join(sizes)}\n"
         f"TYPE {' '.join(types)}\nCOUNT {' '.join(counts)}\n"
-        f"WIDTH {len(records)}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {len(records)}\nDATA {data}\n"
+        f"WIDTH {width}\nHEIGHT {height}\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {len(records)}\nDATA {data}\n"
     )
     if data == "ascii":
         columns = [records[n].reshape(len(records), -1) for n in dtype.names]

@@ -11,6 +11,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Protocol
 
+import numpy as np
+
 from graspctl.core.capture import Capture
 from graspctl.errors import InputError
 from graspctl.io.bag_source import BagOptions, BagSource
@@ -21,6 +23,7 @@ from graspctl.io.datasets.graspnet1b import GraspNet1BillionSource, is_graspnet1
 from graspctl.io.datasets.graspnet6dof import GraspNetSource, is_graspnet_file
 from graspctl.io.datasets.ycb_video import YcbVideoSource, is_ycb_video
 from graspctl.io.folder import FolderSource, is_capture_folder
+from graspctl.io.organized_cloud import OrganizedCloudSource, is_organized_pcd
 from graspctl.io.pointcloud_files import read_pcd, read_pcd_header, read_ply
 from graspctl.io.threeview import find_sets, read_three_view
 
@@ -79,8 +82,12 @@ def open_captures(path: str | Path, bag_options: BagOptions | None = None) -> Ca
             return kind(path)
     if is_graspnet_file(path) or (path.is_dir() and any(is_graspnet_file(p) for p in path.glob("*.npy"))):
         return GraspNetSource(path)
+    if is_organized_pcd(path) or (
+        path.is_dir() and not find_sets(path) and any(is_organized_pcd(p) for p in path.glob("*.pcd"))
+    ):
+        return OrganizedCloudSource(path)
     if path.suffix in (".pcd", ".ply") or (path.is_dir() and find_sets(path)):
-        raise InputError(path, "holds point clouds, not RGB-D captures")
+        raise InputError(path, "holds unorganised point clouds, not RGB-D captures")
     raise InputError(
         path, "unknown format (expected a capture folder, .bag, ROS 2 bag folder, .mcap or a known dataset)"
     )
@@ -165,8 +172,10 @@ def _describe_cloud_file(path: Path) -> SourceSummary:
         cloud = read_ply(path)
         info = {"points": len(cloud), "fields": _cloud_fields(cloud)}
         fmt = "ply"
-    info["bounds_min"] = cloud.points.min(axis=0).tolist() if len(cloud) else None
-    info["bounds_max"] = cloud.points.max(axis=0).tolist() if len(cloud) else None
+    finite = cloud.points[np.isfinite(cloud.points).all(axis=1)]  # organised clouds mark invalid points NaN
+    info["valid_points"] = len(finite)
+    info["bounds_min"] = finite.min(axis=0).tolist() if len(finite) else None
+    info["bounds_max"] = finite.max(axis=0).tolist() if len(finite) else None
     return SourceSummary(path=str(path), format=fmt, point_clouds=[info | {"name": path.name}])
 
 

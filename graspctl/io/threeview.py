@@ -42,6 +42,13 @@ def find_sets(folder: Path) -> list[str]:
     return names
 
 
+def sets_without_tf(folder: Path) -> list[str]:
+    """Names of sets whose views (`NAME_0.pcd`, ...) are in the folder but whose `NAME_tf.txt` is not."""
+    pattern = re.compile(r"^(.+)_(\d+)\.pcd$")
+    names = {m.group(1) for p in folder.glob("*_*.pcd") if (m := pattern.match(p.name))}
+    return sorted(n for n in names if not (folder / f"{n}{_TF_SUFFIX}").exists())
+
+
 def view_paths(folder: Path, name: str) -> list[Path]:
     pattern = re.compile(rf"{re.escape(name)}_(\d+)\.pcd$")
     found = sorted(

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 from graspctl.core.capture import Capture
-from graspctl.errors import InputError
+from graspctl.errors import CaptureFailure, InputError
 from graspctl.grippers.spec import GripperSpec
 from graspctl.io.dataset import DatasetSource
 from graspctl.io.detections_json import detections_path, read_detections
@@ -185,14 +185,11 @@ def _plan_objects(source: Path, request: PlanRequest, out: Path, on_capture, png
     planner = SpheresPlanner(request.gripper, planner_options("spheres", request.params))
     out.mkdir(parents=True, exist_ok=True)
     result = BatchResult()
-    clouds = object_clouds(source)
-    while True:
-        try:
-            cloud = next(clouds)
-        except StopIteration:
-            break
-        except ValueError as err:  # a view set that does not register: reported, the others go on
-            result.failed.append(("view set", str(err).splitlines()[0]))
+    for cloud in object_clouds(source):
+        if isinstance(cloud, CaptureFailure):  # a set that does not read or register: named, the others go on
+            result.failed.append((cloud.capture_id, str(cloud.error).splitlines()[0]))
+            if on_capture:
+                on_capture(cloud.capture_id)
             continue
         path = grasps_path(out, cloud.name)
         plan = planner.plan(cloud)

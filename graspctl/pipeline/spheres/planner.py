@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from graspctl.core.grasp import Grasp, GraspPlan
-from graspctl.errors import InputError
+from graspctl.errors import CaptureFailure, InputError
 from graspctl.grippers.spec import GripperSpec
 from graspctl.io.jsonfile import read_json_object
 from graspctl.io.pointcloud_files import read_ply
@@ -33,9 +33,10 @@ class ObjectCloud:
     reference_id: str | None = None  # the capture whose camera frame the clouds are in, when known
 
 
-def object_clouds(source: str | Path) -> Iterator[ObjectCloud]:
+def object_clouds(source: str | Path) -> Iterator[ObjectCloud | CaptureFailure]:
     """register-views output folders (a folder holding registration.json, or folders of them), else
-    view sets registered here."""
+    view sets registered here. A set that cannot be read or registered comes out as a
+    `CaptureFailure` named by the set, and the others follow."""
     source = Path(source)
     folders = (
         [source]
@@ -44,23 +45,45 @@ def object_clouds(source: str | Path) -> Iterator[ObjectCloud]:
     )
     if folders:
         for folder in folders:
-            data = read_json_object(folder / REGISTRATION_FILE, REGISTRATION_SCHEMA)
-            cloud = read_ply(folder / data["clouds"]["object"][0])
-            table = read_ply(folder / data["clouds"]["table"][0])
-            plane = np.asarray(data["table_plane"], dtype=float)
-            reference = str(data["views"][int(data["reference_view"])]["id"])
-            yield ObjectCloud(str(data["name"]), cloud.points, plane, str(folder), table.points, reference)
+            try:
+                yield _registered_cloud(folder)
+            except InputError as err:
+                yield CaptureFailure(folder.name, err)
         return
     from graspctl.pipeline.registration import register
     from graspctl.pipeline.registration_views import view_sets
 
-    for views in view_sets(source):
-        result = register(views)
+    for views in view_sets(source, skip_failures=True):
+        if isinstance(views, CaptureFailure):
+            yield views
+            continue
+        try:
+            result = register(views)
+        except ValueError as err:  # RegistrationFailed, or views too poor to hold an object
+            yield CaptureFailure(
+                views.name, InputError(source, f"set {views.name}: {str(err).splitlines()[0]}")
+            )
+            continue
         plane = np.asarray(result.table_plane)
         reference = views.view_ids[views.reference] if views.view_ids else None
         yield ObjectCloud(
             views.name, result.object_cloud.points, plane, str(source), result.table_cloud.points, reference
         )
+
+
+def _registered_cloud(folder: Path) -> ObjectCloud:
+    """The object cloud of one register-views output folder."""
+    path = folder / REGISTRATION_FILE
+    data = read_json_object(path, REGISTRATION_SCHEMA)
+    try:
+        cloud = read_ply(folder / data["clouds"]["object"][0])
+        table = read_ply(folder / data["clouds"]["table"][0])
+        plane = np.asarray(data["table_plane"], dtype=float)
+        reference = str(data["views"][int(data["reference_view"])]["id"])
+        name = str(data["name"])
+    except (KeyError, IndexError, TypeError, ValueError) as err:
+        raise InputError(path, f"not a complete registration ({type(err).__name__}: {err})") from None
+    return ObjectCloud(name, cloud.points, plane, str(folder), table.points, reference)
 
 
 class SpheresPlanner:
