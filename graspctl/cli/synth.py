@@ -39,6 +39,9 @@ def synth(
             help="'basic' noise, or 'stereo' (also flying pixels, projector shadow, disparity steps)."
         ),
     ] = "basic",
+    appearance: Annotated[
+        str, typer.Option(help="'fixed' (each class's colour) or 'varied' (random colours, light, texture).")
+    ] = "fixed",
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
 ) -> None:
     """Make a labelled dataset of one preset.
@@ -50,7 +53,15 @@ def synth(
             raise ValueError(f"unknown sensor {sensor!r}; choose basic or stereo")
         depth_noise = DepthNoise(enabled=noise, stereo=sensor == "stereo")
         options = SynthOptions(
-            preset, count, seed, fmt, objects, noise=depth_noise, per_scene=per_scene, camera=camera
+            preset,
+            count,
+            seed,
+            fmt,
+            objects,
+            noise=depth_noise,
+            per_scene=per_scene,
+            camera=camera,
+            appearance=appearance,
         )
     except ValueError as err:
         raise typer.BadParameter(str(err)) from None

@@ -16,7 +16,9 @@ MODELS = ("msc",)
 
 def train_command(
     model: Annotated[str, typer.Argument(help="What to train: msc (MultipleCupSuctionNet).")],
-    dataset: Annotated[Path, typer.Argument(help="A labelled dataset (graspctl synth --preset msc-bin).")],
+    dataset: Annotated[
+        list[Path], typer.Argument(help="Labelled datasets (graspctl synth --preset msc-bin, tabletop...).")
+    ],
     out: Annotated[Path, typer.Option("-o", "--out", help="Checkpoint file to write (after every epoch).")],
     gripper: Annotated[str, typer.Option(help="Multi-cup gripper name or YAML file.")] = "msc4",
     mask_epochs: Annotated[int, typer.Option(min=0, help="Epochs of the surface-mask step.")] = 24,
@@ -38,8 +40,9 @@ def train_command(
 
     if model not in MODELS:
         raise InputError(Path(model), f"unknown model; choose one of {', '.join(MODELS)}")
-    if not dataset.exists():
-        raise InputError(dataset, "dataset not found")
+    for folder in dataset:
+        if not folder.exists():
+            raise InputError(folder, "dataset not found")
     options = TrainOptions(mask_epochs, grasp_epochs, batch_size, 64, learning_rate, 0.1, seed, device)
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     with Progress(*columns, disable=quiet) as bar:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Iterator
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -34,7 +34,7 @@ from graspctl.synth.presets import (
     build_layout,
     sample_cameras,
 )
-from graspctl.synth.render import Body, DepthNoise, render
+from graspctl.synth.render import Body, DepthNoise, Lighting, render
 
 # RealSense D435 colour camera at 640x480
 D435_COLOR = CameraIntrinsics.from_focal(640, 480, 615.3, 615.5, 324.2, 237.7)
@@ -54,6 +54,7 @@ class SynthOptions:
     ycb_root: str | None = None
     per_scene: int | None = None  # objects per scene (tabletop, dense, bin, msc-bin); None: the preset's
     camera: str = "preset"  # "preset": the preset's own rig; "oblique": cameras as real datasets place them
+    appearance: str = "fixed"  # "fixed": each class's own colour; "varied": random colours, light, texture
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -68,6 +69,10 @@ class SynthOptions:
             raise ValueError("per-scene must be at least 1")
         if self.camera not in CAMERAS:
             raise ValueError(f"unknown camera {self.camera!r}; choose one of {', '.join(CAMERAS)}")
+        if self.appearance not in APPEARANCES:
+            raise ValueError(
+                f"unknown appearance {self.appearance!r}; choose one of {', '.join(APPEARANCES)}"
+            )
         if self.camera == "oblique" and self.preset not in OBLIQUE_PRESETS:
             raise ValueError(f"--camera oblique is for the {', '.join(OBLIQUE_PRESETS)} presets")
 
@@ -92,10 +97,13 @@ def render_scene(options: SynthOptions, index: int, first_capture: int = 0) -> l
         )
         for i, o in enumerate(layout.objects)
     ]
+    lighting = Lighting()
+    if options.appearance == "varied":  # its own random stream: the scene's geometry is the fixed one's
+        bodies, lighting = varied_appearance(bodies, np.random.default_rng([options.seed, index, 1]))
     captures = []
     for view_index, T_world_camera in enumerate(cameras):
         baseline = options.noise.baseline_m if options.noise.enabled and options.noise.stereo else 0.0
-        view = render(bodies, options.intrinsics, T_world_camera, baseline)
+        view = render(bodies, options.intrinsics, T_world_camera, baseline, lighting)
         extras = {"preset": options.preset, "scene": index, "view": view_index, "seed": options.seed}
         labels = scene_labels(layout, T_world_camera, view, options.intrinsics, rng, extras)
         number = first_capture + view_index
@@ -125,6 +133,27 @@ def _noise_description(noise: DepthNoise) -> dict:
     if not noise.stereo:
         described = {k: v for k, v in described.items() if k not in STEREO_FIELDS}
     return described
+
+
+APPEARANCES = ("fixed", "varied")
+
+
+def varied_appearance(bodies: list[Body], rng: np.random.Generator) -> tuple[list[Body], Lighting]:
+    """Random colours for every body (objects anywhere in RGB, not too dark for the sensor to see;
+    static bodies from dark grey to light wood), a light from anywhere in the upper hemisphere above 30
+    degrees, and texture cells of 1-8 cm: what a learned planner must not rely on."""
+    varied = []
+    for body in bodies:
+        if body.instance_id == 0:
+            shade = rng.uniform(60, 200)
+            tint = rng.uniform([0.85, 0.8, 0.7], [1.15, 1.05, 1.0])
+            color = tuple(int(c) for c in np.clip(shade * tint, 0, 255))
+        else:
+            color = tuple(int(c) for c in rng.integers(40, 256, 3))
+        varied.append(replace(body, color=color))
+    azimuth, elevation = rng.uniform(0, 2 * np.pi), rng.uniform(np.radians(30), np.radians(90))
+    direction = (np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation))
+    return varied, Lighting(direction=direction, cell_m=float(rng.uniform(0.01, 0.08)))
 
 
 def views_per_scene(preset: str) -> int:
@@ -176,6 +205,7 @@ def write_dataset(
             "views_per_scene": views_per_scene(options.preset),
             "intrinsics": options.intrinsics.to_dict(),
             **({"camera": options.camera} if options.camera != "preset" else {}),
+            **({"appearance": options.appearance} if options.appearance != "fixed" else {}),
             "noise": _noise_description(options.noise),
             "classes": {
                 n: {"mass_kg": catalog[n].mass_kg, "metallic": catalog[n].metallic} for n in sorted(classes)

@@ -50,7 +50,7 @@ class CameraRig:
 # down), 0.4-1.2 m from the scene's centre, a few degrees of roll, from any side.
 OBLIQUE_RIG = CameraRig(distance=(0.4, 1.2), tilt_deg=(0.0, 65.0), roll_deg=5.0, any_azimuth=True)
 CAMERAS = ("preset", "oblique")
-OBLIQUE_PRESETS = ("tabletop", "dense", "bin")
+OBLIQUE_PRESETS = ("tabletop", "dense", "bin", "msc-bin")
 
 
 @dataclass

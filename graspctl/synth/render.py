@@ -13,6 +13,16 @@ from graspctl.core.camera import CameraIntrinsics
 from graspctl.synth.meshes import Mesh
 
 LIGHT_DIRECTION = np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])
+STATIC_CELL_M = 0.03  # the static bodies' random-shade cells
+
+
+@dataclass(frozen=True)
+class Lighting:
+    """How a view is lit and textured: the light's direction (world, towards the light) and the size of
+    the static bodies' texture cells."""
+
+    direction: tuple[float, float, float] = tuple(LIGHT_DIRECTION)
+    cell_m: float = STATIC_CELL_M
 
 
 @dataclass(frozen=True)
@@ -56,7 +66,11 @@ def camera_rays(intrinsics: CameraIntrinsics, T_world_camera: np.ndarray) -> np.
 
 
 def render(
-    bodies: list[Body], intrinsics: CameraIntrinsics, T_world_camera: np.ndarray, baseline_m: float = 0.0
+    bodies: list[Body],
+    intrinsics: CameraIntrinsics,
+    T_world_camera: np.ndarray,
+    baseline_m: float = 0.0,
+    lighting: Lighting = Lighting(),
 ) -> RenderedView:
     """Ray-cast the bodies from the camera; with `baseline_m`, also which surface points a projector (or
     second imager) that far along the camera's +x cannot see: an active stereo sensor measures nothing
@@ -81,7 +95,7 @@ def render(
     view = rays[..., 3:] / np.linalg.norm(rays[..., 3:], axis=-1, keepdims=True)
     cos_view = np.abs(np.einsum("hwk,hwk->hw", normals, view)).astype(np.float32)
     points = rays[..., :3] + t[..., None] * rays[..., 3:]
-    color = _shade(bodies, body_index, normals, view, points, metallic)
+    color = _shade(bodies, body_index, normals, view, points, metallic, lighting)
     shadowed = _projector_shadow(scene, T_world_camera, points, hit, baseline_m) if baseline_m > 0 else None
     return RenderedView(depth, color, instances, metallic, cos_view, shadowed)
 
@@ -109,7 +123,7 @@ def _projector_shadow(
     return shadowed
 
 
-def _shade(bodies, body_index, normals, view, points, metallic) -> np.ndarray:
+def _shade(bodies, body_index, normals, view, points, metallic, lighting: Lighting) -> np.ndarray:
     """Lambert shading with an ambient term, a procedural texture per body and highlights on metal."""
     base = np.array([b.color for b in bodies] + [(25, 25, 30)], dtype=np.float32)[body_index]
     texture = np.ones(body_index.shape, np.float32)
@@ -121,16 +135,17 @@ def _shade(bodies, body_index, normals, view, points, metallic) -> np.ndarray:
         if body.T_body_world is not None:
             local = local @ body.T_body_world[:3, :3].T + body.T_body_world[:3, 3]
         if body.instance_id == 0:  # static bodies: 3 cm cells of random shade, features without repeats
-            cells = np.floor(local[:, :2] / 0.03).astype(np.int64)
+            cells = np.floor(local[:, :2] / lighting.cell_m).astype(np.int64)
             hashed = (cells[:, 0] * 73856093) ^ (cells[:, 1] * 19349663)
             texture[mask] = 0.75 + 0.25 * ((hashed % 1024) / 1023.0)
         else:  # objects: soft stripes in their own frame
             texture[mask] = 0.88 + 0.12 * np.sin(local @ np.array([90.0, 55.0, 35.0]))
-    lambert = np.clip(normals @ LIGHT_DIRECTION, 0, 1)
+    light = np.asarray(lighting.direction, dtype=float) / np.linalg.norm(lighting.direction)
+    lambert = np.clip(normals @ light, 0, 1)
     intensity = 0.35 + 0.65 * lambert
     color = base * (texture * intensity)[..., None]
     if metallic.any():
-        half = LIGHT_DIRECTION - view[metallic]
+        half = light - view[metallic]
         half /= np.linalg.norm(half, axis=-1, keepdims=True)
         specular = np.clip(np.einsum("nk,nk->n", normals[metallic], half), 0, 1) ** 40
         color[metallic] += (specular * 140.0)[:, None]

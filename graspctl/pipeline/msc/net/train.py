@@ -55,7 +55,7 @@ class Progress:
 
 
 def train_msc_net(
-    dataset: Path,
+    dataset: Path | list[Path],
     checkpoint: Path,
     gripper: GripperSpec,
     options: TrainOptions = TrainOptions(),
@@ -63,21 +63,22 @@ def train_msc_net(
     progress: Progress | None = None,
     config: NetConfig | None = None,
 ) -> list[dict]:
-    """Train and write `checkpoint`; the history of epochs (losses, validation figures) is returned and
-    kept in the checkpoint."""
+    """Train and write `checkpoint` on one labelled dataset or several (their captures pooled); the
+    history of epochs (losses, validation figures) is returned and kept in the checkpoint."""
+    datasets = [Path(d) for d in dataset] if isinstance(dataset, list | tuple) else [Path(dataset)]
     progress = progress or Progress()
     config = config or NetConfig()
     _seed(options.seed)
     device = "cuda" if options.device == "auto" and torch.cuda.is_available() else options.device
     device = "cpu" if device == "auto" else device
     layout = CupLayout.of(gripper)
-    samples = _samples(dataset, checkpoint, gripper, config, progress)
+    samples = _samples(datasets, checkpoint, gripper, config, progress)
     order = np.random.default_rng(options.seed).permutation(len(samples))
     held = max(1, round(len(samples) * options.validation_share))
     validation = [samples[i] for i in order[:held]]
     training = [samples[i] for i in order[held:]]
     if not training:
-        raise InputError(dataset, "too few captures to train on (need at least two)")
+        raise InputError(datasets[0], "too few captures to train on (need at least two)")
     model = MultipleCupSuctionNet(config).to(device)
     state = {"stage": "mask", "epoch": 0, "history": [], "optimizer": None}
     if resume and checkpoint.is_file():
@@ -91,7 +92,7 @@ def train_msc_net(
         "gripper": gripper.name,
         "theta_period": layout.symmetry_period(),
         "train_options": options.to_dict(),
-        "dataset": str(dataset),
+        "dataset": ", ".join(str(d) for d in datasets),
     }
     if state["stage"] == "mask":
         _train_masks(model, training, validation, options, state, checkpoint, meta, progress, device)
@@ -110,26 +111,33 @@ def _seed(seed: int) -> None:
     torch.set_num_threads(os.cpu_count() or 1)
 
 
-def _samples(dataset: Path, checkpoint: Path, gripper: GripperSpec, config: NetConfig, progress: Progress):
-    """Labelled samples, cached beside the checkpoint (labelling runs the geometric planner)."""
+def _samples(
+    datasets: list[Path], checkpoint: Path, gripper: GripperSpec, config: NetConfig, progress: Progress
+) -> list[Sample]:
+    """Labelled samples of every dataset, cached beside the checkpoint (labelling runs the geometric
+    planner)."""
     cache = checkpoint.with_name(checkpoint.name + ".samples.pt")
-    key = {"dataset": str(Path(dataset).resolve()), "gripper": gripper.name, "config": config.to_dict()}
+    named = [str(d.resolve()) for d in datasets]
+    key = {
+        "dataset": named[0] if len(named) == 1 else named,
+        "gripper": gripper.name,
+        "config": config.to_dict(),
+    }
     cached = _read_cache(cache, key) if cache.is_file() else None
     if cached is not None:
         return cached
-    source = open_captures(dataset)
-    try:
-        if not hasattr(source, "captures"):
-            raise InputError(dataset, "not a capture source")
-        samples = label_source(
-            source.captures(), MscPlanner(gripper, MscOptions()), config, progress.on_label
-        )
-    except ValueError as err:
-        raise InputError(dataset, str(err)) from None
-    finally:
-        close_source(source)
+    samples: list[Sample] = []
+    planner = MscPlanner(gripper, MscOptions())
+    for dataset in datasets:
+        source = open_captures(dataset)
+        try:
+            samples += label_source(source.captures(), planner, config, progress.on_label)
+        except ValueError as err:
+            raise InputError(dataset, str(err)) from None
+        finally:
+            close_source(source)
     if len(samples) < 2:
-        raise InputError(dataset, "too few captures to train on (need at least two)")
+        raise InputError(datasets[0], "too few captures to train on (need at least two)")
     with atomic_path(cache) as temporary:
         torch.save({"key": key, "samples": [s.to_plain() for s in samples]}, temporary)
     return samples
