@@ -102,3 +102,23 @@ def test_an_oblique_stereo_scene_is_labelled_and_has_shadow_holes():
     assert 25 - 0.5 <= elevation <= 90
     with pytest.raises(ValueError, match="oblique is for the"):
         SynthOptions("single-3view", camera="oblique")
+
+
+def test_varied_appearance_keeps_the_scene_and_changes_its_colours():
+    """The same seed with `--appearance varied`: the same objects at the same poses seen from the same
+    camera (identical labels and instance masks), in other colours."""
+    fixed = SynthOptions("tabletop", count=1, seed=4, objects="parametric", noise=DepthNoise(enabled=False))
+    varied = SynthOptions(
+        "tabletop",
+        count=1,
+        seed=4,
+        objects="parametric",
+        noise=DepthNoise(enabled=False),
+        appearance="varied",
+    )
+    (a,), (b,) = render_scene(fixed, 0), render_scene(varied, 0)
+    assert np.array_equal(a.instance_mask, b.instance_mask)
+    assert np.array_equal(a.depth, b.depth, equal_nan=True)
+    assert [o.to_dict() for o in a.labels.objects] == [o.to_dict() for o in b.labels.objects]
+    changed = np.abs(a.color.astype(int) - b.color.astype(int)).sum(axis=-1) > 30
+    assert changed.mean() > 0.5
