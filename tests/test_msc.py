@@ -300,3 +300,26 @@ def test_train_command_writes_a_small_checkpoint_and_resume_continues_where_it_s
         assert torch.allclose(value.float(), second["state"][name].float(), atol=1e-5), name
     bad = run("train", "msc", tmp_path / "missing", "-o", tmp_path / "x.pt", "-q")
     assert bad.returncode == 2 and "dataset not found" in bad.stderr
+
+
+def test_training_can_start_from_a_trained_network_and_pool_datasets(tmp_path):
+    """`start_from` gives the initial weights: with no epochs the written network is the shipped one,
+    weight for weight; two datasets are pooled (the demo bin twice: twice the samples)."""
+    from graspctl.pipeline.msc.net.checkpoint import PACKAGED
+    from graspctl.pipeline.msc.net.train import TrainOptions, _samples, train_msc_net
+
+    gripper = load_gripper("msc4")
+    out = tmp_path / "adapted.pt"
+    options = TrainOptions(mask_epochs=0, grasp_epochs=0, device="cpu")
+    train_msc_net(DEMO / "msc-bin", out, gripper, options, start_from=PACKAGED)
+    shipped = torch.load(PACKAGED, weights_only=True)["state"]
+    adapted = torch.load(out, weights_only=True)["state"]
+    assert all(torch.equal(shipped[name], adapted[name]) for name in shipped)
+    from graspctl.pipeline.msc.net.model import NetConfig
+    from graspctl.pipeline.msc.net.train import Progress
+
+    one = _samples([DEMO / "msc-bin"], tmp_path / "one.pt", gripper, NetConfig(), Progress())
+    two = _samples(
+        [DEMO / "msc-bin", DEMO / "msc-bin"], tmp_path / "two.pt", gripper, NetConfig(), Progress()
+    )
+    assert len(two) == 2 * len(one)

@@ -28,6 +28,9 @@ def train_command(
     seed: Annotated[int, typer.Option(help="Seed for the split, the order and the initial weights.")] = 0,
     device: Annotated[str, typer.Option(help="cpu, cuda, or auto (a GPU when there is one).")] = "auto",
     resume: Annotated[bool, typer.Option("--resume", help="Continue from the checkpoint at --out.")] = False,
+    start_from: Annotated[
+        Path | None, typer.Option(help="Start from this checkpoint's weights (adapt a trained network).")
+    ] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
 ) -> None:
     """Train MultipleCupSuctionNet on captures labelled by the geometric msc planner.
@@ -59,7 +62,13 @@ def train_command(
             bar.advance(task)
 
         history = train_msc_net(
-            dataset, out, load_gripper(gripper), options, resume, TrainProgress(on_step, on_epoch, on_label)
+            dataset,
+            out,
+            load_gripper(gripper),
+            options,
+            resume,
+            TrainProgress(on_step, on_epoch, on_label),
+            start_from=start_from,
         )
     if not quiet:
         typer.echo(f"wrote {out} ({len(history)} epochs)")

@@ -62,9 +62,12 @@ def train_msc_net(
     resume: bool = False,
     progress: Progress | None = None,
     config: NetConfig | None = None,
+    start_from: Path | None = None,
 ) -> list[dict]:
     """Train and write `checkpoint` on one labelled dataset or several (their captures pooled); the
-    history of epochs (losses, validation figures) is returned and kept in the checkpoint."""
+    history of epochs (losses, validation figures) is returned and kept in the checkpoint. `start_from`
+    (a checkpoint) gives the initial weights and configuration: training then adapts that network to
+    the datasets instead of starting from random weights."""
     datasets = [Path(d) for d in dataset] if isinstance(dataset, list | tuple) else [Path(dataset)]
     progress = progress or Progress()
     config = config or NetConfig()
@@ -80,6 +83,10 @@ def train_msc_net(
     if not training:
         raise InputError(datasets[0], "too few captures to train on (need at least two)")
     model = MultipleCupSuctionNet(config).to(device)
+    if start_from is not None and not (resume and checkpoint.is_file()):
+        initial = read_checkpoint(start_from)
+        model = MultipleCupSuctionNet(NetConfig.from_dict(initial["config"])).to(device)
+        model.load_state_dict(initial["state"])
     state = {"stage": "mask", "epoch": 0, "history": [], "optimizer": None}
     if resume and checkpoint.is_file():
         saved = read_checkpoint(checkpoint)
@@ -189,6 +196,8 @@ def _end_epoch(
 
 def _train_masks(model, training, validation, options, state, checkpoint, meta, progress, device) -> None:
     """Step one: the surface-mask detector."""
+    if options.mask_epochs == 0:
+        return
     parameters = [p for name, p in model.named_parameters() if not name.startswith("grasp_head")]
     steps_per_epoch = (len(training) + options.batch_size - 1) // options.batch_size
     optimizer, schedule = _optimiser(parameters, options, steps_per_epoch * options.mask_epochs, state)
@@ -283,6 +292,8 @@ def _train_grasps(
     model, training, validation, options, state, checkpoint, meta, progress, device, layout
 ) -> None:
     """Step two: the grasp head on surface feature maps of the frozen network (computed once)."""
+    if options.grasp_epochs == 0:
+        return
     period = meta["theta_period"]
     for name, parameter in model.named_parameters():
         parameter.requires_grad = name.startswith("grasp_head")
