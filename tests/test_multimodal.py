@@ -432,3 +432,17 @@ def test_blocked_fingers_fall_back_to_another_modality():
     pair = MultimodalPlanner(load_gripper("hcg")).plan(capture, detections).best
     assert pair.modality == "double_object_suction"  # side by side, 8 mm apart
     assert sorted(np.round(pair.contacts[:, 0], 3).tolist()) == pytest.approx([-0.029, 0.029], abs=0.002)
+
+
+def test_closing_holes_at_the_image_border_invents_no_depth():
+    """A hole reaching the image's edge stays a hole (no reading to take): it gets no depth, least of
+    all the float maximum that would make it free space."""
+    from graspctl.pipeline.multimodal.feasibility import holes_closed
+
+    depth = np.full((60, 80), 0.9, np.float32)
+    depth[:, :30] = np.nan  # a hole wider than the filter, along the left edge
+    depth[20:23, 50:53] = np.nan  # a pinhole inside the surface
+    closed = holes_closed(depth)
+    assert np.isnan(closed[:, :20]).all()
+    assert np.allclose(closed[20:23, 50:53], 0.9)
+    assert np.nanmax(closed) == pytest.approx(0.9)

@@ -39,7 +39,13 @@ def holes_closed(depth: np.ndarray, size: int = 15) -> np.ndarray:
     Sensors drop pixels at depth edges, which is where the fingertips go; for the free-space test a
     missing pixel beside an object is taken as that object, never as free space."""
     known = np.isfinite(depth)
-    nearest = cv2.erode(np.where(known, depth, np.inf).astype(np.float32), np.ones((size, size), np.uint8))
+    # the border replicates the image: OpenCV's default border for erode is the float maximum, which
+    # would give a hole at the image's edge a finite depth of 3e38 m (free space) instead of none
+    nearest = cv2.erode(
+        np.where(known, depth, np.inf).astype(np.float32),
+        np.ones((size, size), np.uint8),
+        borderType=cv2.BORDER_REPLICATE,
+    )
     return np.where(known, depth, np.where(np.isfinite(nearest), nearest, np.nan)).astype(np.float32)
 
 
