@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -142,3 +143,22 @@ def test_evaluate_without_results_is_an_input_error(tmp_path, dataset):
         and "holds no result files" in run.stderr
         and len(run.stderr.strip().splitlines()) == 1
     )
+
+
+def test_grasps_scored_against_another_datasets_labels_are_an_error(tmp_path):
+    """The demo's tabletop and double scenes share capture ids: tabletop grasps against the double
+    labels used to score 0 % silently; now it is one line naming both folders, exit 2."""
+    demo = Path(__file__).resolve().parents[1] / "graspctl" / "data" / "demo"
+    grasps = tmp_path / "grasps"
+
+    def graspctl(*args):
+        command = [sys.executable, "-m", "graspctl", *map(str, args)]
+        return subprocess.run(command, capture_output=True, text=True, timeout=300)
+
+    assert graspctl("plan", demo / "tabletop", "--gt-detections", "-o", grasps, "-q").returncode == 0
+    wrong = graspctl("evaluate", grasps, "--labels", demo / "double", "-o", tmp_path / "wrong")
+    assert wrong.returncode == 2 and "Traceback" not in wrong.stderr
+    (line,) = wrong.stderr.strip().splitlines()
+    assert "tabletop" in line and "double" in line and "planned on" in line
+    right = graspctl("evaluate", grasps, "--labels", demo / "tabletop", "-o", tmp_path / "right")
+    assert right.returncode == 0, right.stderr

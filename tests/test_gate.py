@@ -72,3 +72,12 @@ def test_a_busy_second_core_passes_the_gate(tmp_path):
         burner.kill()
         burner.wait()
     assert gated.returncode == 0, gated.stderr
+
+
+def test_medians_under_the_noise_floor_are_compared_as_the_floor():
+    """A 37 ms median that came out 84 ms (two real captures, a run's own noise) is not a regression;
+    the same slowdown on a 1 s median is."""
+    options = GateOptions(max_slowdown=2.0, min_time_s=0.1)
+    assert regressions(_report(0.084, 0.05), _report(0.037, 0.05), options) == []
+    assert regressions(_report(0.25, 0.05), _report(0.037, 0.05), options)
+    assert regressions(_report(2.27, 0.05), _report(1.0, 0.05), options)

@@ -19,6 +19,7 @@ from graspctl.errors import InputError
 from graspctl.io.dataset import DatasetSource, GroundTruth
 from graspctl.io.detections_json import SUFFIX as DETECTIONS_SUFFIX
 from graspctl.io.detections_json import read_detections
+from graspctl.io.grasp_json import read_grasps
 from graspctl.io.registration_json import FILE as REGISTRATION_FILE
 from graspctl.io.sources import close_source, open_captures
 from graspctl.pipeline.planning import GRASPS_SUFFIX
@@ -88,6 +89,7 @@ def evaluate(results: str | Path, labels: str | Path, options: EvaluateOptions =
         _registrations(report, registration_files, truth)
     grasp_files = sorted(results.rglob(f"*{GRASPS_SUFFIX}")) if results.is_dir() else [results]
     grasp_files = [f for f in grasp_files if f.name.endswith(GRASPS_SUFFIX)]
+    grasp_files = _planned_on(grasp_files, Path(labels), results, report)
     if grasp_files:
         score_grasps(report, grasp_files, truth, options.checks, jobs=options.jobs)
     if not report.rows:
@@ -97,6 +99,28 @@ def evaluate(results: str | Path, labels: str | Path, options: EvaluateOptions =
         if "grasp_captures" in report.tables and len(report.tables["grasp_captures"]):
             report.figures |= best_and_worst(report.tables["grasp_captures"], labels)
     return report
+
+
+def _planned_on(files: list[Path], labels: Path, results: Path, report: Report) -> list[Path]:
+    """The grasp files planned on the labelled source. A file that records another source by its
+    absolute path (the capture ids of two synthetic datasets agree: 000000, 000001...) is left out with
+    a note; when every file does, the request is an error naming both folders, not a report of 0 %."""
+    root = labels.resolve()
+    kept, elsewhere = [], set()
+    for path in files:
+        source = read_grasps(path).source_path
+        if source is None or not Path(source).is_absolute():  # relative to a working folder not known here
+            kept.append(path)
+            continue
+        planned = Path(source).resolve()
+        if planned == root or root in planned.parents or planned in root.parents:
+            kept.append(path)
+        else:
+            elsewhere.add(str(planned))
+            report.notes.append(f"{path}: planned on {planned}, not on {root}; not scored")
+    if files and not kept:
+        raise InputError(results, f"the grasps were planned on {', '.join(sorted(elsewhere))}, not on {root}")
+    return kept
 
 
 def _detections(

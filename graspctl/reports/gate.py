@@ -4,7 +4,8 @@ Rows match on kind, planner, gripper, scenario and detections. A row regresses w
 fell by more than `max_drop`, its median time grew beyond `max_slowdown` times the baseline's, or it is
 missing altogether. Times are compared in units of the calibration workload each report timed on its
 own machine (`calibration_s`), so that a machine busy with something else, slower at both, does not
-look like a slower planner; a report without one is compared in seconds.
+look like a slower planner; a report without one is compared in seconds. A median under `min_time_s`
+counts as that long: a 40 ms plan of two captures varies by 2x from run to run on its own.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ KEY_FIELDS = ("kind", "planner", "gripper", "scenario", "detections")
 class GateOptions:
     max_drop: float = 0.02
     max_slowdown: float = 1.5
+    min_time_s: float = 0.1  # medians shorter than this are compared as this: below it a run's noise rules
 
 
 def _key(row: dict) -> tuple:
@@ -48,7 +50,7 @@ def regressions(report: dict, baseline: dict, options: GateOptions) -> list[str]
                 f"{_name(old)}: success rate {before:.3f} -> {after if after is None else round(after, 3)}"
             )
         slow, fast = new.get("time_median_s"), old.get("time_median_s")
-        if fast and slow is not None and slow > fast * scale * options.max_slowdown:
+        if fast and slow is not None and slow > max(fast, options.min_time_s) * scale * options.max_slowdown:
             machine = f", the machine x{scale:.2f}" if scale != 1.0 else ""
             found.append(
                 f"{_name(old)}: median time {fast:.3f} s -> {slow:.3f} s (x{slow / fast:.2f}{machine})"
