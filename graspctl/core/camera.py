@@ -56,6 +56,11 @@ class CameraIntrinsics:
         z = points[:, 2]
         return np.stack([self.fx * points[:, 0] / z + self.cx, self.fy * points[:, 1] / z + self.cy], axis=1)
 
+    def in_image(self, pixels: np.ndarray) -> np.ndarray:
+        """Which integer pixels (n, 2) as (column, row) lie inside the image: (n,) bool."""
+        cols, rows = pixels[:, 0], pixels[:, 1]
+        return (cols >= 0) & (cols < self.width) & (rows >= 0) & (rows < self.height)
+
     def backproject(self, depth: np.ndarray) -> np.ndarray:
         """Depth image (H, W) in metres to camera-frame points (H, W, 3); NaN depth gives NaN points."""
         rows, cols = np.indices(depth.shape, dtype=np.float32)

@@ -70,12 +70,7 @@ def visible_fraction(
     if len(points) == 0:
         return 0.0
     pixels = np.rint(intrinsics.project(points)).astype(int)
-    inside = (
-        (pixels[:, 0] >= 0)
-        & (pixels[:, 0] < intrinsics.width)
-        & (pixels[:, 1] >= 0)
-        & (pixels[:, 1] < intrinsics.height)
-    )
+    inside = intrinsics.in_image(pixels)
     seen = np.zeros(len(points), bool)
     rows, cols = pixels[inside, 1], pixels[inside, 0]
     seen[inside] = (view.instances[rows, cols] == instance_id) & (

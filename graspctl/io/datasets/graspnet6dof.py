@@ -84,12 +84,7 @@ def object_mask(points: np.ndarray, intrinsics: CameraIntrinsics) -> np.ndarray:
     one-pixel gaps between them."""
     with np.errstate(invalid="ignore", divide="ignore"):
         pixels = np.rint(intrinsics.project(points)).astype(int)
-    inside = (
-        (pixels[:, 0] >= 0)
-        & (pixels[:, 0] < intrinsics.width)
-        & (pixels[:, 1] >= 0)
-        & (pixels[:, 1] < intrinsics.height)
-    )
+    inside = intrinsics.in_image(pixels)
     mask = np.zeros((intrinsics.height, intrinsics.width), np.uint8)
     mask[pixels[inside, 1], pixels[inside, 0]] = 1
     return cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)).astype(bool)

@@ -12,6 +12,7 @@ import numpy as np
 from graspctl.core.camera import CameraIntrinsics
 from graspctl.core.cuboid import Cuboid
 from graspctl.pipeline.multimodal.faces import Face
+from graspctl.pipeline.multimodal.feasibility import measured_at
 from graspctl.pipeline.multimodal.visibility import ObjectView
 
 FACE_BAND_M = 0.02  # measured points this close to a face's plane count as that face
@@ -153,11 +154,7 @@ def hidden_side_widths(
     hidden = []
     for side in (-1.0, 1.0):
         contact = surface + side * (widths / 2)[:, None] * binormal + depth_m[:, None] * approach
-        pixels = pixels_of(intrinsics, contact)
-        cols, rows = pixels[:, 0], pixels[:, 1]
-        inside = (cols >= 0) & (cols < intrinsics.width) & (rows >= 0) & (rows < intrinsics.height)
-        measured = np.full(contact.shape, np.nan)
-        measured[inside] = points[rows[inside], cols[inside]]
+        measured = measured_at(points, intrinsics, contact)
         with np.errstate(invalid="ignore"):
             behind = np.isfinite(measured[:, 2]) & (measured[:, 2] < contact[:, 2] - WIDTH_STEP_M * 3)
         on_body = np.zeros(len(contact), bool)
