@@ -57,6 +57,38 @@ def test_resume_keeps_finished_captures_and_jobs_do_not_change_results(tmp_path)
     assert _without_timing(serial / "000001.grasps.json") == _without_timing(parallel / "000001.grasps.json")
 
 
+def test_resume_redoes_outputs_of_another_gripper_option_or_input(tmp_path):
+    out = tmp_path / "grasps"
+    assert run("plan", DEMO / "tabletop", "--gt-detections", "-o", out, "-q").returncode == 0
+    recorded = json.loads((out / "000000.grasps.json").read_text())["request"]
+    assert recorded["gripper"]["name"] == "hcg" and recorded["planner"] == "multimodal"
+    assert recorded["source"] == str((DEMO / "tabletop").resolve())
+
+    same = run("plan", DEMO / "tabletop", "--gt-detections", "-o", out, "--resume")
+    assert "wrote 0 grasp files" in same.stdout and "kept 2 finished" in same.stdout, same.stdout
+    panda = run("plan", DEMO / "tabletop", "--gt-detections", "-o", out, "--resume", "--gripper", "panda")
+    assert "wrote 2 grasp files" in panda.stdout and "kept" not in panda.stdout, panda.stdout
+    assert json.loads((out / "000000.grasps.json").read_text())["gripper"] == "panda"
+    option = run(
+        "plan",
+        DEMO / "tabletop",
+        "--gt-detections",
+        "-o",
+        out,
+        "--resume",
+        "--gripper",
+        "panda",
+        "--param",
+        "max_grasps_per_object=3",
+    )
+    assert "wrote 2 grasp files" in option.stdout, option.stdout
+
+    detections = tmp_path / "detections"
+    assert run("segment", DEMO / "tabletop", "-o", detections, "-q").returncode == 0
+    other_input = run("segment", DEMO / "double", "-o", detections, "--resume")
+    assert "kept" not in other_input.stdout, other_input.stdout  # the same capture ids, another dataset
+
+
 def test_html_report_shows_every_plot_and_the_gate_catches_a_regression(tmp_path):
     grasps = tmp_path / "grasps"
     assert run("plan", DEMO / "double", "--gt-detections", "-o", grasps, "-q").returncode == 0

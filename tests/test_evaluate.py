@@ -15,8 +15,8 @@ from scipy.spatial.transform import Rotation
 from graspctl.core.cuboid import Cuboid
 from graspctl.core.cuboid_metrics import corner_error, intersection_volume, iou_3d
 from graspctl.core.detection import Detection
-from graspctl.io.dataset import DatasetSource
 from graspctl.io.detections_json import DetectionSet, read_detections, write_detections
+from graspctl.io.sources import open_dataset
 from graspctl.pipeline.gt_detections import detections_from_labels
 from graspctl.synth.generate import SynthOptions, write_dataset
 
@@ -58,7 +58,7 @@ def dataset(tmp_path_factory):
 
 def _write(folder, dataset, shift: float, detector: str):
     """Label cuboids moved by `shift` along their own first axis."""
-    for truth in DatasetSource(dataset).ground_truth():
+    for truth in open_dataset(dataset).ground_truth():
         detections = []
         for d in detections_from_labels(truth.labels, truth.instance_mask):
             corners = d.cuboid.corners + shift * d.cuboid.axes[:, 0]
@@ -104,7 +104,7 @@ def test_perturbed_detections_score_the_iou_computed_by_hand(tmp_path, dataset):
     _write(tmp_path / "det", dataset, shift, "shifted")
     report = _evaluate(tmp_path / "det", dataset, tmp_path / "report")
     expected = []
-    for truth in DatasetSource(dataset).ground_truth():
+    for truth in open_dataset(dataset).ground_truth():
         for obj in truth.labels.objects:
             if obj.visible_fraction >= 0.1:
                 x = obj.cuboid.extents[0]  # overlap shrinks along x by the shift; the union grows by it

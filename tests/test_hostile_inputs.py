@@ -200,3 +200,49 @@ def test_an_image_over_the_size_limit_is_a_named_failure_before_any_work(tmp_pat
     assert [f["capture"] for f in failures] == [c.id for c in captures[:2]]
     assert all("640x480, over the 100000-pixel limit" in f["reason"] for f in failures)
     assert not list(out.glob("*.detections.json"))
+
+
+def _children(pid: int) -> set[int]:
+    try:
+        return {int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()}
+    except OSError:
+        return set()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux /proc to list child processes")
+def test_workers_end_when_their_parent_is_killed(tmp_path, captures):
+    import signal
+    import time
+
+    many = tmp_path / "many"
+    write_folder(many, [captures[i % 3] for i in range(3)])
+    frames = json.loads((many / "frames.json").read_text())
+    frames["frames"] = [dict(frames["frames"][i % 3], id=f"{i:06d}") for i in range(200)]
+    for i in range(3, 200):  # 200 frames that reuse three images' files
+        for kind in ("color", "depth"):
+            os.link(many / f"{i % 3:06d}.{kind}.png", many / f"{i:06d}.{kind}.png")
+    (many / "frames.json").write_text(json.dumps(frames))
+    parent = subprocess.Popen(
+        [sys.executable, "-m", "graspctl", "segment", many, "--jobs", "2", "-o", tmp_path / "out"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 60
+    workers: set[int] = set()
+    while time.monotonic() < deadline and len(workers) < 2:
+        workers = _children(parent.pid)
+        time.sleep(0.05)
+    assert len(workers) >= 2, "the workers never started"
+    parent.send_signal(signal.SIGKILL)
+    parent.wait()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and any(_alive(w) for w in workers):
+        time.sleep(0.1)
+    assert not any(_alive(w) for w in workers), "a worker outlived its parent"

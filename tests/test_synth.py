@@ -10,7 +10,7 @@ from scipy.spatial import ConvexHull
 from graspctl.core.transforms import transform_points
 from graspctl.io.dataset import DatasetSource
 from graspctl.io.mesh_files import read_mesh_ply
-from graspctl.io.sources import open_captures
+from graspctl.io.sources import open_captures, open_dataset
 from graspctl.synth.generate import SynthOptions, render_scene, write_dataset
 from graspctl.synth.meshes import Mesh, box
 from graspctl.synth.presets import PRESETS
@@ -22,7 +22,7 @@ SCENES = 2
 @pytest.fixture(scope="module")
 def datasets(tmp_path_factory) -> dict[str, DatasetSource]:
     root = tmp_path_factory.mktemp("synth")
-    return {p: DatasetSource(write_dataset(root / p, SynthOptions(p, count=SCENES, seed=3))) for p in PRESETS}
+    return {p: open_dataset(write_dataset(root / p, SynthOptions(p, count=SCENES, seed=3))) for p in PRESETS}
 
 
 def _meshes(source: DatasetSource, labels) -> list[Mesh]:

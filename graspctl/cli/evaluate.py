@@ -10,6 +10,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from graspctl.cli.outcome import options_named
 from graspctl.reports.detection_metrics import MatchOptions
 from graspctl.reports.evaluate import EvaluateOptions, evaluate
 from graspctl.reports.gate import GateOptions, read_baseline, regressions
@@ -40,14 +41,16 @@ def evaluate_command(
     Example: graspctl evaluate out/grasps --labels data/tabletop -o out/report --baseline base/report.json
     """
     previous = read_baseline(baseline) if baseline is not None else None
-    report = evaluate(results, labels, EvaluateOptions(MatchOptions(min_iou, min_visible), jobs=jobs))
+    with options_named("evaluate"):
+        gate, match = GateOptions(max_drop, max_slowdown), MatchOptions(min_iou, min_visible)
+    report = evaluate(results, labels, EvaluateOptions(match, jobs=jobs))
     folder = write_report(out, report)
     if as_json:
         typer.echo(json.dumps(report.to_dict(), indent=1))
     else:
         _print(report, folder)
     if previous is not None:
-        found = regressions(report.to_dict(), previous, GateOptions(max_drop, max_slowdown))
+        found = regressions(report.to_dict(), previous, gate)
         for line in found:
             typer.echo(f"graspctl: regression: {line}", err=True)
         if found:

@@ -4,6 +4,8 @@ some input (each loss named on stderr and in failures.json), 2 when nothing coul
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from pathlib import Path
 
 import typer
@@ -23,3 +25,12 @@ def finish_batch(source: Path, done: int, failed: int, allow_failures: bool, wha
             f"graspctl: {failed} of {done + failed} {what} failed (--allow-failures exits 0)", err=True
         )
         raise typer.Exit(1)
+
+
+@contextlib.contextmanager
+def options_named(command: str) -> Iterator[None]:
+    """Turn an options dataclass's `ValueError` (a value out of range) into the one-line exit 2."""
+    try:
+        yield
+    except ValueError as err:
+        raise InputError(Path(f"{command} options"), str(err)) from None

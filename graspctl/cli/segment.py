@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from graspctl.cli.outcome import ALLOW_FAILURES_HELP, finish_batch
+from graspctl.cli.outcome import ALLOW_FAILURES_HELP, finish_batch, options_named
 from graspctl.cli.progress import progress_bar
 from graspctl.pipeline.batch import cluster_executor, count_captures
 from graspctl.pipeline.segment_batch import segment_source
@@ -36,7 +36,8 @@ def segment_command(
 
     Example: graspctl segment data/tabletop -o out/detections
     """
-    options = SegmentOptions(min_height_m=min_height)
+    with options_named("segment"):
+        options = SegmentOptions(min_height_m=min_height)
     with progress_bar("segment", count_captures(source), quiet) as advance:
         executor = cluster_executor(cluster) if cluster else None
         result = segment_source(

@@ -66,6 +66,7 @@ class GraspPlan:
     T_world_camera: np.ndarray | None = None
     timing_s: dict[str, float] = field(default_factory=dict)
     objects: list[dict] = field(default_factory=list)
+    request: dict | None = None  # what produced the plan (`io.request`), recorded for --resume
 
     @property
     def best(self) -> Grasp | None:

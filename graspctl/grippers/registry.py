@@ -34,8 +34,8 @@ def load_gripper(name_or_path: str | Path) -> GripperSpec:
         raise InputError(path, "a gripper file must hold a mapping of fields")
     try:
         spec = GripperSpec.from_dict(data)
-    except (TypeError, ValueError, KeyError) as err:
-        raise InputError(path, str(err)) from None
+    except (TypeError, ValueError, KeyError, IndexError) as err:
+        raise InputError(path, str(err).splitlines()[0] if str(err) else type(err).__name__) from None
     spec.source = str(path)
     if spec.urdf is not None:
         spec.urdf = str(resolve_urdf(spec.urdf, path.parent))

@@ -6,7 +6,17 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from graspctl.core.option_checks import all_non_negative, non_negative, positive
+
 GRIPPER_KINDS = ("hybrid", "parallel", "suction", "multi_cup", "hand")
+_SIZES = (
+    "max_opening_m",
+    "finger_width_m",
+    "affordance_depth_m",
+    "cup_force_n",
+    "payload_kg",
+    "tip_frame_inset_m",
+)
 
 
 @dataclass
@@ -51,6 +61,21 @@ class GripperSpec:
     def __post_init__(self) -> None:
         if self.kind not in GRIPPER_KINDS:
             raise ValueError(f"gripper kind {self.kind!r} is not one of {', '.join(GRIPPER_KINDS)}")
+        all_non_negative(self, _SIZES)
+        for name in ("fingertip_size_m", "hand_outline_m"):
+            pair = getattr(self, name)
+            if pair is not None and (not isinstance(pair, tuple | list) or len(pair) != 2):
+                raise ValueError(f"{name} must be a pair of lengths, not {pair!r}")
+            for value in pair or ():
+                non_negative(name, value)
+        if not isinstance(self.cup_diameters_m, list):
+            raise ValueError(f"cup_diameters_m must be a list of diameters, not {self.cup_diameters_m!r}")
+        for diameter in self.cup_diameters_m:
+            positive("cup_diameters_m", diameter)
+        if self.cup_layout is not None and not np.isfinite(self.cup_layout).all():
+            raise ValueError("cup_layout must hold finite cup centres")
+        if not isinstance(self.magnet, bool):
+            raise ValueError(f"magnet must be true or false, not {self.magnet!r}")
 
     @classmethod
     def from_dict(cls, data: dict) -> GripperSpec:
@@ -63,9 +88,18 @@ class GripperSpec:
             values["cup_layout"] = np.asarray(values["cup_layout"], dtype=float).reshape(-1, 2)
         for pair in ("fingertip_size_m", "hand_outline_m"):
             if values.get(pair) is not None:
-                values[pair] = tuple(float(v) for v in values[pair])
-        values["collision"] = [
-            CollisionPrimitive(c["shape"], list(c["size"]), np.asarray(c.get("pose", np.eye(4))))
-            for c in values.get("collision", [])
-        ]
+                if not isinstance(values[pair], list | tuple):
+                    raise ValueError(f"{pair} must be a pair of lengths, not {values[pair]!r}")
+                values[pair] = tuple(values[pair])
+        try:
+            values["collision"] = [
+                CollisionPrimitive(
+                    str(c["shape"]),
+                    [float(v) for v in c["size"]],
+                    np.asarray(c.get("pose", np.eye(4)), float),
+                )
+                for c in values.get("collision", [])
+            ]
+        except (KeyError, TypeError, ValueError) as err:
+            raise ValueError(f"collision must list {{shape, size, pose}} entries ({err})") from None
         return cls(**values)

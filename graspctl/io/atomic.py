@@ -9,6 +9,21 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+from graspctl.errors import InputError
+
+
+def output_folder(path: str | Path) -> Path:
+    """Make the output folder `path` (and the folders above it), refusing with an `InputError` when a
+    file stands where one of them should be."""
+    path = Path(path)
+    for part in (path, *path.parents):
+        if part.exists():
+            if not part.is_dir():
+                raise InputError(part, "is a file, so it cannot be (or hold) the output folder")
+            break
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
 
 @contextlib.contextmanager
 def atomic_path(destination: str | Path) -> Iterator[Path]:
@@ -17,11 +32,13 @@ def atomic_path(destination: str | Path) -> Iterator[Path]:
     Works for files and for directories (ROS 2 bags, capture folders). On error the temporary is removed.
     """
     destination = Path(destination)
-    destination.parent.mkdir(parents=True, exist_ok=True)
+    output_folder(destination.parent)
     tmp_dir = Path(tempfile.mkdtemp(prefix=f".{destination.name}.", dir=destination.parent))
     tmp = tmp_dir / destination.name
     try:
         yield tmp
+        if tmp.is_dir() and destination.exists() and not destination.is_dir():
+            raise InputError(destination, "is a file, so a folder cannot be written in its place")
         if destination.is_dir() and not destination.is_symlink():
             old = tmp_dir / (destination.name + ".old")
             destination.rename(old)

@@ -20,7 +20,7 @@ from graspctl.core.capture import Capture
 from graspctl.core.pointcloud import PointCloud
 from graspctl.errors import CaptureFailure, InputError
 from graspctl.io import rosmsg
-from graspctl.io.bag_streams import McapStream, Message, RosbagsStream, TopicInfo
+from graspctl.io.bag_streams import Damaged, McapStream, Message, RosbagsStream, TopicInfo
 from graspctl.io.image_codec import CodecError
 from graspctl.io.pairing import PairingStats, Stamped, pair_by_stamp
 from graspctl.io.tf_tree import TfTree
@@ -49,7 +49,7 @@ class BagSource:
     def __init__(self, path: Path, options: BagOptions | None = None) -> None:
         self.path = Path(path)
         self.options = options or BagOptions()
-        self._stream = McapStream(self.path) if self.path.suffix == ".mcap" else RosbagsStream(self.path)
+        self._stream = _open_stream(self.path)
         self.format = self._stream.format
         self.pairing = PairingStats()
 
@@ -93,7 +93,7 @@ class BagSource:
         if named:
             return _prefer(named, ("aligned", "registered", "image_rect", "image_raw"))
         for topic in images:
-            first = next(self._stream.messages({topic}), None)
+            first = next((m for m in self._stream.messages({topic}) if isinstance(m, Message)), None)
             if first is not None and rosmsg.image_encoding(first.msg, first.msgtype) in (
                 "16UC1",
                 "mono16",
@@ -107,48 +107,80 @@ class BagSource:
     def captures(self, skip_failures: bool = False) -> Iterator[Capture | CaptureFailure]:
         """Paired captures in stamp order; `self.pairing` holds the counts once iteration ends.
 
-        With `skip_failures` a pair that does not decode comes out as a `CaptureFailure`, and damage
-        that ends the stream as a last one.
+        With `skip_failures` a pair that does not decode, or whose colour or depth message is damaged,
+        comes out as a `CaptureFailure` in its place; a damaged message that pairs with nothing as one
+        named by its log time; and damage that ends the stream as a last one.
         """
         choice = self.choose_topics()
         infos, tf = self._read_info_and_tf(choice.info)
         if not infos:
             raise InputError(self.path, f"no CameraInfo for {choice.color}; name one with --info-topic")
+        usable = [(stamp, info) for stamp, info in infos if not isinstance(info, str)]
+        if not usable:  # a damaged or bad CameraInfo is passed over while another one can stand in
+            raise InputError(self.path, f"no usable CameraInfo on {choice.info}: {infos[0][1]}")
         self.pairing = PairingStats()
         tolerance_ns = round(self.options.tolerance_s * 1e9)
-        events = self._image_events(choice)
+        lost: list[Stamped[Message | Damaged]] = []
+        pairs = pair_by_stamp(self._image_events(choice), tolerance_ns, self.pairing, on_unpaired=lost.append)
         index = 0
         try:
-            for index, (color, depth) in enumerate(pair_by_stamp(events, tolerance_ns, self.pairing)):
+            for index, (color, depth) in enumerate(pairs):
                 try:
-                    yield self._capture(index, color, depth, infos, tf)
+                    yield self._capture(index, color, depth, usable, tf)
                 except InputError as err:
                     if not skip_failures:
                         raise
                     yield CaptureFailure(f"{index:06d}", err)
+                yield from self._unpaired_damage(lost, skip_failures)
+            yield from self._unpaired_damage(lost, skip_failures)
         except InputError as err:  # the container itself is damaged past this point
             if not skip_failures:
                 raise
             yield CaptureFailure(f"{index + 1:06d}", err)
 
-    def _image_events(self, choice: TopicChoice) -> Iterator[tuple[str, Stamped[Message]]]:
+    def _unpaired_damage(
+        self, lost: list[Stamped[Message | Damaged]], skip_failures: bool
+    ) -> Iterator[CaptureFailure]:
+        """A failure for each damaged frame that paired with nothing: its capture is lost unnumbered."""
+        for frame in lost:
+            if isinstance(frame.item, Damaged):
+                err = InputError(
+                    self.path, f"{frame.item.topic} at {_seconds(frame.stamp_ns)}: {frame.item.reason}"
+                )
+                if not skip_failures:
+                    raise err
+                yield CaptureFailure(f"damaged@{_seconds(frame.stamp_ns)}", err)
+        lost.clear()
+
+    def _image_events(self, choice: TopicChoice) -> Iterator[tuple[str, Stamped[Message | Damaged]]]:
         for message in self._stream.messages({choice.color, choice.depth}):
-            stamp = rosmsg.stamp_ns(message.msg.header) or message.log_time_ns
+            if isinstance(message, Damaged):
+                stamp = message.log_time_ns
+            else:
+                stamp = rosmsg.stamp_ns(message.msg.header) or message.log_time_ns
             kind = "depth" if message.topic == choice.depth else "color"
             yield kind, Stamped(stamp, message)
 
-    def _read_info_and_tf(self, info_topic: str | None) -> tuple[list[tuple[int, CameraIntrinsics]], TfTree]:
+    def _read_info_and_tf(
+        self, info_topic: str | None
+    ) -> tuple[list[tuple[int, CameraIntrinsics | str]], TfTree]:
+        """CameraInfo by stamp (a string saying what is wrong in place of a bad or damaged one) and the
+        tf tree."""
         tf_topics = {t.name for t in self.topics if t.msgtype in TF_TYPES and t.name in TF_TOPICS}
         wanted = tf_topics | ({info_topic} if info_topic else set())
-        infos: list[tuple[int, CameraIntrinsics]] = []
+        infos: list[tuple[int, CameraIntrinsics | str]] = []
         tree = TfTree()
         for message in self._stream.messages(wanted):
+            if isinstance(message, Damaged):
+                if message.topic == info_topic:
+                    infos.append((message.log_time_ns, f"damaged CameraInfo: {message.reason}"))
+                continue  # a damaged transform leaves a gap that lookups interpolate across or refuse
             if message.topic == info_topic:
+                stamp = rosmsg.stamp_ns(message.msg.header) or message.log_time_ns
                 try:
-                    intrinsics = rosmsg.camera_info_to_intrinsics(message.msg)
+                    infos.append((stamp, rosmsg.camera_info_to_intrinsics(message.msg)))
                 except ValueError as err:
-                    raise InputError(self.path, f"bad CameraInfo on {info_topic}: {err}") from None
-                infos.append((rosmsg.stamp_ns(message.msg.header) or message.log_time_ns, intrinsics))
+                    infos.append((stamp, f"bad CameraInfo on {info_topic}: {err}"))
             else:
                 for parent, child, stamp, matrix in rosmsg.tf_edges(message.msg):
                     tree.add(parent, child, stamp, matrix, static=message.topic == "/tf_static")
@@ -163,6 +195,12 @@ class BagSource:
         infos: list[tuple[int, CameraIntrinsics]],
         tf: TfTree,
     ) -> Capture:
+        for frame in (color, depth):
+            if isinstance(frame.item, Damaged):
+                raise InputError(
+                    self.path,
+                    f"capture {index}: {frame.item.topic} at {_seconds(frame.stamp_ns)}: {frame.item.reason}",
+                )
         try:
             color_image = rosmsg.decode_image(color.item.msg, color.item.msgtype)
             depth_image = rosmsg.decode_image(depth.item.msg, depth.item.msgtype)
@@ -219,10 +257,22 @@ class BagSource:
         if not names:
             raise InputError(self.path, "no sensor_msgs/PointCloud2 topic")
         for message in self._stream.messages({topic} if topic else set(names)):
+            if isinstance(message, Damaged):
+                continue
             try:
                 yield rosmsg.pointcloud2_to_cloud(message.msg)
             except ValueError as err:
                 raise InputError(self.path, f"{message.topic}: {err}") from None
+
+
+def _open_stream(path: Path) -> McapStream | RosbagsStream:
+    """The message stream of a container: MCAP files (bare or as a ROS 2 bag's storage) through our
+    chunk-by-chunk reader, ROS 1 bags and sqlite3 ROS 2 bags through rosbags."""
+    if path.suffix == ".mcap":
+        return McapStream(path)
+    if path.is_dir() and (files := sorted(path.glob("*.mcap"))):
+        return McapStream(path, files, format="rosbag2 (mcap)")
+    return RosbagsStream(path)
 
 
 def _prefer(candidates: list[str], words: tuple[str, ...]) -> str | None:
@@ -241,6 +291,10 @@ def _shared_segments(a: str, b: str) -> int:
             break
         count += 1
     return count
+
+
+def _seconds(stamp_ns: int) -> str:
+    return f"{stamp_ns // 1_000_000_000}.{stamp_ns % 1_000_000_000:09d}"
 
 
 def _latest_before(infos: list[tuple[int, CameraIntrinsics]], stamp_ns: int) -> CameraIntrinsics:

@@ -1,11 +1,22 @@
 """Message streams over the three container kinds, behind one interface.
 
-ROS 1 bags and ROS 2 bag folders go through `rosbags.highlevel.AnyReader`; bare MCAP files through the
-`mcap` reader with rosbags' deserializers, because AnyReader needs a bag folder's metadata.yaml.
+Every stream yields `Message`s in log-time order and, where part of the container is damaged, a
+`Damaged` record in place of each message it cannot read, so that one bad chunk or row costs the
+captures it held and no others:
+
+- ROS 1 bags: rosbags' reader for the index and connections; chunks are read one at a time, so a chunk
+  that does not decompress marks its own messages damaged (the format has no checksums: a bit flip that
+  still decompresses goes unseen).
+- ROS 2 bags with sqlite3 storage: rosbags for the connections and types, rows read one at a time, so a
+  damaged page costs the rows on it.
+- MCAP files, bare or as ROS 2 bag storage: chunks read one at a time with their CRCs checked; a chunk
+  that fails its CRC marks the messages its message index lists damaged.
 """
 
 from __future__ import annotations
 
+import io
+import sqlite3
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,8 +39,17 @@ class Message:
     msg: object
 
 
+@dataclass(frozen=True)
+class Damaged:
+    """A message of `topic` logged at `log_time_ns` that the container holds but cannot give back."""
+
+    topic: str
+    log_time_ns: int
+    reason: str
+
+
 class RosbagsStream:
-    """ROS 1 `.bag` files and ROS 2 bag folders (sqlite3 or mcap storage)."""
+    """ROS 1 `.bag` files and ROS 2 bag folders with sqlite3 storage."""
 
     def __init__(self, path: Path) -> None:
         from rosbags.highlevel import AnyReader
@@ -41,10 +61,7 @@ class RosbagsStream:
             self._reader.open()
         except Exception as err:  # rosbags raises several unrelated types for damaged files
             raise InputError(path, f"not a readable bag ({_first_line(err)})") from None
-        self.format = "rosbag1" if path.suffix == ".bag" else f"rosbag2 ({self._storage()})"
-
-    def _storage(self) -> str:
-        return "mcap" if any(self.path.glob("*.mcap")) else "sqlite3"
+        self.format = "rosbag1" if path.suffix == ".bag" else "rosbag2 (sqlite3)"
 
     @property
     def topics(self) -> list[TopicInfo]:
@@ -54,67 +71,149 @@ class RosbagsStream:
             counts[key] = counts.get(key, 0) + conn.msgcount
         return [TopicInfo(t, m, c) for (t, m), c in sorted(counts.items())]
 
-    def messages(self, topics: set[str]) -> Iterator[Message]:
+    def messages(self, topics: set[str]) -> Iterator[Message | Damaged]:
         connections = [c for c in self._reader.connections if c.topic in topics]
         if not connections:
             return
-        try:
-            for conn, log_time, raw in self._reader.messages(connections=connections):
-                yield Message(conn.topic, conn.msgtype, log_time, self._reader.deserialize(raw, conn.msgtype))
-        except Exception as err:
-            raise InputError(self.path, f"damaged bag: {_first_line(err)}") from None
+        raw_messages = _ros1_raw(connections) if self.path.suffix == ".bag" else self._sqlite_raw(connections)
+        for item in raw_messages:
+            if isinstance(item, Damaged):
+                yield item
+                continue
+            conn, log_time, raw = item
+            try:
+                msg = self._reader.deserialize(raw, conn.msgtype)
+            except Exception as err:
+                yield Damaged(conn.topic, log_time, f"message does not deserialize ({_first_line(err)})")
+                continue
+            yield Message(conn.topic, conn.msgtype, log_time, msg)
+
+    def _sqlite_raw(self, connections: list) -> Iterator[tuple[object, int, bytes] | Damaged]:
+        """(connection, log time, raw bytes) of each row, or `Damaged` for a row that cannot be read."""
+        by_topic = {c.topic: c for c in connections}
+        for database in sorted(self.path.glob("*.db3")):
+            try:
+                db = sqlite3.connect(f"file:{database}?mode=ro&immutable=1", uri=True)
+            except sqlite3.Error as err:
+                raise InputError(database, f"not a readable sqlite3 file ({err})") from None
+            try:
+                try:
+                    names = dict(db.execute("SELECT id, name FROM topics").fetchall())
+                    ids = [i for i, name in names.items() if name in by_topic]
+                    marks = ",".join("?" * len(ids))
+                    rows = db.execute(
+                        f"SELECT id, topic_id, timestamp FROM messages WHERE topic_id IN ({marks}) "
+                        "ORDER BY timestamp, id",
+                        ids,
+                    ).fetchall()
+                except sqlite3.Error as err:
+                    raise InputError(
+                        database, f"damaged bag: its message table cannot be listed ({err})"
+                    ) from None
+                for row_id, topic_id, stamp in rows:
+                    conn = by_topic[names[topic_id]]
+                    try:
+                        (data,) = db.execute("SELECT data FROM messages WHERE id = ?", (row_id,)).fetchone()
+                    except sqlite3.Error as err:
+                        yield Damaged(
+                            conn.topic, stamp, f"row {row_id} of {database.name} is damaged ({err})"
+                        )
+                        continue
+                    yield conn, stamp, data
+            finally:
+                db.close()
 
     def close(self) -> None:
         self._reader.close()
 
 
-class McapStream:
-    """Bare `.mcap` files with ROS 2 (cdr) or ROS 1 message encoding."""
+def _ros1_raw(connections: list) -> Iterator[tuple[object, int, bytes] | Damaged]:
+    """(connection, log time, raw bytes) in log-time order from a ROS 1 bag, chunk by chunk.
 
-    def __init__(self, path: Path) -> None:
-        from mcap.reader import make_reader
+    rosbags' own `messages()` stops at the first chunk that does not decompress; this walks the same
+    index (`indexes`: connection id -> (time, chunk position, offset)) and marks each message of such a
+    chunk damaged instead.
+    """
+    from rosbags.rosbag1.reader import Header, RecordType, read_bytes, read_uint32
+
+    entries = sorted((entry, conn) for conn in connections for entry in conn.owner.indexes[conn.id])
+    chunk_pos, chunk, chunk_error = None, io.BytesIO(), ""
+    for entry, conn in entries:
+        reader = conn.owner
+        if entry.chunk_pos != chunk_pos:
+            chunk_pos, chunk_error = entry.chunk_pos, ""
+            header = reader.chunks[chunk_pos]
+            try:
+                reader.bio.seek(header.datapos)
+                chunk = io.BytesIO(header.decompressor(read_bytes(reader.bio, header.datasize)))
+            except Exception as err:
+                chunk_error = f"chunk at byte {chunk_pos} is damaged ({_first_line(err)})"
+        if chunk_error:
+            yield Damaged(conn.topic, entry.time, chunk_error)
+            continue
+        try:
+            chunk.seek(entry.offset)
+            record = Header.read(chunk)
+            while record.get_uint8("op") == RecordType.CONNECTION:
+                chunk.seek(read_uint32(chunk), io.SEEK_CUR)
+                record = Header.read(chunk)
+            if record.get_uint8("op") != RecordType.MSGDATA:
+                raise ValueError("the index points at no message")
+            data = read_bytes(chunk, read_uint32(chunk))
+        except Exception as err:
+            yield Damaged(
+                conn.topic,
+                entry.time,
+                f"message in chunk at byte {chunk_pos} is damaged ({_first_line(err)})",
+            )
+            continue
+        yield conn, entry.time, data
+
+
+class McapStream:
+    """MCAP files with ROS 2 (cdr) or ROS 1 message encoding: bare `.mcap` files and the storage
+    files of ROS 2 bag folders."""
+
+    def __init__(self, path: Path, files: list[Path] | None = None, format: str = "mcap") -> None:
         from rosbags.typesys import Stores, get_typestore
 
         self.path = path
-        self.format = "mcap"
-        self._file = path.open("rb")
+        self.format = format
         self._typestore = get_typestore(Stores.ROS2_HUMBLE)
-        try:
-            self._reader = make_reader(self._file)
-            self._summary = self._reader.get_summary()
-            if self._summary is None:
-                raise ValueError("no summary section (file truncated or not finished)")
-        except Exception as err:
-            self._file.close()
-            raise InputError(path, f"not a readable MCAP file ({_first_line(err)})") from None
+        self._files = [_McapFile(f) for f in (files or [path])]
         self._registered: set[str] = set()
 
     @property
     def topics(self) -> list[TopicInfo]:
-        counts = self._summary.statistics.channel_message_counts if self._summary.statistics else {}
-        out = []
-        for channel_id, channel in self._summary.channels.items():
-            schema = self._summary.schemas.get(channel.schema_id)
-            msgtype = _normalise_msgtype(schema.name) if schema else ""
-            out.append(TopicInfo(channel.topic, msgtype, int(counts.get(channel_id, 0))))
-        return sorted(out, key=lambda t: t.name)
+        counts: dict[tuple[str, str], int] = {}
+        for file in self._files:
+            for name, msgtype, count in file.topics():
+                counts[name, msgtype] = counts.get((name, msgtype), 0) + count
+        return [TopicInfo(t, m, c) for (t, m), c in sorted(counts.items())]
 
-    def messages(self, topics: set[str]) -> Iterator[Message]:
+    def messages(self, topics: set[str]) -> Iterator[Message | Damaged]:
         if not topics:
             return
-        try:
-            for schema, channel, message in self._reader.iter_messages(topics=sorted(topics)):
+        for file in self._files:
+            for item in file.records(topics):
+                if isinstance(item, Damaged):
+                    yield item
+                    continue
+                schema, channel, message = item
+                if schema is None:
+                    raise InputError(file.path, f"channel {channel.topic} has no schema")
                 msgtype = _normalise_msgtype(schema.name)
                 self._register(schema, msgtype)
-                if channel.message_encoding == "ros1":
-                    msg = self._typestore.deserialize_ros1(message.data, msgtype)
-                else:
-                    msg = self._typestore.deserialize_cdr(message.data, msgtype)
+                try:
+                    if channel.message_encoding == "ros1":
+                        msg = self._typestore.deserialize_ros1(message.data, msgtype)
+                    else:
+                        msg = self._typestore.deserialize_cdr(message.data, msgtype)
+                except Exception as err:
+                    reason = f"message does not deserialize ({_first_line(err)})"
+                    yield Damaged(channel.topic, message.log_time, reason)
+                    continue
                 yield Message(channel.topic, msgtype, message.log_time, msg)
-        except InputError:
-            raise
-        except Exception as err:
-            raise InputError(self.path, f"damaged MCAP file: {_first_line(err)}") from None
 
     def _register(self, schema, msgtype: str) -> None:
         if msgtype in self._registered:
@@ -122,13 +221,92 @@ class McapStream:
         from rosbags.typesys import get_types_from_msg
 
         if schema.encoding in ("ros2msg", "ros1msg") and schema.data:
-            types = get_types_from_msg(schema.data.decode(), msgtype)
-            self._typestore.register({k: v for k, v in types.items() if k not in self._typestore.fielddefs})
+            try:
+                types = get_types_from_msg(schema.data.decode(), msgtype)
+                self._typestore.register(
+                    {k: v for k, v in types.items() if k not in self._typestore.fielddefs}
+                )
+            except Exception as err:
+                raise InputError(
+                    self.path, f"schema {schema.name!r} does not parse ({_first_line(err)})"
+                ) from None
         elif msgtype not in self._typestore.fielddefs:
             raise InputError(
                 self.path, f"schema {schema.name!r} has encoding {schema.encoding!r}, not a ROS one"
             )
         self._registered.add(msgtype)
+
+    def close(self) -> None:
+        for file in self._files:
+            file.close()
+
+
+class _McapFile:
+    """One MCAP file read chunk by chunk through its summary's chunk indexes, CRCs checked."""
+
+    def __init__(self, path: Path) -> None:
+        from mcap.reader import make_reader
+
+        self.path = path
+        self._file = path.open("rb")
+        try:
+            self._summary = make_reader(self._file).get_summary()
+            if self._summary is None:
+                raise ValueError("no summary section (file truncated or not finished)")
+        except Exception as err:
+            self._file.close()
+            raise InputError(path, f"not a readable MCAP file ({_first_line(err)})") from None
+
+    def topics(self) -> list[tuple[str, str, int]]:
+        summary = self._summary
+        counts = summary.statistics.channel_message_counts if summary.statistics else {}
+        out = []
+        for channel_id, channel in summary.channels.items():
+            schema = summary.schemas.get(channel.schema_id)
+            msgtype = _normalise_msgtype(schema.name) if schema else ""
+            out.append((channel.topic, msgtype, int(counts.get(channel_id, 0))))
+        return out
+
+    def records(self, topics: set[str]) -> Iterator[tuple[object, object, object] | Damaged]:
+        """(schema, channel, message) in log-time order within each chunk, chunks in time order."""
+        from mcap.data_stream import ReadDataStream
+        from mcap.reader import make_reader
+        from mcap.records import Chunk, MessageIndex
+        from mcap.stream_reader import breakup_chunk
+
+        summary = self._summary
+        wanted = {i: c for i, c in summary.channels.items() if c.topic in topics}
+        if not summary.chunk_indexes:  # an unchunked file: read straight through, no CRCs to check
+            self._file.seek(0)
+            yield from make_reader(self._file).iter_messages(topics=sorted(topics))
+            return
+        chunks = sorted(summary.chunk_indexes, key=lambda c: (c.message_start_time, c.chunk_start_offset))
+        for index in chunks:
+            if not wanted.keys() & index.message_index_offsets.keys():
+                continue
+            try:
+                self._file.seek(index.chunk_start_offset + 1 + 8)
+                chunk = Chunk.read(ReadDataStream(self._file))
+                records = breakup_chunk(chunk, validate_crc=True)
+            except Exception as err:
+                reason = f"chunk at byte {index.chunk_start_offset} is damaged ({_first_line(err)})"
+                for channel_id, offset in index.message_index_offsets.items():
+                    if channel_id not in wanted:
+                        continue
+                    try:
+                        self._file.seek(offset + 1 + 8)
+                        times = [t for t, _ in MessageIndex.read(ReadDataStream(self._file)).records]
+                    except Exception:
+                        times = [index.message_start_time]
+                    for stamp in times:
+                        yield Damaged(wanted[channel_id].topic, stamp, reason)
+                continue
+            messages = [
+                r for r in records if getattr(r, "channel_id", None) in wanted and hasattr(r, "log_time")
+            ]
+            for message in sorted(messages, key=lambda m: m.log_time):
+                channel = wanted[message.channel_id]
+                yield summary.schemas.get(channel.schema_id), channel, message
 
     def close(self) -> None:
         self._file.close()

@@ -24,7 +24,8 @@ DEPTH_FORMATS = ("32FC1", "16UC1", "compressedDepth")
 
 @dataclass(frozen=True)
 class BagWriteOptions:
-    """`depth_format` 32FC1 is lossless; 16UC1 and compressedDepth keep whole millimetres."""
+    """`depth_format` 32FC1 is lossless; 16UC1 and compressedDepth keep whole millimetres. A chunk of
+    a ROS 1 bag or bare MCAP file is closed once it holds `chunk_bytes`."""
 
     color_format: str = "rgb8"
     depth_format: str = "32FC1"
@@ -33,6 +34,7 @@ class BagWriteOptions:
     info_topic: str = "/camera/color/camera_info"
     camera_frame: str = "camera_color_optical_frame"
     world_frame: str = "world"
+    chunk_bytes: int = 1 << 20
 
     def __post_init__(self) -> None:
         if self.color_format not in COLOR_FORMATS:
@@ -145,6 +147,7 @@ def write_rosbag1(
     with atomic_path(path) as tmp:
         writer = Writer(tmp)
         writer.set_compression(Writer.CompressionFormat.LZ4)
+        writer.chunk_threshold = options.chunk_bytes
         with writer:
             connections = _Connections(lambda t, m: writer.add_connection(t, m, typestore=typestore))
             for topic, msgtype, stamp, msg in _messages(captures, clouds, factory, options):
@@ -198,7 +201,7 @@ def write_mcap(
     typestore = get_typestore(Stores.ROS2_HUMBLE)
     factory = rosmsg.MessageFactory(typestore)
     with atomic_path(path) as tmp, tmp.open("wb") as stream:
-        writer = Writer(stream, compression=CompressionType.LZ4)
+        writer = Writer(stream, compression=CompressionType.LZ4, chunk_size=options.chunk_bytes)
         writer.start(profile="ros2", library="graspctl")
 
         def register(topic: str, msgtype: str) -> int:

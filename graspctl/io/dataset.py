@@ -6,7 +6,7 @@ holds them beside a bag, keyed by capture id; either way the captures come out w
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,9 +16,11 @@ import numpy as np
 from graspctl.core.capture import Capture
 from graspctl.core.labels import SceneLabels
 from graspctl.errors import CaptureFailure, InputError
+from graspctl.io import image_codec
 from graspctl.io.jsonfile import read_json_object
 from graspctl.io.labels_json import read_labels
 from graspctl.io.names import named_file
+from graspctl.io.source_base import CaptureSource
 
 
 @dataclass
@@ -43,14 +45,14 @@ def is_dataset(path: Path) -> bool:
 
 
 class DatasetSource:
+    """A labelled dataset; `open_inner` opens its captures' container (`sources.open_captures`)."""
+
     format = "dataset"
 
-    def __init__(self, path: Path) -> None:
-        from graspctl.io.sources import open_captures
-
+    def __init__(self, path: Path, open_inner: Callable[[Path], CaptureSource]) -> None:
         self.path = Path(path)
         self.description = read_json_object(self.path / DATASET_FILE, DATASET_SCHEMA)
-        self.inner = open_captures(self.path / self.description["captures"])
+        self.inner = open_inner(self.path / str(self.description["captures"]))
         self.format = f"dataset ({self.inner.format})"
 
     def __len__(self) -> int:
@@ -75,8 +77,7 @@ class DatasetSource:
 
     def captures(self, skip_failures: bool = False) -> Iterator[Capture | CaptureFailure]:
         sidecar = self.path / "labels"
-        inner = self.inner.captures(skip_failures) if skip_failures else self.inner.captures()
-        for capture in inner:
+        for capture in self.inner.captures(skip_failures):
             if isinstance(capture, CaptureFailure):
                 yield capture
                 continue
@@ -91,15 +92,19 @@ class DatasetSource:
             yield capture
 
     def close(self) -> None:
-        from graspctl.io.sources import close_source
+        self.inner.close()
 
-        close_source(self.inner)
+    def __enter__(self) -> DatasetSource:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def _mask(path: Path, default):
     if not path.exists():
         return default
-    mask = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if mask is None:
-        raise InputError(path, "mask does not decode")
-    return mask
+    try:
+        return image_codec.read_image(path, cv2.IMREAD_UNCHANGED)
+    except image_codec.CodecError as err:
+        raise InputError(path, f"mask {err}") from None

@@ -18,9 +18,10 @@ import numpy as np
 
 from graspctl.core.detection import Detection
 from graspctl.errors import InputError
+from graspctl.io import image_codec
 from graspctl.io.atomic import atomic_path, write_text_atomic
 from graspctl.io.jsonfile import read_json_object
-from graspctl.io.names import named_file
+from graspctl.io.names import check_name, named_file
 
 SCHEMA = "graspctl.detections/1"
 SUFFIX = ".detections.json"
@@ -32,6 +33,7 @@ class DetectionSet:
     detector: str
     detections: list[Detection]
     timing_s: dict[str, float] = field(default_factory=dict)
+    request: dict | None = None  # what produced the detections (`io.request`), recorded for --resume
 
 
 def detections_path(folder: str | Path, capture: str) -> Path:
@@ -57,6 +59,7 @@ def write_detections(folder: str | Path, result: DetectionSet) -> Path:
         "detector": result.detector,
         "timing_s": result.timing_s,
         "detections": [d.to_dict() for d in result.detections],
+        "request": result.request,
         "masks": masks_name,
     }
     path = detections_path(folder, result.capture)
@@ -69,16 +72,23 @@ def read_detections(path: str | Path) -> DetectionSet:
     data = read_json_object(path, SCHEMA)
     label = None
     if data.get("masks"):
-        label = cv2.imread(str(path.parent / data["masks"]), cv2.IMREAD_UNCHANGED)
-        if label is None:
-            raise InputError(path.parent / data["masks"], "mask image is missing or does not decode")
+        masks = path.parent / check_name(str(data["masks"]), path, "the masks file name")
+        try:
+            label = image_codec.read_image(masks)
+        except image_codec.CodecError as err:
+            raise InputError(masks, f"mask image {err}") from None
     try:
         detections = [
             Detection.from_dict(d, None if label is None else label == index + 1)
             for index, d in enumerate(data["detections"])
         ]
+        request = data.get("request")
         return DetectionSet(
-            str(data["capture"]), str(data["detector"]), detections, dict(data.get("timing_s", {}))
+            str(data["capture"]),
+            str(data["detector"]),
+            detections,
+            dict(data.get("timing_s", {})),
+            request if isinstance(request, dict) else None,
         )
     except (KeyError, TypeError, ValueError) as err:
         raise InputError(path, f"bad detection ({err})") from None

@@ -50,6 +50,7 @@ def plan_to_dict(plan: GraspPlan) -> dict[str, Any]:
         "status": plan.status,
         "grasps": ranked,
         "objects": plan.objects,
+        "request": plan.request,
     }
 
 
@@ -78,6 +79,7 @@ def read_grasps(path: str | Path) -> GraspPlan:
         T_world_camera=None if data["T_world_camera"] is None else np.asarray(data["T_world_camera"]),
         timing_s=data["timing_s"],
         objects=data["objects"],
+        request=data.get("request"),
     )
 
 

@@ -7,6 +7,7 @@ with 0, NaN or inf = no reading. Every decoder returns depth as float32 metres w
 from __future__ import annotations
 
 import struct
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -100,6 +101,46 @@ _DEPTH_QUANT_A = 100.0 * 101.0
 _DEPTH_MAX_M = 10.0
 
 
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def incomplete_reason(data: bytes) -> str | None:
+    """Why a PNG or JPEG file's bytes cannot be a whole image, or None when they can (or are another
+    format). Checked before decoding: libjpeg decodes a cut-off JPEG to a grey lower half with only a
+    warning, and both decoders print to stderr."""
+    if data.startswith(_PNG_SIGNATURE):
+        offset = len(_PNG_SIGNATURE)
+        while offset + 8 <= len(data):
+            (length,) = struct.unpack(">I", data[offset : offset + 4])
+            kind = data[offset + 4 : offset + 8]
+            offset += 12 + length
+            if offset > len(data):
+                return f"truncated PNG: its {kind.decode('latin-1')!r} chunk runs past the end of the file"
+            if kind == b"IEND":
+                return None
+        return "truncated PNG: no IEND chunk"
+    if data.startswith(b"\xff\xd8"):
+        return (
+            None if data.rstrip(b"\x00").endswith(b"\xff\xd9") else "truncated JPEG: no end-of-image marker"
+        )
+    return None
+
+
+def read_image(path: Path, flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray:
+    """A PNG or JPEG file as OpenCV decodes it (BGR for colour), refused when it is missing, cut off or
+    does not decode. Raises `CodecError`; the caller adds what the image was for."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError as err:
+        raise CodecError(f"cannot be read ({err.strerror or err})") from None
+    if (reason := incomplete_reason(data)) is not None:
+        raise CodecError(reason)
+    image = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
+    if image is None:
+        raise CodecError("does not decode as an image")
+    return image
+
+
 def decode_compressed(fmt: str, data: np.ndarray) -> tuple[np.ndarray, str]:
     """Decode a CompressedImage; returns (image, encoding) where encoding tells colour from depth.
 
@@ -107,6 +148,8 @@ def decode_compressed(fmt: str, data: np.ndarray) -> tuple[np.ndarray, str]:
     compressed_depth_image_transport form "<16UC1|32FC1>; compressedDepth [png]" with its 12-byte header.
     """
     buffer = np.frombuffer(memoryview(data), dtype=np.uint8)
+    if (reason := incomplete_reason(buffer.tobytes())) is not None:
+        raise CodecError(f"compressed image ({fmt!r}): {reason}")
     parts = [p.strip() for p in fmt.split(";")]
     if len(parts) > 1 and parts[1].startswith("compressedDepth"):
         return _decode_compressed_depth(parts[0], buffer), "32FC1"

@@ -5,16 +5,18 @@ themselves: column = fx x / z + cx and row = fy y / z + cy, by least squares ove
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
 from graspctl.core.camera import CameraIntrinsics
 from graspctl.core.capture import Capture
-from graspctl.errors import CaptureFailure, InputError
+from graspctl.errors import InputError
 from graspctl.io.names import check_name
 from graspctl.io.pointcloud_files import read_pcd, read_pcd_header
+from graspctl.io.source_base import FileFrameSource
 
 MIN_FIT_POINTS = 100  # fewer valid points cannot pin down four intrinsics
 MAX_FIT_RESIDUAL_PX = 1.0  # a cloud whose points miss the fitted pinhole by more is not a camera's image
@@ -83,7 +85,7 @@ def capture_from_organized(path: str | Path, index: int = 0) -> Capture:
     )
 
 
-class OrganizedCloudSource:
+class OrganizedCloudSource(FileFrameSource):
     """One organised PCD file, or every organised PCD file of a folder, as captures."""
 
     format = "organised-pcd"
@@ -96,17 +98,7 @@ class OrganizedCloudSource:
             else sorted(p for p in self.path.glob("*.pcd") if is_organized_pcd(p))
         )
 
-    def __len__(self) -> int:
-        return len(self.files)
-
-    def captures(self, skip_failures: bool = False) -> Iterator[Capture | CaptureFailure]:
-        for index, path in enumerate(self.files):
-            try:
-                yield capture_from_organized(path, index)
-            except InputError as err:
-                if not skip_failures:
-                    raise
-                yield CaptureFailure(path.stem, err)
-
-    def close(self) -> None:
-        """Nothing stays open between files."""
+    def frames(self) -> list[tuple[str, Callable[[], Capture]]]:
+        return [
+            (path.stem, partial(capture_from_organized, path, index)) for index, path in enumerate(self.files)
+        ]

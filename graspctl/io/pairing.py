@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import Generic, TypeVar
 
@@ -24,14 +24,19 @@ class Stamped(Generic[T]):
 
 
 def pair_by_stamp(
-    events: Iterable[tuple[str, Stamped[T]]], tolerance_ns: int, stats: PairingStats
+    events: Iterable[tuple[str, Stamped[T]]],
+    tolerance_ns: int,
+    stats: PairingStats,
+    on_unpaired: Callable[[Stamped[T]], None] | None = None,
 ) -> Iterator[tuple[Stamped[T], Stamped[T]]]:
     """Pair a time-ordered stream of ("color" | "depth", item) events.
 
     Each colour frame takes the nearest unused depth frame within the tolerance; each depth frame is
     used at most once. A colour frame is decided once the depth stream has passed its window (or ended),
-    so only frames inside one tolerance window are buffered. `stats` counts what stayed unpaired.
+    so only frames inside one tolerance window are buffered. `stats` counts what stayed unpaired, and
+    `on_unpaired` is called with each such frame, colour or depth, once it is decided.
     """
+    dropped = on_unpaired or (lambda _: None)
     colors: deque[Stamped[T]] = deque()
     depths: deque[Stamped[T]] = deque()
     newest_depth = None
@@ -42,7 +47,7 @@ def pair_by_stamp(
         ):
             color = colors.popleft()
             while depths and depths[0].stamp_ns < color.stamp_ns - tolerance_ns:
-                depths.popleft()
+                dropped(depths.popleft())
                 stats.unpaired_depth += 1
             best = min(
                 (d for d in depths if abs(d.stamp_ns - color.stamp_ns) <= tolerance_ns),
@@ -50,6 +55,7 @@ def pair_by_stamp(
                 default=None,
             )
             if best is None:
+                dropped(color)
                 stats.unpaired_color += 1
                 continue
             depths.remove(best)
@@ -65,3 +71,5 @@ def pair_by_stamp(
         yield from decide(final=False)
     yield from decide(final=True)
     stats.unpaired_depth += len(depths)
+    for depth in depths:
+        dropped(depth)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from graspctl.io.atomic import write_text_atomic
+from graspctl.io.atomic import output_folder, write_text_atomic
 from graspctl.io.pointcloud_files import write_pcd, write_ply
 
 SCHEMA = "graspctl.registration/1"
@@ -18,7 +18,7 @@ FILE = "registration.json"
 
 def write_registration(folder: str | Path, result, view_ids: list[str], source: str) -> Path:
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
+    output_folder(folder)
     for name, cloud in (("object", result.object_cloud), ("table", result.table_cloud)):
         write_ply(folder / f"{name}.ply", cloud)
         write_pcd(folder / f"{name}.pcd", cloud)

@@ -6,17 +6,15 @@ three-view sets) yield clouds. `describe` gives the summary `graspctl inspect` p
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Protocol
 
 import numpy as np
 
 from graspctl.core.capture import Capture
 from graspctl.errors import InputError
 from graspctl.io.bag_source import BagOptions, BagSource
-from graspctl.io.dataset import DatasetSource, is_dataset
+from graspctl.io.dataset import DATASET_FILE, DatasetSource, is_dataset
 from graspctl.io.datasets.arc2017 import ArcBinSource, is_arc_bin
 from graspctl.io.datasets.dexnet import DexNetSource, is_dexnet
 from graspctl.io.datasets.graspnet1b import GraspNet1BillionSource, is_graspnet1b
@@ -25,14 +23,8 @@ from graspctl.io.datasets.ycb_video import YcbVideoSource, is_ycb_video
 from graspctl.io.folder import FolderSource, is_capture_folder
 from graspctl.io.organized_cloud import OrganizedCloudSource, is_organized_pcd
 from graspctl.io.pointcloud_files import read_pcd, read_pcd_header, read_ply
+from graspctl.io.source_base import CaptureSource
 from graspctl.io.threeview import find_sets, read_three_view
-
-
-class CaptureSource(Protocol):
-    path: Path
-    format: str
-
-    def captures(self) -> Iterator[Capture]: ...
 
 
 @dataclass
@@ -70,8 +62,9 @@ def open_captures(path: str | Path, bag_options: BagOptions | None = None) -> Ca
         raise InputError(path, "no such file or folder")
     if is_bag(path):
         return BagSource(path, bag_options)
+    if is_dataset(path):
+        return DatasetSource(path, open_captures)
     for test, kind in (
-        (is_dataset, DatasetSource),
         (is_capture_folder, FolderSource),
         (is_ycb_video, YcbVideoSource),
         (is_arc_bin, ArcBinSource),
@@ -93,11 +86,12 @@ def open_captures(path: str | Path, bag_options: BagOptions | None = None) -> Ca
     )
 
 
-def close_source(source: CaptureSource) -> None:
-    """Release a source's open files (bags and MCAP keep theirs open while iterating)."""
-    close = getattr(source, "close", None)
-    if close:
-        close()
+def open_dataset(path: str | Path) -> DatasetSource:
+    """The labelled dataset (`dataset.json` and its captures) at `path`."""
+    path = Path(path)
+    if not is_dataset(path):
+        raise InputError(path, f"not a labelled dataset (no {DATASET_FILE})")
+    return DatasetSource(path, open_captures)
 
 
 def describe(path: str | Path, bag_options: BagOptions | None = None) -> SourceSummary:
@@ -108,11 +102,8 @@ def describe(path: str | Path, bag_options: BagOptions | None = None) -> SourceS
         return _describe_cloud_file(path)
     if path.is_dir() and (sets := find_sets(path)):
         return _describe_three_view(path, sets)
-    source = open_captures(path, bag_options)
-    try:
+    with open_captures(path, bag_options) as source:
         return _describe_captures(source)
-    finally:
-        close_source(source)
 
 
 def _describe_captures(source: CaptureSource) -> SourceSummary:
@@ -135,6 +126,7 @@ def _describe_captures(source: CaptureSource) -> SourceSummary:
         summary.notes.append(f"colour {choice.color}, depth {choice.depth}, info {choice.info}")
     count, low, high = 0, float("inf"), float("-inf")
     for capture in source.captures():
+        assert isinstance(capture, Capture)  # without skip_failures a bad capture raises instead
         if count == 0:
             summary.resolution = [capture.intrinsics.width, capture.intrinsics.height]
             summary.intrinsics = capture.intrinsics.to_dict()

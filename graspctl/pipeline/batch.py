@@ -8,19 +8,26 @@ The captures are read in this process and handed out in order, so the outputs do
 
 from __future__ import annotations
 
+import ctypes
 import json
 import multiprocessing
 import os
+import signal
+import sys
+import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 from graspctl.core.capture import Capture
 from graspctl.errors import CaptureFailure, InputError
 from graspctl.io.atomic import write_text_atomic
 from graspctl.io.jsonfile import read_json_object
-from graspctl.io.sources import close_source, open_captures
+from graspctl.io.request import same_request
+from graspctl.io.sources import open_captures
 
 FAILURES_FILE = "failures.json"
 FAILURES_SCHEMA = "graspctl.failures/1"
@@ -78,6 +85,30 @@ class BatchResult:
     kept: list[str] = field(default_factory=list)  # captures whose finished output was kept (resume)
 
 
+PARENT_POLL_S = 1.0
+
+
+def end_with_parent(parent_pid: int) -> None:
+    """Make a worker process end when the process that started it does, even by SIGKILL: on Linux the
+    kernel sends the worker SIGKILL (PR_SET_PDEATHSIG); elsewhere, and as a second guard, a thread
+    exits the worker once its parent id changes."""
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, signal.SIGKILL)  # 1 = PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent_pid:  # the parent ended before the guard was in place
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(PARENT_POLL_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="graspctl-parent-watch", daemon=True).start()
+
+
 def run_per_capture(
     source: str | Path,
     process: Callable[[Capture], Path],
@@ -95,7 +126,13 @@ def run_per_capture(
     captures = open_captures(source)
     pool, own_pool = executor, False
     if pool is None and jobs > 1:
-        pool, own_pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork")), True
+        pool = ProcessPoolExecutor(
+            jobs,
+            mp_context=multiprocessing.get_context("fork"),
+            initializer=end_with_parent,
+            initargs=(os.getpid(),),
+        )
+        own_pool = True
     in_flight = 2 * (jobs if executor is None else max(jobs, 8))
     pending: dict[Future, str] = {}
     seen: set[str] = set()
@@ -109,8 +146,7 @@ def run_per_capture(
                 on_capture(capture_id)
 
     try:
-        stream = captures.captures(skip_failures=True) if _can_skip(captures) else captures.captures()
-        for capture in stream:
+        for capture in captures.captures(skip_failures=True):
             if isinstance(capture, CaptureFailure):
                 result.failed.append((capture.capture_id, str(capture.error)))
                 if on_capture:
@@ -149,7 +185,7 @@ def run_per_capture(
     finally:
         if own_pool:
             pool.shutdown(cancel_futures=True)
-        close_source(captures)
+        captures.close()
     result.written.sort()
     return result
 
@@ -169,16 +205,25 @@ def _record(result: BatchResult, capture_id: str, outcome: Path | str) -> None:
         result.failed.append((capture_id, outcome))
 
 
+class Output(Protocol):
+    capture: str
+    request: dict | None
+
+
 def finished_when_valid(
-    path_of: Callable[[str], Path], read: Callable[[Path], object]
+    path_of: Callable[[str], Path], read: Callable[[Path], Output], request: dict
 ) -> Callable[[str], bool]:
-    """For `--resume`: a capture is done when its output file exists and `read` accepts it as that
-    capture's (an unfinished or damaged file is done again)."""
+    """For `--resume`: a capture is done when its output file exists, `read` accepts it as that
+    capture's, and it records the same `request` (`io.request`); an unfinished or damaged file, or one
+    that another planner, gripper, option set or input produced, is done again."""
 
     def done(capture_id: str) -> bool:
         try:  # an id that cannot name a file is never done: processing it names the failure
             path = path_of(capture_id)
-            return path.exists() and read(path).capture == capture_id
+            if not path.exists():
+                return False
+            output = read(path)
+            return output.capture == capture_id and same_request(output.request, request)
         except InputError:
             return False
 
@@ -209,12 +254,6 @@ def read_failures(folder: str | Path) -> dict[str, str]:
         raise InputError(path, "failures must be a list of {capture, reason}") from None
 
 
-def _can_skip(source) -> bool:
-    import inspect
-
-    return "skip_failures" in inspect.signature(source.captures).parameters
-
-
 def count_captures(source: str | Path) -> int | None:
     """How many captures a source holds when it knows without reading them (for progress bars)."""
     captures = open_captures(source)
@@ -223,4 +262,4 @@ def count_captures(source: str | Path) -> int | None:
     except TypeError:
         return None
     finally:
-        close_source(captures)
+        captures.close()

@@ -5,17 +5,19 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from concurrent.futures import Executor
-from dataclasses import dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 from graspctl.core.capture import Capture
 from graspctl.errors import CaptureFailure, InputError
 from graspctl.grippers.spec import GripperSpec
+from graspctl.io.atomic import output_folder
 from graspctl.io.dataset import DatasetSource
 from graspctl.io.detections_json import detections_path, read_detections
 from graspctl.io.grasp_json import read_grasps, write_grasps
 from graspctl.io.names import named_file
-from graspctl.io.sources import close_source, open_captures
+from graspctl.io.request import request_record
+from graspctl.io.sources import open_captures
 from graspctl.pipeline.batch import BatchResult, finished_when_valid, run_per_capture, write_failures
 from graspctl.pipeline.gt_detections import detections_from_labels
 from graspctl.pipeline.msc.footprint import FootprintOptions, FootprintPlanner
@@ -103,6 +105,19 @@ class PlanTask:
         self.request, self.out, self.mesh_root, self.source = request, out, mesh_root, source
         self.options = planner_options(request.planner, request.params)
         self._planner = None
+        detections = request.detections
+        self.record = request_record(
+            stage="plan",
+            planner=request.planner,
+            gripper=asdict(request.gripper),
+            options=asdict(self.options),
+            detections=None
+            if request.planner in DEPTH_ONLY
+            else detections
+            if str(detections) == GROUND_TRUTH
+            else Path(detections).resolve(),
+            source=Path(source).resolve(),
+        )
 
     def __getstate__(self) -> dict:
         return self.__dict__ | {"_planner": None}
@@ -134,6 +149,7 @@ class PlanTask:
             detections, detector = found.detections, found.detector
         plan = planner.plan(capture, detections)
         plan.planner_params["detections"] = detector
+        plan.request = self.record
         path = grasps_path(self.out, capture.id)
         write_grasps(path, plan)
         return path
@@ -157,7 +173,7 @@ def plan_source(
         return _plan_objects(source, request, out, on_capture, png)
     opened = open_captures(source)
     mesh_root = opened.path if isinstance(opened, DatasetSource) else None
-    close_source(opened)
+    opened.close()
     if str(request.detections) != GROUND_TRUTH and request.planner not in DEPTH_ONLY:
         folder = Path(request.detections)
         if not folder.is_dir():
@@ -165,13 +181,15 @@ def plan_source(
         mesh_root = folder
     task = PlanTask(request, out, mesh_root, source)
     task.planner()  # a gripper the planner cannot use, or a bad checkpoint, is reported before any capture
-    out.mkdir(parents=True, exist_ok=True)
+    output_folder(out)
     result = run_per_capture(
         source,
         task,
         on_capture=on_capture,
         jobs=jobs,
-        finished=finished_when_valid(lambda c: grasps_path(out, c), read_grasps) if resume else None,
+        finished=finished_when_valid(lambda c: grasps_path(out, c), read_grasps, task.record)
+        if resume
+        else None,
         executor=executor,
     )
     write_failures(out, result)
@@ -183,7 +201,7 @@ def _plan_objects(source: Path, request: PlanRequest, out: Path, on_capture, png
     from graspctl.pipeline.spheres.planner import SpheresPlanner, object_clouds
 
     planner = SpheresPlanner(request.gripper, planner_options("spheres", request.params))
-    out.mkdir(parents=True, exist_ok=True)
+    output_folder(out)
     result = BatchResult()
     for cloud in object_clouds(source):
         if isinstance(cloud, CaptureFailure):  # a set that does not read or register: named, the others go on

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from concurrent.futures import Executor
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from graspctl.core.capture import Capture
+from graspctl.io.atomic import output_folder
 from graspctl.io.detections_json import DetectionSet, detections_path, read_detections, write_detections
+from graspctl.io.request import request_record
 from graspctl.pipeline.batch import BatchResult, finished_when_valid, run_per_capture, write_failures
 from graspctl.pipeline.segmentation import SegmentOptions, segment
 
@@ -19,11 +21,13 @@ DETECTOR_NAME = "segment"
 class SegmentTask:
     options: SegmentOptions
     out: Path
+    request: dict
 
     def __call__(self, capture: Capture) -> Path:
         result = segment(capture, self.options)
         return write_detections(
-            self.out, DetectionSet(capture.id, DETECTOR_NAME, result.detections, result.timing_s)
+            self.out,
+            DetectionSet(capture.id, DETECTOR_NAME, result.detections, result.timing_s, self.request),
         )
 
 
@@ -37,13 +41,16 @@ def segment_source(
     executor: Executor | None = None,
 ) -> BatchResult:
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    output_folder(out)
+    request = request_record(stage="segment", options=asdict(options), source=Path(source).resolve())
     result = run_per_capture(
         source,
-        SegmentTask(options, out),
+        SegmentTask(options, out, request),
         on_capture=on_capture,
         jobs=jobs,
-        finished=finished_when_valid(lambda c: detections_path(out, c), read_detections) if resume else None,
+        finished=finished_when_valid(lambda c: detections_path(out, c), read_detections, request)
+        if resume
+        else None,
         executor=executor,
     )
     write_failures(out, result)

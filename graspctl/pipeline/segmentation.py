@@ -17,6 +17,7 @@ from scipy import ndimage
 from graspctl.core.capture import Capture
 from graspctl.core.cuboid import Cuboid
 from graspctl.core.detection import Detection
+from graspctl.core.option_checks import all_non_negative, at_least, positive, within
 from graspctl.core.transforms import plane_basis
 from graspctl.pipeline.timing import StageClock
 
@@ -47,6 +48,19 @@ class SegmentOptions:
     flat_max_curvature: float = 10.0  # 1/m: and this little curved (a 15 mm cup's rim lifts 1.1 mm)
     metallic_fraction: float = 0.5
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        all_non_negative(self, ("plane_threshold_m", "min_height_m", "depth_edge_m", "chroma_edge"))
+        all_non_negative(self, ("merge_distance_m", "convex_margin_m", "top_band_m", "flat_rms_m"))
+        all_non_negative(self, ("border_px", "merge_gap_px", "min_region_pixels", "flat_max_curvature"))
+        positive("max_height_m", self.max_height_m)
+        positive("max_extent_m", self.max_extent_m)
+        at_least("plane_iterations", self.plane_iterations, 1)
+        at_least("min_pixels", self.min_pixels, 1)
+        for name in ("plane_max_tilt_deg", "crease_deg", "flat_tilt_deg"):
+            within(name, getattr(self, name), 0.0, 90.0)
+        for name in ("support_share", "metallic_fraction"):
+            within(name, getattr(self, name), 0.0, 1.0)
 
 
 @dataclass

@@ -10,6 +10,7 @@ from scipy.optimize import linear_sum_assignment
 from graspctl.core.cuboid_metrics import corner_error, iou_3d
 from graspctl.core.detection import Detection
 from graspctl.core.labels import SceneLabels
+from graspctl.core.option_checks import within
 
 
 @dataclass(frozen=True)
@@ -19,6 +20,10 @@ class MatchOptions:
 
     min_iou: float = 0.25
     min_visible: float = 0.1
+
+    def __post_init__(self) -> None:
+        within("min_iou", self.min_iou, 0.0, 1.0)
+        within("min_visible", self.min_visible, 0.0, 1.0)
 
 
 @dataclass

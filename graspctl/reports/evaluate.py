@@ -21,7 +21,7 @@ from graspctl.io.detections_json import SUFFIX as DETECTIONS_SUFFIX
 from graspctl.io.detections_json import read_detections
 from graspctl.io.grasp_json import read_grasps
 from graspctl.io.registration_json import FILE as REGISTRATION_FILE
-from graspctl.io.sources import close_source, open_captures
+from graspctl.io.sources import open_captures
 from graspctl.pipeline.planning import GRASPS_SUFFIX
 from graspctl.reports.calibration import calibration_seconds
 from graspctl.reports.detection_metrics import CaptureResult, MatchOptions, evaluate_capture
@@ -59,7 +59,7 @@ def load_ground_truth(path: str | Path) -> Truth:
             labelled = {c.id: _ground_truth(c) for c in source.captures() if c.labels}
             truth = Truth(source.format, labelled, None)
     finally:
-        close_source(source)
+        source.close()
     if not truth.by_capture:
         raise InputError(path, "holds no labelled captures")
     return truth

@@ -10,9 +10,12 @@ counts as that long: a 40 ms plan of two captures varies by 2x from run to run o
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from graspctl.core.option_checks import non_negative, positive
+from graspctl.errors import InputError
 from graspctl.io.jsonfile import read_json_object
 from graspctl.reports.report import SCHEMA
 
@@ -24,6 +27,11 @@ class GateOptions:
     max_drop: float = 0.02
     max_slowdown: float = 1.5
     min_time_s: float = 0.1  # medians shorter than this are compared as this: below it a run's noise rules
+
+    def __post_init__(self) -> None:
+        non_negative("max_drop", self.max_drop)
+        positive("max_slowdown", self.max_slowdown)
+        non_negative("min_time_s", self.min_time_s)
 
 
 def _key(row: dict) -> tuple:
@@ -68,4 +76,26 @@ def speed_scale(report: dict, baseline: dict) -> float:
 
 
 def read_baseline(path: str | Path) -> dict:
-    return read_json_object(path, SCHEMA)
+    """A baseline report, refused with an `InputError` naming the first field a gate would trip on."""
+    data = read_json_object(path, SCHEMA)
+    rows = data.get("rows")
+    if not isinstance(rows, list):
+        raise InputError(path, "a report must hold a list of rows")
+    for index, row in enumerate(rows):
+        if not isinstance(row, dict):
+            raise InputError(path, f"rows[{index}] is not an object")
+        for key in KEY_FIELDS:
+            if not isinstance(row.get(key), str | None):
+                raise InputError(path, f"rows[{index}].{key} is not a string")
+        for key in ("success_rate", "time_median_s"):
+            if not _number_or_none(row.get(key)):
+                raise InputError(path, f"rows[{index}].{key} is {row.get(key)!r}, not a number")
+    if not _number_or_none(data.get("calibration_s")) or (data.get("calibration_s") or 1) <= 0:
+        raise InputError(path, f"calibration_s is {data.get('calibration_s')!r}, not a positive number")
+    return data
+
+
+def _number_or_none(value: object) -> bool:
+    return value is None or (
+        isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+    )

@@ -68,7 +68,7 @@ def best_and_worst(captures, labels_source) -> dict[str, bytes]:
 
     from graspctl.grippers.registry import load_gripper
     from graspctl.io.grasp_json import read_grasps
-    from graspctl.io.sources import close_source, open_captures
+    from graspctl.io.sources import open_captures
 
     chosen: dict[str, tuple[str, dict]] = {}
     for key, group in captures.groupby(["planner", "gripper", "detections"], sort=True):
@@ -93,7 +93,7 @@ def best_and_worst(captures, labels_source) -> dict[str, bytes]:
             if len(images) == len(wanted):
                 break
     finally:
-        close_source(source)
+        source.close()
     figures = {}
     for name, (which, row) in chosen.items():
         capture = images.get(row["capture"])

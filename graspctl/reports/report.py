@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from graspctl.io.atomic import atomic_path, write_text_atomic
+from graspctl.io.atomic import atomic_path, output_folder, write_text_atomic
 
 SCHEMA = "graspctl.report/1"
 
@@ -45,7 +45,7 @@ def _clean(row: dict) -> dict:
 
 def write_report(folder: str | Path, report: Report) -> Path:
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
+    output_folder(folder)
     write_text_atomic(folder / "report.json", json.dumps(report.to_dict(), indent=1) + "\n")
     _write_csv(folder / "rows.csv", pd.DataFrame(report.rows))
     for name, table in report.tables.items():

@@ -5,7 +5,8 @@
 from __future__ import annotations
 
 import re
-from collections.abc import Iterator
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 import cv2
@@ -16,6 +17,7 @@ from graspctl.core.capture import Capture
 from graspctl.core.transforms import is_rigid
 from graspctl.errors import InputError
 from graspctl.io import image_codec
+from graspctl.io.source_base import FileFrameSource
 
 DEPTH_METRES_PER_UNIT = 1e-4
 
@@ -24,7 +26,7 @@ def is_arc_bin(path: Path) -> bool:
     return path.is_dir() and (path / "camera-0.intrinsics.txt").exists()
 
 
-class ArcBinSource:
+class ArcBinSource(FileFrameSource):
     format = "arc2017-bin"
 
     def __init__(self, path: Path) -> None:
@@ -34,12 +36,11 @@ class ArcBinSource:
         bin_file = self.path / "bin-position.txt"
         self.bin_position = np.loadtxt(bin_file) if bin_file.exists() else None
 
-    def __len__(self) -> int:
-        return len(self.cameras)
-
-    def captures(self) -> Iterator[Capture]:
-        for index, camera in enumerate(self.cameras):
-            yield self._read("input", camera, index)
+    def frames(self) -> list[tuple[str, Callable[[], Capture]]]:
+        return [
+            (f"input-{camera}", partial(self._read, "input", camera, index))
+            for index, camera in enumerate(self.cameras)
+        ]
 
     def background(self, camera: int) -> Capture:
         return self._read("background", camera, camera)
@@ -49,10 +50,10 @@ class ArcBinSource:
         pose = _matrix(self.path / f"camera-{camera}.pose.txt", (4, 4))
         if not is_rigid(pose, tol=1e-3):
             raise InputError(self.path / f"camera-{camera}.pose.txt", "not a rigid transform")
-        color = cv2.imread(str(self.path / f"{kind}-{camera}.color.png"), cv2.IMREAD_COLOR)
-        depth = cv2.imread(str(self.path / f"{kind}-{camera}.depth.png"), cv2.IMREAD_UNCHANGED)
-        if color is None or depth is None:
-            raise InputError(self.path / f"{kind}-{camera}.color.png", "missing or undecodable view")
+        color = _image(self.path / f"{kind}-{camera}.color.png", cv2.IMREAD_COLOR)
+        depth = _image(self.path / f"{kind}-{camera}.depth.png", cv2.IMREAD_UNCHANGED)
+        if depth.ndim != 2:
+            raise InputError(self.path / f"{kind}-{camera}.depth.png", "depth must be a single-channel image")
         height, width = depth.shape
         return Capture(
             id=f"{kind}-{camera}",
@@ -64,6 +65,13 @@ class ArcBinSource:
             source_path=str(self.path),
             source_index=index,
         )
+
+
+def _image(path: Path, flags: int) -> np.ndarray:
+    try:
+        return image_codec.read_image(path, flags)
+    except image_codec.CodecError as err:
+        raise InputError(path, f"view image {err}") from None
 
 
 def _matrix(path: Path, shape: tuple[int, int]) -> np.ndarray:

@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Iterator
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 import cv2
@@ -19,6 +20,7 @@ from graspctl.core.labels import ObjectLabel, SceneLabels
 from graspctl.core.transforms import is_rigid, make_transform
 from graspctl.errors import InputError
 from graspctl.io import image_codec
+from graspctl.io.source_base import FileFrameSource
 
 
 def is_dexnet(path: Path) -> bool:
@@ -83,7 +85,7 @@ def foreground_objects(
     return instances, SceneLabels(objects)
 
 
-class DexNetSource:
+class DexNetSource(FileFrameSource):
     format = "dexnet"
 
     def __init__(self, path: Path) -> None:
@@ -97,33 +99,61 @@ class DexNetSource:
             int(m.group(1)) for p in self.path.glob("depth_*.npy") if (m := pattern.match(p.name))
         )
 
-    def __len__(self) -> int:
-        return len(self.indices)
+    def frames(self) -> list[tuple[str, Callable[[], Capture]]]:
+        return [(f"{frame}", partial(self.read, index, frame)) for index, frame in enumerate(self.indices)]
 
-    def captures(self) -> Iterator[Capture]:
-        for index, frame in enumerate(self.indices):
-            depth_path = self.path / f"depth_{frame}.npy"
-            try:
-                depth = np.squeeze(np.load(depth_path)).astype(np.float32)
-            except (OSError, ValueError) as err:
-                raise InputError(depth_path, f"not a readable .npy array ({err})") from None
-            color = cv2.imread(str(self.path / f"color_{frame}.png"), cv2.IMREAD_COLOR)
-            if color is None:
-                raise InputError(self.path / f"color_{frame}.png", "missing or undecodable colour image")
-            mask = cv2.imread(str(self.path / f"segmask_{frame}.png"), cv2.IMREAD_UNCHANGED)
-            depth = image_codec.to_depth_metres(depth, 1.0)
-            instances, labels = None, None
-            if mask is not None:
-                instances, labels = foreground_objects(mask > 0, depth, self.intrinsics)
-            yield Capture(
-                id=f"{frame}",
-                stamp_ns=index,
-                color=np.ascontiguousarray(color[:, :, ::-1]),
-                depth=depth,
-                intrinsics=self.intrinsics,
-                T_world_camera=self.T_world_camera,
-                instance_mask=instances,
-                labels=labels,
-                source_path=str(self.path),
-                source_index=index,
-            )
+    def read(self, index: int, frame: int) -> Capture:
+        depth_path = self.path / f"depth_{frame}.npy"
+        depth = read_depth_npy(depth_path)
+        color = _image(self.path / f"color_{frame}.png", cv2.IMREAD_COLOR)
+        mask_path = self.path / f"segmask_{frame}.png"
+        mask = _image(mask_path, cv2.IMREAD_GRAYSCALE) if mask_path.exists() else None
+        if color.shape[:2] != depth.shape or (mask is not None and mask.shape != depth.shape):
+            raise InputError(depth_path, f"depth is {depth.shape[1]}x{depth.shape[0]}, colour or mask is not")
+        instances, labels = None, None
+        if mask is not None:
+            instances, labels = foreground_objects(mask > 0, depth, self.intrinsics)
+        return Capture(
+            id=f"{frame}",
+            stamp_ns=index,
+            color=np.ascontiguousarray(color[:, :, ::-1]),
+            depth=depth,
+            intrinsics=self.intrinsics,
+            T_world_camera=self.T_world_camera,
+            instance_mask=instances,
+            labels=labels,
+            source_path=str(self.path),
+            source_index=index,
+        )
+
+
+def _image(path: Path, flags: int) -> np.ndarray:
+    try:
+        return image_codec.read_image(path, flags)
+    except image_codec.CodecError as err:
+        raise InputError(path, f"image {err}") from None
+
+
+MAX_DEPTH_M = 20.0  # no RGB-D sensor of a grasping cell measures beyond this: larger values are not metres
+
+
+def read_depth_npy(path: Path) -> np.ndarray:
+    """(H, W) float32 metres from a Dex-Net depth file: float arrays are metres, integer arrays whole
+    millimetres (as a 16UC1 or int32 export writes them); anything else is refused."""
+    try:
+        raw = np.squeeze(np.load(path, allow_pickle=False))
+    except (OSError, ValueError, EOFError) as err:
+        raise InputError(path, f"not a readable .npy array ({err})") from None
+    if raw.ndim != 2:
+        raise InputError(path, f"depth must be a 2-D image, got shape {raw.shape}")
+    if np.issubdtype(raw.dtype, np.integer):
+        depth = image_codec.to_depth_metres(raw, 0.001)
+    elif np.issubdtype(raw.dtype, np.floating):
+        depth = image_codec.to_depth_metres(raw.astype(np.float32), 1.0)
+    else:
+        raise InputError(path, f"depth of dtype {raw.dtype} is neither metres nor millimetres")
+    if np.isfinite(depth).any() and np.nanmax(depth) > MAX_DEPTH_M:
+        raise InputError(
+            path, f"depth reaches {np.nanmax(depth):.0f} m: not metres (integer millimetres are read as such)"
+        )
+    return depth

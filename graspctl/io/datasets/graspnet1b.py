@@ -15,8 +15,9 @@ capture's workspace: every stage keeps to it.
 from __future__ import annotations
 
 import re
-from collections.abc import Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import cv2
@@ -27,8 +28,9 @@ from graspctl.core.capture import Capture
 from graspctl.core.cuboid import Cuboid
 from graspctl.core.labels import ObjectLabel, SceneLabels
 from graspctl.core.transforms import is_rigid, make_transform
-from graspctl.errors import CaptureFailure, InputError
+from graspctl.errors import InputError
 from graspctl.io import image_codec
+from graspctl.io.source_base import FileFrameSource
 
 FLAT_FILES = ("color.png", "depth.png", "meta.mat")
 WORKSPACE_FILE = "workspace_mask.png"
@@ -139,10 +141,10 @@ def _read_meta(path: Path) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
 
 
 def _image(path: Path, flags: int, what: str) -> np.ndarray:
-    image = cv2.imread(str(path), flags)
-    if image is None:
-        raise InputError(path, f"missing or undecodable {what}")
-    return image
+    try:
+        return image_codec.read_image(path, flags)
+    except image_codec.CodecError as err:
+        raise InputError(path, f"{what}: {err}") from None
 
 
 def read_frame(frame: FrameFiles, index: int) -> Capture:
@@ -199,26 +201,14 @@ def read_frame(frame: FrameFiles, index: int) -> Capture:
     )
 
 
-class GraspNet1BillionSource:
+class GraspNet1BillionSource(FileFrameSource):
     """Every frame of a GraspNet-1Billion tree (or the one flattened frame) in scene, camera, frame order."""
 
     format = "graspnet-1billion"
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
-        self.frames = _frames(self.path)
+        self.frame_files = _frames(self.path)
 
-    def __len__(self) -> int:
-        return len(self.frames)
-
-    def captures(self, skip_failures: bool = False) -> Iterator[Capture | CaptureFailure]:
-        for index, frame in enumerate(self.frames):
-            try:
-                yield read_frame(frame, index)
-            except InputError as err:
-                if not skip_failures:
-                    raise
-                yield CaptureFailure(frame.id, err)
-
-    def close(self) -> None:
-        """Nothing stays open between frames."""
+    def frames(self) -> list[tuple[str, Callable[[], Capture]]]:
+        return [(frame.id, partial(read_frame, frame, index)) for index, frame in enumerate(self.frame_files)]

@@ -4,8 +4,9 @@
 from __future__ import annotations
 
 import warnings
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import cv2
@@ -20,6 +21,7 @@ from graspctl.errors import InputError
 from graspctl.io import image_codec
 from graspctl.io.names import check_name
 from graspctl.io.safe_pickle import load_object_npy
+from graspctl.io.source_base import FileFrameSource
 
 
 @dataclass
@@ -98,7 +100,7 @@ def is_graspnet_file(path: Path) -> bool:
     return b"'descr': '|O'" in head
 
 
-class GraspNetSource:
+class GraspNetSource(FileFrameSource):
     """One scene file, or every scene file of a folder."""
 
     format = "6dof-graspnet"
@@ -111,13 +113,13 @@ class GraspNetSource:
             else sorted(p for p in self.path.glob("*.npy") if is_graspnet_file(p))
         )
 
-    def __len__(self) -> int:
-        return len(self.files)
+    def frames(self) -> list[tuple[str, Callable[[], Capture]]]:
+        return [(path.stem, partial(_scene_capture, path, index)) for index, path in enumerate(self.files)]
 
     def scenes(self) -> Iterator[GraspNetScene]:
         for index, path in enumerate(self.files):
             yield load_scene(path, index)
 
-    def captures(self) -> Iterator[Capture]:
-        for scene in self.scenes():
-            yield scene.capture
+
+def _scene_capture(path: Path, index: int) -> Capture:
+    return load_scene(path, index).capture

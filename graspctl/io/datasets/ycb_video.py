@@ -4,7 +4,8 @@ Labels carry each object's pose and a cuboid from its model points."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 import cv2
@@ -17,6 +18,7 @@ from graspctl.core.labels import ObjectLabel, SceneLabels
 from graspctl.core.transforms import make_transform
 from graspctl.errors import InputError
 from graspctl.io import image_codec
+from graspctl.io.source_base import FileFrameSource
 
 _META = "-meta.mat"
 
@@ -25,7 +27,7 @@ def is_ycb_video(path: Path) -> bool:
     return path.is_dir() and any(path.glob(f"*{_META}"))
 
 
-class YcbVideoSource:
+class YcbVideoSource(FileFrameSource):
     format = "ycb-video"
 
     def __init__(self, path: Path) -> None:
@@ -34,11 +36,11 @@ class YcbVideoSource:
         if not classes_path.exists():
             raise InputError(classes_path, "YCB-Video folder without classes.txt")
         self.classes = [c.strip() for c in classes_path.read_text().splitlines() if c.strip()]
-        self.frames = sorted(p.name[: -len(_META)] for p in self.path.glob(f"*{_META}"))
+        self.frame_ids = sorted(p.name[: -len(_META)] for p in self.path.glob(f"*{_META}"))
         self._models: dict[str, np.ndarray] = {}
 
-    def __len__(self) -> int:
-        return len(self.frames)
+    def frames(self) -> list[tuple[str, Callable[[], Capture]]]:
+        return [(frame, partial(self.read, index, frame)) for index, frame in enumerate(self.frame_ids)]
 
     def model_points(self, class_name: str) -> np.ndarray:
         if class_name not in self._models:
@@ -48,10 +50,6 @@ class YcbVideoSource:
             except OSError:
                 raise InputError(path, f"model points of {class_name} are missing") from None
         return self._models[class_name]
-
-    def captures(self) -> Iterator[Capture]:
-        for index, frame in enumerate(self.frames):
-            yield self.read(index, frame)
 
     def read(self, index: int, frame: str) -> Capture:
         from scipy.io import loadmat
@@ -63,8 +61,17 @@ class YcbVideoSource:
             K = np.asarray(meta["intrinsic_matrix"], dtype=float)
             class_ids = np.asarray(meta["cls_indexes"]).ravel().astype(int)
             poses = np.asarray(meta["poses"], dtype=float).reshape(3, 4, -1)
-        except (OSError, KeyError, ValueError) as err:
+        except (OSError, KeyError, ValueError, IndexError, TypeError) as err:
             raise InputError(meta_path, f"not a YCB-Video meta file ({err})") from None
+        if not (np.isfinite(factor) and factor > 0):
+            raise InputError(meta_path, f"factor_depth must be a positive number, not {factor}")
+        unknown = [int(c) for c in class_ids if not 1 <= c <= len(self.classes)]
+        if unknown:
+            raise InputError(
+                meta_path, f"class id {unknown[0]} is not in classes.txt (1-{len(self.classes)})"
+            )
+        if poses.shape[2] != len(class_ids):
+            raise InputError(meta_path, f"{len(class_ids)} class ids but {poses.shape[2]} poses")
         color = _imread(self.path / f"{frame}-color.png", cv2.IMREAD_COLOR)
         depth_raw = _imread(self.path / f"{frame}-depth.png", cv2.IMREAD_UNCHANGED)
         label = _imread(self.path / f"{frame}-label.png", cv2.IMREAD_UNCHANGED)
@@ -98,7 +105,7 @@ class YcbVideoSource:
 
 
 def _imread(path: Path, flags: int) -> np.ndarray:
-    image = cv2.imread(str(path), flags)
-    if image is None:
-        raise InputError(path, "missing or undecodable image")
-    return image
+    try:
+        return image_codec.read_image(path, flags)
+    except image_codec.CodecError as err:
+        raise InputError(path, f"image {err}") from None

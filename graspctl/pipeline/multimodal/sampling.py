@@ -100,11 +100,20 @@ def two_finger_candidates(
     return Candidates.concatenate("two_finger", parts)
 
 
+MAX_SUCTION_CANDIDATES = 100_000  # per face; a 0.36 m face at the smallest ring step (1 mm) stays below
+
+
 def suction_candidates(face: Face, ring_step_m: float) -> Candidates:
     """Rings r = m * delta up to half the shorter side; ring m holds 6 m samples (angular step
     rho = 60 degrees / m), so neighbouring samples are about delta apart everywhere."""
     u1, u2 = face.units
     rings = int(np.floor(min(face.dims) / 2 / ring_step_m + 1e-9))
+    count = 1 + 3 * rings * (rings + 1)  # 1 + sum of 6 m over m = 1..rings
+    if count > MAX_SUCTION_CANDIDATES:
+        raise ValueError(
+            f"a {min(face.dims):.2f} m face at ring_step_m={ring_step_m} gives {count} suction candidates, "
+            f"more than the {MAX_SUCTION_CANDIDATES} that fit in bounded memory: raise ring_step_m"
+        )
     radii, angles = [0.0], [0.0]
     for m in range(1, rings + 1):
         gamma = np.arange(6 * m) * (2 * np.pi / (6 * m))

@@ -17,7 +17,7 @@ import torch
 from graspctl.errors import InputError
 from graspctl.grippers.spec import GripperSpec
 from graspctl.io.atomic import atomic_path
-from graspctl.io.sources import close_source, open_captures
+from graspctl.io.sources import open_captures
 from graspctl.pipeline.msc.cups import CupLayout
 from graspctl.pipeline.msc.geometric import MscOptions, MscPlanner
 from graspctl.pipeline.msc.homography import feature_scale
@@ -142,7 +142,7 @@ def _samples(
         except ValueError as err:
             raise InputError(dataset, str(err)) from None
         finally:
-            close_source(source)
+            source.close()
     if len(samples) < 2:
         raise InputError(datasets[0], "too few captures to train on (need at least two)")
     with atomic_path(cache) as temporary:

@@ -1,0 +1,136 @@
+"""Damaged recordings: one bad chunk, row or message costs the captures it held, and is named; every
+intact capture still comes out equal to the one an undamaged copy gives."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from graspctl.core.camera import CameraIntrinsics
+from graspctl.errors import CaptureFailure
+from graspctl.io import rosmsg
+from graspctl.io.bag_writer import BagWriteOptions, write_mcap, write_rosbag1, write_rosbag2
+from graspctl.io.sources import open_captures
+from tests.conftest import synthetic_capture
+from tests.test_cli import run
+
+SMALL = CameraIntrinsics.from_focal(160, 120, 154.0, 154.0, 80.0, 60.0)
+SMALL_CHUNKS = BagWriteOptions(chunk_bytes=60_000)  # about one capture a chunk at 160x120
+
+
+@pytest.fixture
+def small_captures():
+    rng = np.random.default_rng(7)
+    return [synthetic_capture(i, rng, SMALL) for i in range(6)]
+
+
+def _flip(path: Path, offset: int, count: int = 64) -> None:
+    data = bytearray(path.read_bytes())
+    for i in range(offset, offset + count):
+        data[i] ^= 0x5A
+    path.write_bytes(bytes(data))
+
+
+def _read_all(path: Path) -> tuple[dict, list[CaptureFailure]]:
+    source = open_captures(path)
+    try:
+        items = list(source.captures(skip_failures=True))
+    finally:
+        source.close()
+    return {c.id: c for c in items if not isinstance(c, CaptureFailure)}, [
+        c for c in items if isinstance(c, CaptureFailure)
+    ]
+
+
+def _assert_intact_equal(damaged: dict, reference: dict) -> None:
+    for capture_id, capture in damaged.items():
+        ref = reference[capture_id]
+        assert np.array_equal(capture.color, ref.color), capture_id
+        assert np.array_equal(capture.depth, ref.depth, equal_nan=True), capture_id
+
+
+def _ros1_chunk_offsets(path: Path) -> list[int]:
+    """Where each chunk's compressed data begins, read with rosbags' own reader."""
+    from rosbags.rosbag1 import Reader
+
+    with Reader(path) as reader:
+        return [reader.chunks[info.pos].datapos for info in reader.chunk_infos]
+
+
+def test_a_ros1_chunk_that_does_not_decompress_costs_its_captures_only(tmp_path, small_captures):
+    intact = tmp_path / "intact.bag"
+    write_rosbag1(intact, small_captures, SMALL_CHUNKS)
+    damaged = tmp_path / "damaged.bag"
+    shutil.copy(intact, damaged)
+    offsets = _ros1_chunk_offsets(intact)
+    assert len(offsets) >= 5
+    _flip(damaged, offsets[3], 8)  # the LZ4 frame header of the fourth chunk
+    reference, _ = _read_all(intact)
+    good, failures = _read_all(damaged)
+    assert len(reference) == 6
+    assert 1 <= len(failures) <= 2 and len(good) + len(failures) == 6
+    assert all("chunk at byte" in f.error.problem and "damaged" in f.error.problem for f in failures)
+    assert {f.capture_id for f in failures}.isdisjoint(good)
+    _assert_intact_equal(good, reference)
+
+
+def test_an_mcap_chunk_with_a_wrong_crc_is_named_not_read_as_depth(tmp_path, small_captures):
+    from mcap.reader import make_reader
+
+    intact = tmp_path / "intact.mcap"
+    write_mcap(intact, small_captures, SMALL_CHUNKS)
+    with intact.open("rb") as stream:
+        chunks = sorted(make_reader(stream).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    damaged = tmp_path / "damaged.mcap"
+    shutil.copy(intact, damaged)
+    middle = chunks[3]
+    _flip(damaged, middle.chunk_start_offset + middle.chunk_length // 2)  # payload bytes, not the header
+    reference, _ = _read_all(intact)
+    good, failures = _read_all(damaged)
+    assert 1 <= len(failures) <= 2 and len(good) + len(failures) == 6
+    assert all("crc validation failed" in f.error.problem for f in failures)
+    _assert_intact_equal(good, reference)
+
+
+def test_a_damaged_sqlite_row_names_its_own_capture_and_the_run_exits_1(tmp_path, small_captures):
+    intact = tmp_path / "intact"
+    write_rosbag2(intact, small_captures, SMALL_CHUNKS, storage="sqlite3")
+    damaged = tmp_path / "damaged"
+    shutil.copytree(intact, damaged)
+    database = next(damaged.glob("*.db3"))
+    _flip(database, database.stat().st_size // 2)
+    reference, _ = _read_all(intact)
+    good, failures = _read_all(damaged)
+    assert len(failures) == 1 and len(good) == 5
+    assert "damaged" in failures[0].error.problem and failures[0].capture_id not in good
+    _assert_intact_equal(good, reference)
+
+    result = run("segment", damaged, "-o", tmp_path / "out")
+    assert result.returncode == 1 and "Traceback" not in result.stderr
+    written = sorted(p.name.split(".")[0] for p in (tmp_path / "out").glob("*.detections.json"))
+    assert written == sorted(good)
+    recorded = json.loads((tmp_path / "out" / "failures.json").read_text())["failures"]
+    assert [f["capture"] for f in recorded] == [failures[0].capture_id]
+
+
+def test_one_bad_camera_info_costs_no_capture(tmp_path, small_captures, monkeypatch):
+    made = rosmsg.MessageFactory.camera_info
+    calls = []
+
+    def zero_focal_on_the_third(self, intrinsics, stamp, frame_id):
+        calls.append(stamp)
+        msg = made(self, intrinsics, stamp, frame_id)
+        if len(calls) == 3:
+            msg.k[:] = 0.0  # a CameraInfo whose K is all zeros: no camera
+        return msg
+
+    monkeypatch.setattr(rosmsg.MessageFactory, "camera_info", zero_focal_on_the_third)
+    path = tmp_path / "a.mcap"
+    write_mcap(path, small_captures)
+    good, failures = _read_all(path)
+    assert not failures and len(good) == 6
+    assert good["000002"].intrinsics.fx == pytest.approx(154.0)  # the one before stands in
