@@ -104,7 +104,7 @@ def test_truncated_bag(tmp_path, captures, container):
     path.write_bytes(data[: len(data) // 2])
     result = run("inspect", path)
     assert_input_error(result, path, "")
-    assert any(w in result.stderr for w in ("damaged", "not a readable"))
+    assert any(w in result.stderr for w in ("damaged", "not a readable", "the file ends or breaks"))
 
 
 def test_garbage_bag(tmp_path):

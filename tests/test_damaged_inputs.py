@@ -15,7 +15,7 @@ from graspctl.errors import CaptureFailure
 from graspctl.io import rosmsg
 from graspctl.io.bag_writer import BagWriteOptions, write_mcap, write_rosbag1, write_rosbag2
 from graspctl.io.sources import open_captures
-from tests.conftest import synthetic_capture
+from tests.conftest import shared_data, synthetic_capture
 from tests.test_cli import run
 
 SMALL = CameraIntrinsics.from_focal(160, 120, 154.0, 154.0, 80.0, 60.0)
@@ -134,3 +134,78 @@ def test_one_bad_camera_info_costs_no_capture(tmp_path, small_captures, monkeypa
     good, failures = _read_all(path)
     assert not failures and len(good) == 6
     assert good["000002"].intrinsics.fx == pytest.approx(154.0)  # the one before stands in
+
+
+def _square_face(side_m: float):
+    from graspctl.pipeline.multimodal.faces import Face
+
+    half = side_m / 2
+    corners = np.array([[-half, -half, 0], [-half, half, 0], [half, half, 0], [half, -half, 0]], float)
+    return Face(
+        0, corners, np.zeros(3), np.array([0, 0, 1.0]), corners[3] - corners[0], corners[1] - corners[0], 0.1
+    )
+
+
+def test_suction_candidates_are_counted_before_they_are_made():
+    from graspctl.pipeline.multimodal.sampling import MAX_SUCTION_CANDIDATES, suction_candidates
+
+    # 0.1 m face, 10 mm rings: 5 rings of 6, 12, ..., 30 samples and the centre = 91 (hand-counted)
+    assert len(suction_candidates(_square_face(0.1), 0.01).points) == 91
+    with pytest.raises(ValueError, match="raise ring_step_m"):
+        suction_candidates(_square_face(1.0), 0.001)  # 500 rings: 751,501 candidates
+    assert MAX_SUCTION_CANDIDATES < 751_501
+
+
+def test_dexnet_depth_in_integer_millimetres_reads_as_metres(tmp_path):
+    source = shared_data("dexnet-clutter")
+    copy = tmp_path / "dexnet"
+    shutil.copytree(source, copy)
+    metres = np.load(source / "depth_0.npy").squeeze()
+    np.save(copy / "depth_0.npy", np.round(metres * 1000).astype(np.int32))
+    good, failures = _read_all(copy)
+    assert not failures
+    read = good["0"].depth
+    valid = metres > 0
+    assert np.nanmax(np.abs(read[valid] - metres[valid])) <= 0.0005 + 1e-6  # whole millimetres
+    assert np.nanmin(read) > 0.5 and np.nanmax(read) < 0.9  # the real frame's 0.538-0.817 m
+
+
+def test_a_png_whose_header_claims_a_huge_image_is_refused_before_decoding(tmp_path):
+    import cv2
+
+    from graspctl.io.image_codec import CodecError, read_image
+
+    path = tmp_path / "huge.png"
+    cv2.imwrite(str(path), np.zeros((8, 8), np.uint16))
+    data = bytearray(path.read_bytes())
+    data[16:24] = (100_000).to_bytes(4, "big") * 2
+    path.write_bytes(bytes(data))
+    with pytest.raises(CodecError, match=r"100000x100000, over the \d+-pixel limit"):
+        read_image(path)
+
+
+def test_a_cut_off_jpeg_is_refused_not_decoded_half_grey(tmp_path):
+    import cv2
+
+    from graspctl.io.image_codec import CodecError, read_image
+
+    path = tmp_path / "cut.jpg"
+    cv2.imwrite(str(path), np.full((64, 64, 3), 200, np.uint8))
+    whole = path.read_bytes()
+    path.write_bytes(whole[: len(whole) // 2])
+    with pytest.raises(CodecError, match="truncated JPEG"):
+        read_image(path)
+    path.write_bytes(whole)
+    assert read_image(path).shape == (64, 64, 3)
+
+
+def test_a_cut_off_mcap_recording_gives_what_it_holds(tmp_path, small_captures):
+    intact = tmp_path / "intact.mcap"
+    write_mcap(intact, small_captures, SMALL_CHUNKS)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(intact.read_bytes()[: intact.stat().st_size * 6 // 10])  # no summary, no footer
+    reference, _ = _read_all(intact)
+    good, failures = _read_all(cut)
+    assert 2 <= len(good) < 6 and len(failures) == 1
+    assert "the rest is lost" in failures[0].error.problem
+    _assert_intact_equal(good, reference)

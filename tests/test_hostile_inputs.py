@@ -181,9 +181,20 @@ def test_a_bad_option_on_the_command_line_is_one_line_and_exit_2(tmp_path):
     assert_input_error(result, Path("--param"), "ring_step_m must be at least 0.001")
 
 
-def test_an_image_over_the_size_limit_is_a_named_failure_before_any_work(tmp_path, captures):
-    """With the limit below 640x480 every capture is refused by name (in failures.json); no detection
-    file is written, nothing is allocated for it."""
+def run_env(args: list, env: dict) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "graspctl", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+    )
+
+
+def test_an_image_over_the_size_limit_is_refused_before_any_work(tmp_path, captures):
+    """With the limit below 640x480 the folder's camera.json is refused before any image is read, and
+    in a source that does not declare its size (a dataset layout) each image by its PNG header, by name
+    (in failures.json); no detection file is written, nothing is allocated for it."""
     data = tmp_path / "data"
     write_folder(data, captures[:2])
     out = tmp_path / "det"
@@ -195,11 +206,15 @@ def test_an_image_over_the_size_limit_is_a_named_failure_before_any_work(tmp_pat
         timeout=120,
         env=env,
     )
-    assert "Traceback" not in result.stderr
-    failures = json.loads((out / "failures.json").read_text())["failures"]
-    assert [f["capture"] for f in failures] == [c.id for c in captures[:2]]
-    assert all("640x480, over the 100000-pixel limit" in f["reason"] for f in failures)
+    assert_input_error(result, data / "camera.json", "over the 100000-pixel limit")
     assert not list(out.glob("*.detections.json"))
+    arc = tmp_path / "arc"
+    shutil.copytree(shared_data("arc2017-bin"), arc)
+    result = run_env(["segment", arc, "-o", tmp_path / "arc-det", "-q"], env)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    failures = json.loads((tmp_path / "arc-det" / "failures.json").read_text())["failures"]
+    assert [f["capture"] for f in failures] == ["input-0", "input-1"]
+    assert all("header says it is 640x480, over the 100000-pixel limit" in f["reason"] for f in failures)
 
 
 def _children(pid: int) -> set[int]:

@@ -96,7 +96,7 @@ def test_plan_from_detection_files_and_bad_input(tmp_path):
     assert sorted(p.name for p in (tmp_path / "partial").iterdir()) == ["000000.grasps.json", "failures.json"]
     assert_input_error(run("plan", DEMO / "tabletop", "-o", out), DEMO / "tabletop", "--gt-detections")
     bad = run("plan", DEMO / "tabletop", "--gt-detections", "--param", "free_share=lots", "-o", out)
-    assert_input_error(bad, Path("free_share"), "bad value")
+    assert_input_error(bad, Path("--param free_share"), "'lots' is not a number")
     unknown = run("plan", DEMO / "tabletop", "--gt-detections", "--param", "speed=9", "-o", out)
     assert_input_error(unknown, Path("speed"), "not a multimodal option")
 

@@ -20,7 +20,7 @@ from graspctl.cli import segment as segment_command
 from graspctl.cli import synth as synth_command
 from graspctl.cli import train as train_command
 from graspctl.errors import InputError
-from graspctl.pipeline.batch import MAX_PIXELS_VARIABLE
+from graspctl.io.limits import MAX_PIXELS_VARIABLE
 
 app = typer.Typer(
     name="graspctl",

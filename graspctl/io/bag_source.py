@@ -52,6 +52,7 @@ class BagSource:
         self._stream = _open_stream(self.path)
         self.format = self._stream.format
         self.pairing = PairingStats()
+        self._info_damage = ""  # why CameraInfo or tf messages could not be read, when some could not
 
     @property
     def topics(self) -> list[TopicInfo]:
@@ -114,6 +115,8 @@ class BagSource:
         choice = self.choose_topics()
         infos, tf = self._read_info_and_tf(choice.info)
         if not infos:
+            if damage := self._info_damage or self._stream.damage:
+                raise InputError(self.path, f"no readable CameraInfo for {choice.color}: {damage}")
             raise InputError(self.path, f"no CameraInfo for {choice.color}; name one with --info-topic")
         usable = [(stamp, info) for stamp, info in infos if not isinstance(info, str)]
         if not usable:  # a damaged or bad CameraInfo is passed over while another one can stand in
@@ -144,9 +147,8 @@ class BagSource:
         """A failure for each damaged frame that paired with nothing: its capture is lost unnumbered."""
         for frame in lost:
             if isinstance(frame.item, Damaged):
-                err = InputError(
-                    self.path, f"{frame.item.topic} at {_seconds(frame.stamp_ns)}: {frame.item.reason}"
-                )
+                where = f"{frame.item.topic} at" if frame.item.topic else "at"
+                err = InputError(self.path, f"{where} {_seconds(frame.stamp_ns)}: {frame.item.reason}")
                 if not skip_failures:
                     raise err
                 yield CaptureFailure(f"damaged@{_seconds(frame.stamp_ns)}", err)
@@ -170,8 +172,10 @@ class BagSource:
         wanted = tf_topics | ({info_topic} if info_topic else set())
         infos: list[tuple[int, CameraIntrinsics | str]] = []
         tree = TfTree()
+        self._info_damage = ""
         for message in self._stream.messages(wanted):
             if isinstance(message, Damaged):
+                self._info_damage = self._info_damage or message.reason
                 if message.topic == info_topic:
                     infos.append((message.log_time_ns, f"damaged CameraInfo: {message.reason}"))
                 continue  # a damaged transform leaves a gap that lookups interpolate across or refuse

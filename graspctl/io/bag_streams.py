@@ -88,6 +88,8 @@ class RosbagsStream:
                 continue
             yield Message(conn.topic, conn.msgtype, log_time, msg)
 
+    damage = ""  # rosbags reads the index whole at open: a bag it opens has none to report
+
     def _sqlite_raw(self, connections: list) -> Iterator[tuple[object, int, bytes] | Damaged]:
         """(connection, log time, raw bytes) of each row, or `Damaged` for a row that cannot be read."""
         by_topic = {c.topic: c for c in connections}
@@ -215,6 +217,11 @@ class McapStream:
                     continue
                 yield Message(channel.topic, msgtype, message.log_time, msg)
 
+    @property
+    def damage(self) -> str:
+        """Why part of the container could not be read, found while opening it ("" when nothing)."""
+        return next((f"{file.path.name}: {file.damage}" for file in self._files if file.damage), "")
+
     def _register(self, schema, msgtype: str) -> None:
         if msgtype in self._registered:
             return
@@ -241,23 +248,36 @@ class McapStream:
             file.close()
 
 
+MCAP_RECORD_LIMIT = 512 << 20  # bytes; a damaged length field above this is damage, not a record to allocate
+
+
 class _McapFile:
-    """One MCAP file read chunk by chunk through its summary's chunk indexes, CRCs checked."""
+    """One MCAP file, read chunk by chunk through its summary's chunk indexes with CRCs checked; a file
+    without a readable summary (a recording cut off, a damaged index) is read front to back instead, up
+    to where it ends or breaks."""
 
     def __init__(self, path: Path) -> None:
-        from mcap.reader import make_reader
+        from mcap.reader import SeekingReader
 
         self.path = path
         self._file = path.open("rb")
+        self._summary = None
+        self._linear_topics: list[tuple[str, str, int]] | None = None
+        self.damage = ""  # what a front-to-back read found broken, when the file has no summary
         try:
-            self._summary = make_reader(self._file).get_summary()
-            if self._summary is None:
-                raise ValueError("no summary section (file truncated or not finished)")
-        except Exception as err:
-            self._file.close()
-            raise InputError(path, f"not a readable MCAP file ({_first_line(err)})") from None
+            self._summary = SeekingReader(self._file, record_size_limit=MCAP_RECORD_LIMIT).get_summary()
+        except Exception:
+            self._summary = None
+        if self._summary is None:
+            try:
+                self._linear_topics = self._scan()
+            except InputError:
+                self._file.close()
+                raise
 
     def topics(self) -> list[tuple[str, str, int]]:
+        if self._linear_topics is not None:
+            return self._linear_topics
         summary = self._summary
         counts = summary.statistics.channel_message_counts if summary.statistics else {}
         out = []
@@ -269,8 +289,11 @@ class _McapFile:
 
     def records(self, topics: set[str]) -> Iterator[tuple[object, object, object] | Damaged]:
         """(schema, channel, message) in log-time order within each chunk, chunks in time order."""
+        if self._summary is None:
+            yield from self._linear(topics)
+            return
         from mcap.data_stream import ReadDataStream
-        from mcap.reader import make_reader
+        from mcap.reader import SeekingReader
         from mcap.records import Chunk, MessageIndex
         from mcap.stream_reader import breakup_chunk
 
@@ -278,13 +301,17 @@ class _McapFile:
         wanted = {i: c for i, c in summary.channels.items() if c.topic in topics}
         if not summary.chunk_indexes:  # an unchunked file: read straight through, no CRCs to check
             self._file.seek(0)
-            yield from make_reader(self._file).iter_messages(topics=sorted(topics))
+            yield from SeekingReader(self._file, record_size_limit=MCAP_RECORD_LIMIT).iter_messages(
+                topics=sorted(topics)
+            )
             return
         chunks = sorted(summary.chunk_indexes, key=lambda c: (c.message_start_time, c.chunk_start_offset))
         for index in chunks:
             if not wanted.keys() & index.message_index_offsets.keys():
                 continue
             try:
+                if index.chunk_length > MCAP_RECORD_LIMIT:
+                    raise ValueError(f"its index says it is {index.chunk_length} bytes long")
                 self._file.seek(index.chunk_start_offset + 1 + 8)
                 chunk = Chunk.read(ReadDataStream(self._file))
                 records = breakup_chunk(chunk, validate_crc=True)
@@ -307,6 +334,72 @@ class _McapFile:
             for message in sorted(messages, key=lambda m: m.log_time):
                 channel = wanted[message.channel_id]
                 yield summary.schemas.get(channel.schema_id), channel, message
+
+    def _linear(self, topics: set[str] | None) -> Iterator[tuple[object, object, object] | Damaged]:
+        """Every record front to back (what a cut-off recording still holds), then a `Damaged` for
+        the point where the file ends or breaks, when it does before its footer."""
+        from mcap.records import Channel, Chunk, Message, MessageIndex, Schema
+        from mcap.stream_reader import StreamReader, breakup_chunk
+
+        schemas: dict[int, object] = {}
+        channels: dict[int, object] = {}
+        last_time = 0
+        damaged: tuple[int, str, bool] | None = None  # a damaged chunk: start time, reason, named yet
+        self._file.seek(0)
+        reader = StreamReader(self._file, emit_chunks=True, record_size_limit=MCAP_RECORD_LIMIT)
+        try:
+            for record in reader.records:
+                inner = [record]
+                if isinstance(record, MessageIndex) and damaged is not None:
+                    channel = channels.get(record.channel_id)  # the index after a chunk lists its messages
+                    if channel is not None and (topics is None or channel.topic in topics):
+                        for stamp, _ in record.records:
+                            yield Damaged(channel.topic, stamp, damaged[1])
+                    damaged = (damaged[0], damaged[1], True)
+                    continue
+                if damaged is not None and not damaged[2]:
+                    yield Damaged("", damaged[0], damaged[1])
+                damaged = None
+                if isinstance(record, Chunk):
+                    try:
+                        inner = breakup_chunk(record, validate_crc=True)
+                    except Exception as err:
+                        last_time = record.message_end_time
+                        damaged = (
+                            record.message_start_time,
+                            f"a chunk is damaged ({_first_line(err)})",
+                            False,
+                        )
+                        continue
+                for item in inner:
+                    if isinstance(item, Schema):
+                        schemas[item.id] = item
+                    elif isinstance(item, Channel):
+                        channels[item.id] = item
+                    elif isinstance(item, Message) and item.channel_id in channels:
+                        channel = channels[item.channel_id]
+                        last_time = max(last_time, item.log_time)
+                        if topics is None or channel.topic in topics:
+                            yield schemas.get(channel.schema_id), channel, item
+        except Exception as err:
+            reason = (
+                f"the file ends or breaks at byte {self._file.tell()} ({_first_line(err)}); the rest is lost"
+            )
+            yield Damaged("", last_time + 1, reason)
+
+    def _scan(self) -> list[tuple[str, str, int]]:
+        """Topic, type and message count of a file read front to back."""
+        counts: dict[tuple[str, str], int] = {}
+        for item in self._linear(None):
+            if isinstance(item, Damaged):
+                self.damage = self.damage or item.reason
+                continue
+            schema, channel, _ = item
+            key = (channel.topic, _normalise_msgtype(schema.name) if schema else "")
+            counts[key] = counts.get(key, 0) + 1
+        if not counts:
+            raise InputError(self.path, "not a readable MCAP file (no message could be read)")
+        return [(t, m, c) for (t, m), c in counts.items()]
 
     def close(self) -> None:
         self._file.close()

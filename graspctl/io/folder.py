@@ -33,6 +33,7 @@ from graspctl.io import image_codec
 from graspctl.io.atomic import atomic_path
 from graspctl.io.jsonfile import read_json_object
 from graspctl.io.labels_json import read_labels, write_labels
+from graspctl.io.limits import over_limit
 from graspctl.io.names import check_name, named_file
 
 CAMERA_FILE = "camera.json"
@@ -58,6 +59,8 @@ class FolderSource:
             self.depth_scale = float(camera.get("depth_scale", 0.001))
         except (KeyError, TypeError, ValueError) as err:
             raise InputError(camera_path, f"bad camera description ({err})") from None
+        if (reason := over_limit(self.intrinsics.width, self.intrinsics.height)) is not None:
+            raise InputError(camera_path, f"the camera {reason}")
         if not (np.isfinite(self.depth_scale) and self.depth_scale > 0):
             raise InputError(camera_path, f"depth_scale must be a positive number, not {self.depth_scale}")
         self.frames = self._frames()

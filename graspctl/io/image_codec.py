@@ -12,6 +12,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from graspctl.io.limits import over_limit
+
 COLOR_ENCODINGS = ("rgb8", "bgr8", "rgba8", "bgra8", "mono8")
 DEPTH_ENCODINGS = ("16UC1", "mono16", "32FC1")
 _CHANNELS = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1, "16UC1": 1, "mono16": 1, "32FC1": 1}
@@ -126,6 +128,31 @@ def incomplete_reason(data: bytes) -> str | None:
     return None
 
 
+def declared_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) that a PNG's IHDR or a JPEG's frame header declares, before any decoding (None
+    for other formats or a header that cannot be found)."""
+    if data.startswith(_PNG_SIGNATURE) and data[12:16] == b"IHDR" and len(data) >= 24:
+        return struct.unpack(">II", data[16:24])
+    if data.startswith(b"\xff\xd8"):
+        offset = 2
+        while offset + 9 <= len(data) and data[offset] == 0xFF:
+            marker = data[offset + 1]
+            (length,) = struct.unpack(">H", data[offset + 2 : offset + 4])
+            if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):  # a start-of-frame
+                height, width = struct.unpack(">HH", data[offset + 5 : offset + 9])
+                return width, height
+            offset += 2 + length
+    return None
+
+
+def _too_large(data: bytes) -> str | None:
+    size = declared_size(data)
+    if size is None:
+        return None
+    reason = over_limit(*size)
+    return None if reason is None else f"its header says it {reason}"
+
+
 def read_image(path: Path, flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray:
     """A PNG or JPEG file as OpenCV decodes it (BGR for colour), refused when it is missing, cut off or
     does not decode. Raises `CodecError`; the caller adds what the image was for."""
@@ -133,7 +160,9 @@ def read_image(path: Path, flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray:
         data = Path(path).read_bytes()
     except OSError as err:
         raise CodecError(f"cannot be read ({err.strerror or err})") from None
-    if (reason := incomplete_reason(data)) is not None:
+    if not data:
+        raise CodecError("is empty")
+    if (reason := incomplete_reason(data) or _too_large(data)) is not None:
         raise CodecError(reason)
     image = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
     if image is None:
@@ -148,7 +177,7 @@ def decode_compressed(fmt: str, data: np.ndarray) -> tuple[np.ndarray, str]:
     compressed_depth_image_transport form "<16UC1|32FC1>; compressedDepth [png]" with its 12-byte header.
     """
     buffer = np.frombuffer(memoryview(data), dtype=np.uint8)
-    if (reason := incomplete_reason(buffer.tobytes())) is not None:
+    if (reason := incomplete_reason(buffer.tobytes()) or _too_large(buffer.tobytes())) is not None:
         raise CodecError(f"compressed image ({fmt!r}): {reason}")
     parts = [p.strip() for p in fmt.split(";")]
     if len(parts) > 1 and parts[1].startswith("compressedDepth"):

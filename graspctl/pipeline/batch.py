@@ -26,31 +26,12 @@ from graspctl.core.capture import Capture
 from graspctl.errors import CaptureFailure, InputError
 from graspctl.io.atomic import write_text_atomic
 from graspctl.io.jsonfile import read_json_object
+from graspctl.io.limits import MAX_PIXELS_VARIABLE, max_pixels
 from graspctl.io.request import same_request
 from graspctl.io.sources import open_captures
 
 FAILURES_FILE = "failures.json"
 FAILURES_SCHEMA = "graspctl.failures/1"
-MAX_PIXELS_VARIABLE = "GRASPCTL_MAX_PIXELS"
-DEFAULT_MAX_PIXELS = 2048 * 1536  # 3.1 MP: every sensor graspctl reads today is 1280x720 or smaller
-
-
-def max_pixels() -> int:
-    """The largest image (width x height) a stage takes: `GRASPCTL_MAX_PIXELS`, else 2048 x 1536. The
-    stages' memory grows with the pixel count (about 1 GB at 640x480 for segment), so a larger image
-    is refused before any work rather than taking the machine's memory."""
-    text = os.environ.get(MAX_PIXELS_VARIABLE)
-    if text is None:
-        return DEFAULT_MAX_PIXELS
-    try:
-        value = int(text)
-    except ValueError:
-        raise InputError(
-            Path(MAX_PIXELS_VARIABLE), f"must be a whole number of pixels, not {text!r}"
-        ) from None
-    if value < 1:
-        raise InputError(Path(MAX_PIXELS_VARIABLE), f"must be positive, not {value}")
-    return value
 
 
 def check_size(capture: Capture, limit: int) -> None:

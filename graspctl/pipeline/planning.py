@@ -7,6 +7,8 @@ from collections.abc import Callable
 from concurrent.futures import Executor
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
+from types import UnionType
+from typing import Union, get_args, get_origin, get_type_hints
 
 from graspctl.core.capture import Capture
 from graspctl.errors import CaptureFailure, InputError
@@ -64,33 +66,64 @@ def grasps_path(folder: str | Path, capture: str) -> Path:
     return named_file(folder, capture, GRASPS_SUFFIX)
 
 
+def _scalar(kind: type) -> Callable[[str], object] | None:
+    """A parser of `--param` text into `kind`, raising ValueError("<what was expected>")."""
+
+    def boolean(text: str) -> bool:
+        if text.lower() not in ("true", "false", "1", "0"):
+            raise ValueError("true or false")
+        return text.lower() in ("true", "1")
+
+    def number(convert: type, what: str) -> Callable[[str], object]:
+        def parse(text: str) -> object:
+            try:
+                return convert(text)
+            except ValueError:
+                raise ValueError(what) from None
+
+        return parse
+
+    return {
+        bool: boolean,
+        int: number(int, "a whole number"),
+        float: number(float, "a number"),
+        str: str,
+    }.get(kind)
+
+
+def _parser(hint: object) -> Callable[[str], object] | None:
+    """How `--param` text becomes a value of an options field of type `hint` (None: not settable so):
+    scalars, `X | None` ("none" for None) and `tuple[X, ...]` (comma-separated)."""
+    args = get_args(hint)
+    if get_origin(hint) in (Union, UnionType) and type(None) in args:
+        inner = _parser(next(a for a in args if a is not type(None)))
+        if inner is None:
+            return None
+        return lambda text: None if text.lower() == "none" else inner(text)
+    if get_origin(hint) is tuple and len(args) == 2 and args[1] is Ellipsis:
+        item = _scalar(args[0])
+        if item is None:
+            return None
+        return lambda text: tuple(item(v.strip()) for v in text.split(",") if v.strip())
+    return _scalar(hint) if isinstance(hint, type) else None
+
+
 def planner_options(planner: str, params: dict):
     """Planner options from `key=value` settings, naming an unknown key or a bad value."""
     if planner not in PLANNERS:
         raise InputError(Path(planner), f"unknown planner; choose one of {', '.join(PLANNERS)}")
     kind = PLANNER_TYPES[planner][0]
-    known = {f.name: f for f in fields(kind)}
+    types = get_type_hints(kind)
+    settable = sorted(f.name for f in fields(kind) if _parser(types[f.name]) is not None)
     values = {}
-    defaults = kind()
     for key, text in params.items():
-        if key not in known or key in ("object_weights", "grasp_weights", "weights"):
-            raise InputError(Path(key), f"not a {planner} option ({', '.join(sorted(known))})")
-        default = getattr(defaults, key)
+        parse = _parser(types[key]) if key in types else None
+        if parse is None:
+            raise InputError(Path(f"--param {key}"), f"not a {planner} option ({', '.join(settable)})")
         try:
-            if isinstance(default, bool):
-                if str(text).lower() not in ("true", "false", "1", "0"):
-                    raise ValueError(text)
-                values[key] = str(text).lower() in ("true", "1")
-            elif isinstance(default, int) or (default is None and key == "grid_steps"):
-                values[key] = int(text)
-            elif isinstance(default, float):
-                values[key] = float(text)
-            elif isinstance(default, str) or (default is None and key == "checkpoint"):
-                values[key] = str(text)
-            else:
-                values[key] = tuple(v for v in str(text).split(",") if v)
-        except ValueError:
-            raise InputError(Path(key), f"bad value {text!r}") from None
+            values[key] = parse(str(text))
+        except ValueError as err:
+            raise InputError(Path(f"--param {key}"), f"{text!r} is not {err}") from None
     try:
         return kind(**values)
     except ValueError as err:
