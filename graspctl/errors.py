@@ -16,6 +16,14 @@ class InputError(Exception):
         self.problem = problem
         super().__init__(f"{self.path}: {problem}")
 
+    def __reduce__(self) -> tuple:  # crosses process boundaries (worker pools) with both parts
+        return (type(self), (self.path, self.problem))
+
+
+class OutputError(InputError):
+    """An output that cannot be written (a full disk, a read-only folder): not one capture's fault, so
+    a batch stops at it instead of failing every capture after it."""
+
 
 class CaptureFailure:
     """Stands in for a capture that could not be read, so that a batch can report it and go on."""

@@ -209,3 +209,21 @@ def test_a_cut_off_mcap_recording_gives_what_it_holds(tmp_path, small_captures):
     assert 2 <= len(good) < 6 and len(failures) == 1
     assert "the rest is lost" in failures[0].error.problem
     _assert_intact_equal(good, reference)
+
+
+def test_native_library_chatter_shows_only_with_verbose(tmp_path, small_captures):
+    from graspctl.io.folder import write_folder
+
+    folder = tmp_path / "frames"
+    write_folder(folder, small_captures[:2])
+    depth = folder / "000001.depth.png"
+    data = bytearray(depth.read_bytes())
+    start = data.index(b"IDAT") + 40  # inside the compressed rows: libpng complains, then fails
+    for i in range(start, start + 16):
+        data[i] ^= 0xA5
+    depth.write_bytes(bytes(data))
+    quiet = run("segment", folder, "-o", tmp_path / "a", "-q")
+    assert quiet.returncode == 1
+    assert all(line.startswith("graspctl: ") for line in quiet.stderr.splitlines()), quiet.stderr
+    loud = run("--verbose", "segment", folder, "-o", tmp_path / "b", "-q")
+    assert loud.returncode == 1 and "libpng" in loud.stderr, loud.stderr

@@ -34,6 +34,14 @@ def test_a_machine_three_times_slower_at_everything_passes():
     assert regressions(_report(7.0, 0.15), baseline, GateOptions(max_slowdown=2.0))
 
 
+def test_a_machine_that_looks_faster_is_compared_in_seconds():
+    """The same plan times reported twice, the second calibration taken in a quieter moment: the
+    planner did not get slower, and the gate does not say it did."""
+    assert speed_scale(_report(1.0, 0.02), _report(1.0, 0.05)) == 1.0
+    assert regressions(_report(1.0, 0.02), _report(1.0, 0.05), GateOptions(max_slowdown=1.5)) == []
+    assert regressions(_report(1.6, 0.02), _report(1.0, 0.05), GateOptions(max_slowdown=1.5))
+
+
 def test_reports_without_a_calibration_compare_seconds():
     assert speed_scale(_report(1.0, None), _report(1.0, 0.05)) == 1.0
     assert regressions(_report(3.0, None), _report(1.0, None), GateOptions(max_slowdown=2.0))

@@ -21,7 +21,7 @@ from graspctl.io.folder import FolderSource, write_folder
 from graspctl.io.names import named_file, unsafe_reason
 from graspctl.io.safe_pickle import load_object_npy
 from graspctl.pipeline.msc.net.checkpoint import PACKAGED, read_checkpoint
-from graspctl.pipeline.planning import planner_options
+from graspctl.pipeline.planners import planner_options
 from tests.conftest import shared_data
 from tests.test_cli import assert_input_error, run
 

@@ -12,12 +12,12 @@ import pytest
 from graspctl.core.capture import Capture
 from graspctl.core.cuboid import Cuboid
 from graspctl.core.cuboid_metrics import iou_3d
+from graspctl.core.meshes import box, cylinder
 from graspctl.core.transforms import make_transform
 from graspctl.io.sources import open_captures
 from graspctl.pipeline.segmentation import segment
 from graspctl.reports.detection_metrics import evaluate_capture
 from graspctl.synth.generate import D435_COLOR, SynthOptions, write_dataset
-from graspctl.synth.meshes import box, cylinder
 from graspctl.synth.presets import look_at, table
 from graspctl.synth.render import Body, render
 from tests.conftest import shared_data

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from graspctl.core.camera import CameraIntrinsics
+from graspctl.core.meshes import Mesh, box
 from graspctl.synth.generate import SynthOptions, render_scene
-from graspctl.synth.meshes import Mesh, box
 from graspctl.synth.presets import OBLIQUE_RIG, look_at, sample_cameras
 from graspctl.synth.render import Body, DepthNoise, render
 

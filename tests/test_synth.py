@@ -7,12 +7,12 @@ import open3d as o3d
 import pytest
 from scipy.spatial import ConvexHull
 
+from graspctl.core.meshes import Mesh, box
 from graspctl.core.transforms import transform_points
 from graspctl.io.dataset import DatasetSource
 from graspctl.io.mesh_files import read_mesh_ply
 from graspctl.io.sources import open_captures, open_dataset
 from graspctl.synth.generate import SynthOptions, render_scene, write_dataset
-from graspctl.synth.meshes import Mesh, box
 from graspctl.synth.presets import PRESETS
 from graspctl.synth.render import camera_rays
 

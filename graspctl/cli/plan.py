@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from functools import partial
 from pathlib import Path
 from typing import Annotated
 
@@ -13,7 +14,9 @@ from graspctl.errors import InputError
 from graspctl.grippers.registry import load_gripper
 from graspctl.io.grasp_json import read_grasps
 from graspctl.pipeline.batch import cluster_executor, count_captures
-from graspctl.pipeline.planning import DEPTH_ONLY, GROUND_TRUTH, PLANNERS, PlanRequest, plan_source
+from graspctl.pipeline.planners import PER_CAPTURE, planner_entry
+from graspctl.pipeline.planning import GROUND_TRUTH, PlanRequest, plan_source
+from graspctl.reports.hand_pictures import draw_planned_object
 
 
 def plan_command(
@@ -63,9 +66,8 @@ def plan_command(
     graspctl plan data/msc-bin --planner msc-net --gripper msc4 -o out/msc;
     graspctl plan ../shared/data/sorour-3view --planner spheres --gripper panda -o out/spheres
     """
-    if planner not in PLANNERS:
-        raise InputError(Path(planner), f"unknown planner; choose one of {', '.join(PLANNERS)}")
-    takes_detections = planner != "spheres" and planner not in DEPTH_ONLY
+    entry = planner_entry(planner)
+    takes_detections = entry.detections
     if takes_detections and (detections is None) == (not gt_detections):
         raise InputError(source, "give exactly one of --detections DIR and --gt-detections")
     if not takes_detections and (detections is not None or gt_detections):
@@ -79,13 +81,13 @@ def plan_command(
     request = PlanRequest(
         planner, load_gripper(gripper), GROUND_TRUTH if gt_detections else detections, params
     )
-    total = None if planner == "spheres" else count_captures(source)
-    with progress_bar(
-        "plan", total, quiet, unit="objects" if planner == "spheres" else "captures"
-    ) as advance:
+    per_capture = entry.per == PER_CAPTURE
+    total = count_captures(source) if per_capture else None
+    on_object = partial(draw_planned_object, out, request.gripper.name) if png else None
+    with progress_bar("plan", total, quiet, unit="captures" if per_capture else "objects") as advance:
         executor = cluster_executor(cluster) if cluster else None
         result = plan_source(
-            source, request, out, on_capture=advance, jobs=jobs, resume=resume, executor=executor, png=png
+            source, request, out, advance, jobs, resume, executor=executor, on_object=on_object
         )
     for capture, reason in result.failed:
         typer.echo(f"graspctl: capture {capture} of {source} failed: {reason}", err=True)
@@ -95,7 +97,8 @@ def plan_command(
         typer.echo(
             f"wrote {len(result.written)} grasp files to {out} ({len(empty)} without a feasible grasp{kept})"
         )
-    what = "view sets" if planner == "spheres" else "captures"
-    finish_batch(source, len(result.written) + len(result.kept), len(result.failed), allow_failures, what)
+    finish_batch(
+        source, len(result.written) + len(result.kept), len(result.failed), allow_failures, entry.unit
+    )
     if require_grasp and empty:
         raise typer.Exit(1)

@@ -87,7 +87,7 @@ def _geometry_triangles(obj, pose: np.ndarray) -> np.ndarray | None:
 
 
 def _primitive(shape: str, size: list[float], pose: np.ndarray) -> np.ndarray:
-    from graspctl.synth import meshes
+    from graspctl.core import meshes
 
     if shape == "box":
         mesh = meshes.box(tuple(size), spacing=max(size))

@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-from graspctl.errors import InputError
+from graspctl.errors import InputError, OutputError
+
+# what a full disk, a quota, a size limit or a read-only folder make a write fail with
+WRITE_ERRORS = {errno.ENOSPC, errno.EFBIG, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM}
 
 
 def output_folder(path: str | Path) -> Path:
@@ -33,10 +37,22 @@ def atomic_path(destination: str | Path) -> Iterator[Path]:
     """
     destination = Path(destination)
     output_folder(destination.parent)
-    tmp_dir = Path(tempfile.mkdtemp(prefix=f".{destination.name}.", dir=destination.parent))
+    try:
+        tmp_dir = Path(tempfile.mkdtemp(prefix=f".{destination.name}.", dir=destination.parent))
+    except OSError as err:
+        raise OutputError(destination, f"cannot be written ({err.strerror or err})") from None
     tmp = tmp_dir / destination.name
     try:
-        yield tmp
+        try:
+            yield tmp
+        except OutputError as err:  # named by where it was going, not by the temporary it was in
+            if err.path == tmp or tmp in err.path.parents:
+                raise OutputError(destination / err.path.relative_to(tmp), err.problem) from None
+            raise
+        except OSError as err:
+            if err.errno not in WRITE_ERRORS:
+                raise
+            raise OutputError(destination, f"cannot be written ({err.strerror or err})") from None
         if tmp.is_dir() and destination.exists() and not destination.is_dir():
             raise InputError(destination, "is a file, so a folder cannot be written in its place")
         if destination.is_dir() and not destination.is_symlink():

@@ -13,8 +13,15 @@ from graspctl.core.transforms import is_rigid, is_rotation, matrix_from_quat_xyz
 from graspctl.errors import InputError
 from graspctl.io.atomic import write_text_atomic
 from graspctl.io.jsonfile import read_json_object
+from graspctl.io.names import named_file
 
 SCHEMA = "graspctl.grasps/1"
+GRASPS_SUFFIX = ".grasps.json"
+
+
+def grasps_path(folder: str | Path, capture: str) -> Path:
+    """Where the grasp file of `capture` goes in `folder` (the id checked by `io.names`)."""
+    return named_file(folder, capture, GRASPS_SUFFIX)
 
 
 def grasp_to_dict(grasp: Grasp) -> dict[str, Any]:

@@ -9,7 +9,6 @@ The captures are read in this process and handed out in order, so the outputs do
 from __future__ import annotations
 
 import ctypes
-import json
 import multiprocessing
 import os
 import signal
@@ -23,15 +22,10 @@ from pathlib import Path
 from typing import Protocol
 
 from graspctl.core.capture import Capture
-from graspctl.errors import CaptureFailure, InputError
-from graspctl.io.atomic import write_text_atomic
-from graspctl.io.jsonfile import read_json_object
+from graspctl.errors import CaptureFailure, InputError, OutputError
 from graspctl.io.limits import MAX_PIXELS_VARIABLE, max_pixels
 from graspctl.io.request import same_request
 from graspctl.io.sources import open_captures
-
-FAILURES_FILE = "failures.json"
-FAILURES_SCHEMA = "graspctl.failures/1"
 
 
 def check_size(capture: Capture, limit: int) -> None:
@@ -175,6 +169,8 @@ def _attempt(process: Callable[[Capture], Path], capture: Capture) -> Path | str
     """The written path, or the one-line reason the capture failed."""
     try:
         return process(capture)
+    except OutputError:
+        raise  # a full disk fails every capture after it: the batch stops here
     except (ValueError, InputError) as err:
         return str(err).splitlines()[0] if str(err) else type(err).__name__
 
@@ -209,30 +205,6 @@ def finished_when_valid(
             return False
 
     return done
-
-
-def write_failures(folder: str | Path, result: BatchResult) -> Path | None:
-    """`failures.json` beside the outputs, naming each capture that failed and why (removed when none
-    did), so that evaluation counts them instead of silently scoring the rest."""
-    path = Path(folder) / FAILURES_FILE
-    if not result.failed:
-        path.unlink(missing_ok=True)
-        return None
-    data = {"schema": FAILURES_SCHEMA, "failures": [{"capture": c, "reason": r} for c, r in result.failed]}
-    write_text_atomic(path, json.dumps(data, indent=1) + "\n")
-    return path
-
-
-def read_failures(folder: str | Path) -> dict[str, str]:
-    """Capture id -> reason from a folder's `failures.json` (empty when there is none)."""
-    path = Path(folder) / FAILURES_FILE
-    if not path.exists():
-        return {}
-    data = read_json_object(path, FAILURES_SCHEMA)
-    try:
-        return {str(f["capture"]): str(f["reason"]) for f in data["failures"]}
-    except (KeyError, TypeError):
-        raise InputError(path, "failures must be a list of {capture, reason}") from None
 
 
 def count_captures(source: str | Path) -> int | None:

@@ -10,8 +10,9 @@ from pathlib import Path
 from graspctl.core.capture import Capture
 from graspctl.io.atomic import output_folder
 from graspctl.io.detections_json import DetectionSet, detections_path, read_detections, write_detections
+from graspctl.io.failures import write_failures
 from graspctl.io.request import request_record
-from graspctl.pipeline.batch import BatchResult, finished_when_valid, run_per_capture, write_failures
+from graspctl.pipeline.batch import BatchResult, finished_when_valid, run_per_capture
 from graspctl.pipeline.segmentation import SegmentOptions, segment
 
 DETECTOR_NAME = "segment"
@@ -53,5 +54,5 @@ def segment_source(
         else None,
         executor=executor,
     )
-    write_failures(out, result)
+    write_failures(out, result.failed)
     return result

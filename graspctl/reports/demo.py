@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 from graspctl.grippers.registry import load_gripper
@@ -14,6 +15,7 @@ from graspctl.pipeline.planning import GROUND_TRUTH, PlanRequest, plan_source
 from graspctl.pipeline.segment_batch import segment_source
 from graspctl.pipeline.segmentation import SegmentOptions
 from graspctl.reports.evaluate import evaluate
+from graspctl.reports.hand_pictures import draw_planned_object
 from graspctl.reports.report import Report, write_report
 
 DEMO_ROOT = Path(__file__).resolve().parents[1] / "data" / "demo"
@@ -69,7 +71,12 @@ def run_demo(out: str | Path, on_step: Callable[[str], None] | None = None) -> D
         for gripper in grippers:
             step(f"{scene}: register and plan spheres / {gripper}")
             runs.append(folder / f"grasps-{gripper}")
-            plan_source(data, PlanRequest("spheres", load_gripper(gripper)), runs[-1], png=True)
+            plan_source(
+                data,
+                PlanRequest("spheres", load_gripper(gripper)),
+                runs[-1],
+                on_object=partial(draw_planned_object, runs[-1], gripper),
+            )
         _evaluate(result, scene, data, folder, runs, step)
     return result
 

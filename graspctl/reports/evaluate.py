@@ -19,10 +19,9 @@ from graspctl.errors import InputError
 from graspctl.io.dataset import DatasetSource, GroundTruth
 from graspctl.io.detections_json import SUFFIX as DETECTIONS_SUFFIX
 from graspctl.io.detections_json import read_detections
-from graspctl.io.grasp_json import read_grasps
+from graspctl.io.grasp_json import GRASPS_SUFFIX, read_grasps
 from graspctl.io.registration_json import FILE as REGISTRATION_FILE
 from graspctl.io.sources import open_captures
-from graspctl.pipeline.planning import GRASPS_SUFFIX
 from graspctl.reports.calibration import calibration_seconds
 from graspctl.reports.detection_metrics import CaptureResult, MatchOptions, evaluate_capture
 from graspctl.reports.grasp_checks import CheckOptions

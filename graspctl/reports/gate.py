@@ -4,7 +4,8 @@ Rows match on kind, planner, gripper, scenario and detections. A row regresses w
 fell by more than `max_drop`, its median time grew beyond `max_slowdown` times the baseline's, or it is
 missing altogether. Times are compared in units of the calibration workload each report timed on its
 own machine (`calibration_s`), so that a machine busy with something else, slower at both, does not
-look like a slower planner; a report without one is compared in seconds. A median under `min_time_s`
+look like a slower planner (a machine that looks faster is compared in seconds); a report without one
+is compared in seconds. A median under `min_time_s`
 counts as that long: a 40 ms plan of two captures varies by 2x from run to run on its own.
 """
 
@@ -67,12 +68,15 @@ def regressions(report: dict, baseline: dict, options: GateOptions) -> list[str]
 
 
 def speed_scale(report: dict, baseline: dict) -> float:
-    """How much slower this report's machine ran the calibration workload than the baseline's (1.0
-    when either report lacks it)."""
+    """How much slower this report's machine ran the calibration workload than the baseline's: 1.0
+    when either report lacks it, and never below 1.0. The workload is timed when the report is made,
+    not when the plans were, so a calibration taken in a quiet moment after busy planning would make
+    the machine look faster than it planned; it may excuse a slower machine, never convict a planner
+    on a faster one."""
     now, then = report.get("calibration_s"), baseline.get("calibration_s")
     if not now or not then:
         return 1.0
-    return float(now) / float(then)
+    return max(1.0, float(now) / float(then))
 
 
 def read_baseline(path: str | Path) -> dict:

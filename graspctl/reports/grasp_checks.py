@@ -27,11 +27,11 @@ import numpy as np
 from graspctl.core.cuboid import Cuboid
 from graspctl.core.grasp import Grasp
 from graspctl.core.labels import ObjectLabel, SceneLabels
+from graspctl.core.meshes import box
 from graspctl.core.transforms import plane_basis
 from graspctl.grippers.spec import GripperSpec
 from graspctl.io.mesh_files import read_mesh
 from graspctl.reports.points_truth import MEASURED_ID
-from graspctl.synth.meshes import box
 
 TABLE_ID = "table"
 BACK_M = 0.05  # cups and magnets are checked from this far behind their contact

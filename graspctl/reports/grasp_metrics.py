@@ -19,8 +19,8 @@ from graspctl.errors import InputError
 from graspctl.grippers.registry import load_gripper
 from graspctl.grippers.spec import GripperSpec
 from graspctl.io.dataset import GroundTruth
+from graspctl.io.failures import read_failures
 from graspctl.io.grasp_json import read_grasps
-from graspctl.pipeline.batch import read_failures
 from graspctl.reports.grasp_checks import CheckOptions, GroundTruthScene, check_grasp
 from graspctl.reports.points_truth import PointsGroundTruthScene
 from graspctl.reports.report import Report

@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from graspctl.io.atomic import save_figure_atomic
+from graspctl.io.names import named_file
+from graspctl.pipeline.planning import PlannedObject
 from graspctl.pipeline.spheres.special_ellipsoid import SpecialEllipsoids
 
 
@@ -73,3 +75,10 @@ def _three_views(layers, focus: np.ndarray, path: str | Path, title: str) -> Pat
         if column == 0:
             axes.legend(loc="upper left", fontsize="small")
     return save_figure_atomic(figure, path, dpi=90)
+
+
+def draw_planned_object(folder: str | Path, gripper_name: str, planned: PlannedObject) -> Path:
+    """`<folder>/<view set>.png`: a view set's object, table and gripper at its chosen pose."""
+    path = named_file(folder, planned.name, ".png", "view set")
+    title = f"{planned.name} / {gripper_name}"
+    return draw_hand_grasp(planned.points, planned.table_points, planned.gripper_points, path, title)

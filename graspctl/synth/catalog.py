@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
+from graspctl.core import meshes
+from graspctl.core.meshes import Mesh
 from graspctl.errors import InputError
-from graspctl.synth import meshes
-from graspctl.synth.meshes import Mesh
 
 STEEL_KG_M3 = 7850.0
 

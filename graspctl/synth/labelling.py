@@ -7,9 +7,9 @@ from scipy.spatial import ConvexHull, QhullError
 
 from graspctl.core.cuboid import Cuboid
 from graspctl.core.labels import ObjectLabel, PlanarPatch, SceneLabels
+from graspctl.core.meshes import Mesh
 from graspctl.core.transforms import invert, plane_basis, transform_points
 from graspctl.synth.catalog import mesh_file_name
-from graspctl.synth.meshes import Mesh
 from graspctl.synth.placement import Layout
 from graspctl.synth.render import RenderedView
 

@@ -16,9 +16,9 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 from scipy.spatial.transform import Rotation
 
+from graspctl.core.meshes import Mesh
 from graspctl.core.transforms import plane_basis
 from graspctl.synth.catalog import ObjectClass
-from graspctl.synth.meshes import Mesh
 
 CONTACT_TOL_M = 0.0015
 CLEARANCE_M = 1e-4  # left between touching surfaces so that contact never becomes penetration

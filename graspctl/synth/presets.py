@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from graspctl.core.meshes import box
 from graspctl.synth.catalog import ObjectClass, parametric_classes
-from graspctl.synth.meshes import box
 from graspctl.synth.placement import (
     CollisionWorld,
     Layout,

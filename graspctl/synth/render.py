@@ -10,7 +10,7 @@ from functools import lru_cache
 import numpy as np
 
 from graspctl.core.camera import CameraIntrinsics
-from graspctl.synth.meshes import Mesh
+from graspctl.core.meshes import Mesh
 
 LIGHT_DIRECTION = np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])
 STATIC_CELL_M = 0.03  # the static bodies' random-shade cells

@@ -51,6 +51,7 @@ class Fault:
     suffix: str = DETECTIONS
     env: dict[str, str] = field(default_factory=dict)
     marker: str | None = None  # a file that exists only if code from the data ran
+    file_size_limit: int | None = None  # bytes: a full disk, as RLIMIT_FSIZE makes larger writes fail
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -862,6 +863,21 @@ def option_faults(c: Corpus) -> None:
     )
 
     # output folders
+    for command, source, extra, names in (
+        ("segment", c.base / "folder", [], ".detections.json"),
+        ("plan", tabletop, ["--gt-detections"], ".grasps.json"),
+        ("synth", None, ["--preset", "tabletop", "--count", "1"], "out/captures/000000."),
+    ):
+        here = c.folder(f"disk-full-{command}")
+        args = [command, *([source] if source else []), *extra]
+        c.add(
+            f"{command} onto a disk that fills after 100 bytes",
+            here,
+            args,
+            "refused",
+            names=names,
+            file_size_limit=100,
+        )
     here = c.folder("out-is-a-file")
     (here / "taken").write_text("x")
     c.add_raw(

@@ -30,16 +30,20 @@ def _mapped_bytes() -> int:
     return 0
 
 
-def _child(fault: dict, out_dir: Path) -> None:
-    """In the forked child: limits, redirections, then the command; never returns."""
+def _child(fault: dict, pipes: tuple[int, int]) -> None:
+    """In the forked child: limits, redirections (to pipes, which no file size limit touches), then
+    the command; never returns."""
     code = 3
     try:
-        limit = _mapped_bytes() + MEMORY_HEADROOM
-        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
-        for fd, name in ((1, "stdout"), (2, "stderr")):
-            target = os.open(out_dir / name, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        for fd, target in zip((1, 2), pipes, strict=True):
             os.dup2(target, fd)
             os.close(target)
+        limit = _mapped_bytes() + MEMORY_HEADROOM
+        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+        if fault.get("file_size_limit"):  # a disk that fills: writes past this many bytes fail (EFBIG)
+            signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+            size = fault["file_size_limit"]
+            resource.setrlimit(resource.RLIMIT_FSIZE, (size, size))
         sys.stdout = os.fdopen(1, "w", buffering=1, closefd=False)
         sys.stderr = os.fdopen(2, "w", buffering=1, closefd=False)
         os.environ.update(fault.get("env", {}))
@@ -62,47 +66,82 @@ def _child(fault: dict, out_dir: Path) -> None:
         os._exit(code)
 
 
-def run_corpus(faults: list[dict], work: Path) -> list[dict]:
+def run_corpus(faults: list[dict]) -> list[dict]:
     """Each fault's exit code, stdout, stderr, peak memory and time, in corpus order."""
     import graspctl.cli.app  # noqa: F401  (imported here once, so that every fork starts warm)
 
     results: dict[int, dict] = {}
-    running: dict[int, tuple[int, float, Path]] = {}
+    running: dict[int, _Run] = {}
     queue = list(enumerate(faults))
     while queue or running:
         while queue and len(running) < PARALLEL:
             index, fault = queue.pop(0)
-            out_dir = work / f"{index:04d}"
-            out_dir.mkdir(parents=True, exist_ok=True)
+            (out_read, out_write), (err_read, err_write) = os.pipe(), os.pipe()
             pid = os.fork()
             if pid == 0:
-                _child(fault, out_dir)
-            running[pid] = (index, time.monotonic(), out_dir)
+                os.close(out_read)
+                os.close(err_read)
+                _child(fault, (out_write, err_write))
+            os.close(out_write)
+            os.close(err_write)
+            running[pid] = _Run(index, time.monotonic(), {out_read: bytearray(), err_read: bytearray()})
+        for run in running.values():
+            run.drain()
         pid, status, usage = os.wait4(-1, os.WNOHANG)
         if pid == 0:
-            for child, (_, started, _) in list(running.items()):
-                if time.monotonic() - started > TIME_LIMIT_S:
+            for child, run in running.items():
+                if time.monotonic() - run.started > TIME_LIMIT_S:
                     os.kill(child, signal.SIGKILL)
             time.sleep(0.01)
             continue
-        index, started, out_dir = running.pop(pid)
+        run = running.pop(pid)
+        run.drain(until_closed=True)
+        stdout, stderr = (bytes(b).decode(errors="replace") for b in run.output.values())
         code = os.waitstatus_to_exitcode(status)
-        results[index] = {
-            "name": faults[index]["name"],
+        results[run.index] = {
+            "name": faults[run.index]["name"],
             "rc": code,
-            "stdout": (out_dir / "stdout").read_text(errors="replace"),
-            "stderr": (out_dir / "stderr").read_text(errors="replace"),
+            "stdout": stdout,
+            "stderr": stderr,
             "max_rss_mb": usage.ru_maxrss / 1024,
-            "seconds": time.monotonic() - started,
+            "seconds": time.monotonic() - run.started,
             "timed_out": code == -signal.SIGKILL,
         }
     return [results[i] for i in range(len(faults))]
 
 
+class _Run:
+    """A running fault: its corpus index, start time and what it has written to its two pipes."""
+
+    def __init__(self, index: int, started: float, output: dict[int, bytearray]) -> None:
+        self.index, self.started, self.output = index, started, output
+        for fd in output:
+            os.set_blocking(fd, False)
+
+    def drain(self, until_closed: bool = False) -> None:
+        for fd, buffer in self.output.items():
+            while True:
+                try:
+                    chunk = os.read(fd, 65536)
+                except BlockingIOError:
+                    if until_closed:
+                        time.sleep(0.001)
+                        continue
+                    break
+                except OSError:
+                    break
+                if not chunk:
+                    break
+                buffer += chunk
+        if until_closed:
+            for fd in self.output:
+                os.close(fd)
+
+
 def main() -> None:
     corpus, results = Path(sys.argv[1]), Path(sys.argv[2])
     faults = json.loads(corpus.read_text())
-    done = run_corpus(faults, results.parent / "runs")
+    done = run_corpus(faults)
     results.write_text(json.dumps(done, indent=1))
 
 

@@ -15,8 +15,8 @@ import numpy as np
 
 from graspctl.core.camera import CameraIntrinsics
 from graspctl.core.detection import Detection
+from graspctl.core.meshes import box
 from graspctl.io.mesh_files import read_mesh
-from graspctl.synth.meshes import box
 
 WINDOW_PAD_PX = 3
 

@@ -1,4 +1,5 @@
-"""Triangle meshes as plain arrays, with the few geometric quantities scene generation needs."""
+"""Triangle meshes as plain arrays (primitives: box, cylinder, solids of revolution), with the few geometric
+quantities that scene generation, visibility and grasp checks need."""
 
 from __future__ import annotations
 
