@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 
+from graspctl.core.physics import GRAVITY_M_S2 as GRAVITY
 from graspctl.grippers.registry import load_gripper
 from graspctl.io.grasp_json import read_grasps
 from graspctl.io.sources import open_captures
@@ -21,7 +22,7 @@ from graspctl.pipeline.msc.net.model import MultipleCupSuctionNet, NetConfig, su
 from graspctl.pipeline.msc.net.rotated_iou import rotated_iou, rotated_iou_loss
 from graspctl.pipeline.msc.net.samples import Sample, SurfaceLabel
 from graspctl.pipeline.msc.net.targets import grasp_loss, mask_loss
-from graspctl.pipeline.msc.scoring import GRAVITY, stability
+from graspctl.pipeline.msc.scoring import stability
 from tests.conftest import shared_data
 from tests.test_cli import run
 

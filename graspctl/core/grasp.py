@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from graspctl.core.capture import Capture
+
 MODALITIES = (
     "two_finger",
     "suction",
@@ -75,7 +77,7 @@ class GraspPlan:
     @classmethod
     def ranked(
         cls,
-        capture,
+        capture: Capture,
         planner: str,
         gripper: str,
         grasps: list[Grasp],

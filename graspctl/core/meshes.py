@@ -6,6 +6,7 @@ from __future__ import annotations
 import itertools
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 
@@ -18,10 +19,10 @@ class Mesh:
     triangles: np.ndarray
 
     @classmethod
-    def from_open3d(cls, mesh) -> Mesh:
+    def from_open3d(cls, mesh: Any) -> Mesh:
         return cls(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.triangles, dtype=np.int32))
 
-    def to_open3d(self):
+    def to_open3d(self) -> Any:
         import open3d as o3d
 
         return o3d.geometry.TriangleMesh(
@@ -103,8 +104,8 @@ def revolved(profile: np.ndarray, segments: int = 32) -> Mesh:
     The first and last profile points must lie on the axis (radius 0) so the solid is closed.
     """
     angles = np.linspace(0, 2 * np.pi, segments, endpoint=False)
-    index = []
-    vertices = []
+    index: list[list[int]] = []
+    vertices: list[list[float]] = []
     for radius, z in profile:
         if radius == 0:
             index.append([len(vertices)] * segments)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -32,7 +33,7 @@ class PointCloud:
     def __len__(self) -> int:
         return len(self.points)
 
-    def to_open3d(self):
+    def to_open3d(self) -> Any:
         """An `open3d.geometry.PointCloud` with points, colours and normals (float64 copies)."""
         import open3d as o3d
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -44,7 +45,7 @@ def collision_bodies(spec: GripperSpec, q: np.ndarray | None = None) -> list[tup
     return [(name, b) for name, b in bodies if b is not None]
 
 
-def _below(model, base: int) -> set[int]:
+def _below(model: Any, base: int) -> set[int]:
     """Frames at or below `base` in the kinematic tree (the hand, not the arm it is mounted on)."""
     keep = set()
     for frame in range(len(model.frames)):
@@ -60,7 +61,7 @@ def _below(model, base: int) -> set[int]:
     return keep
 
 
-def _geometry_triangles(obj, pose: np.ndarray) -> np.ndarray | None:
+def _geometry_triangles(obj: Any, pose: np.ndarray) -> np.ndarray | None:
     import open3d as o3d
 
     path = obj.meshPath
@@ -90,7 +91,7 @@ def _primitive(shape: str, size: list[float], pose: np.ndarray) -> np.ndarray:
     from graspctl.core import meshes
 
     if shape == "box":
-        mesh = meshes.box(tuple(size), spacing=max(size))
+        mesh = meshes.box((size[0], size[1], size[2]), spacing=max(size))
     elif shape == "cylinder":
         mesh = meshes.cylinder(size[0], size[1], 24)
     else:

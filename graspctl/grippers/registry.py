@@ -66,4 +66,4 @@ def robot_data_root() -> Path:
     )
     if marker is None:
         raise InputError(Path("example-robot-data"), "the package holds no robots folder")
-    return Path(dist.locate_file(marker)).parents[3]
+    return Path(str(dist.locate_file(marker))).parents[3]

@@ -9,6 +9,10 @@ import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 from graspctl.errors import InputError, OutputError
 
@@ -75,7 +79,7 @@ def write_bytes_atomic(destination: str | Path, data: bytes) -> None:
         tmp.write_bytes(data)
 
 
-def save_figure_atomic(figure, destination: str | Path, dpi: int = 90) -> Path:
+def save_figure_atomic(figure: Figure, destination: str | Path, dpi: int = 90) -> Path:
     """A matplotlib figure written as PNG through a temporary file, then closed."""
     import matplotlib.pyplot as plt
 

@@ -64,7 +64,7 @@ class BagSource:
     def __enter__(self) -> BagSource:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     # --- topic choice ------------------------------------------------------------------------------
@@ -194,29 +194,24 @@ class BagSource:
     def _capture(
         self,
         index: int,
-        color: Stamped[Message],
-        depth: Stamped[Message],
+        color: Stamped[Message | Damaged],
+        depth: Stamped[Message | Damaged],
         infos: list[tuple[int, CameraIntrinsics]],
         tf: TfTree,
     ) -> Capture:
-        for frame in (color, depth):
-            if isinstance(frame.item, Damaged):
-                raise InputError(
-                    self.path,
-                    f"capture {index}: {frame.item.topic} at {_seconds(frame.stamp_ns)}: {frame.item.reason}",
-                )
+        color_message, depth_message = self._readable(index, color), self._readable(index, depth)
         try:
-            color_image = rosmsg.decode_image(color.item.msg, color.item.msgtype)
-            depth_image = rosmsg.decode_image(depth.item.msg, depth.item.msgtype)
+            color_image = rosmsg.decode_image(color_message.msg, color_message.msgtype)
+            depth_image = rosmsg.decode_image(depth_message.msg, depth_message.msgtype)
         except CodecError as err:
             raise InputError(self.path, f"capture {index}: {err}") from None
         if not depth_image.is_depth:
             raise InputError(
-                self.path, f"{depth.item.topic} has encoding {depth_image.encoding}, not a depth one"
+                self.path, f"{depth_message.topic} has encoding {depth_image.encoding}, not a depth one"
             )
         if color_image.is_depth:
             raise InputError(
-                self.path, f"{color.item.topic} has encoding {color_image.encoding}, not a colour one"
+                self.path, f"{color_message.topic} has encoding {color_image.encoding}, not a colour one"
             )
         rgb, metres = color_image.as_rgb(), depth_image.as_depth()
         if rgb.shape[:2] != metres.shape:
@@ -242,6 +237,13 @@ class BagSource:
             source_path=str(self.path),
             source_index=index,
         )
+
+    def _readable(self, index: int, frame: Stamped[Message | Damaged]) -> Message:
+        """The frame's message, or the InputError that names capture `index` when it is damaged."""
+        if isinstance(frame.item, Damaged):
+            where = f"{frame.item.topic} at {_seconds(frame.stamp_ns)}"
+            raise InputError(self.path, f"capture {index}: {where}: {frame.item.reason}")
+        return frame.item
 
     def _world_pose(self, tf: TfTree, camera_frame: str, stamp_ns: int) -> np.ndarray | None:
         camera_frame = camera_frame.lstrip("/")

@@ -20,6 +20,7 @@ import sqlite3
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from graspctl.errors import InputError
 
@@ -36,7 +37,7 @@ class Message:
     topic: str
     msgtype: str
     log_time_ns: int
-    msg: object
+    msg: Any  # a rosbags message object of `msgtype`
 
 
 @dataclass(frozen=True)
@@ -90,7 +91,7 @@ class RosbagsStream:
 
     damage = ""  # rosbags reads the index whole at open: a bag it opens has none to report
 
-    def _sqlite_raw(self, connections: list) -> Iterator[tuple[object, int, bytes] | Damaged]:
+    def _sqlite_raw(self, connections: list[Any]) -> Iterator[tuple[Any, int, bytes] | Damaged]:
         """(connection, log time, raw bytes) of each row, or `Damaged` for a row that cannot be read."""
         by_topic = {c.topic: c for c in connections}
         for database in sorted(self.path.glob("*.db3")):
@@ -129,7 +130,7 @@ class RosbagsStream:
         self._reader.close()
 
 
-def _ros1_raw(connections: list) -> Iterator[tuple[object, int, bytes] | Damaged]:
+def _ros1_raw(connections: list[Any]) -> Iterator[tuple[Any, int, bytes] | Damaged]:
     """(connection, log time, raw bytes) in log-time order from a ROS 1 bag, chunk by chunk.
 
     rosbags' own `messages()` stops at the first chunk that does not decompress; this walks the same
@@ -222,7 +223,7 @@ class McapStream:
         """Why part of the container could not be read, found while opening it ("" when nothing)."""
         return next((f"{file.path.name}: {file.damage}" for file in self._files if file.damage), "")
 
-    def _register(self, schema, msgtype: str) -> None:
+    def _register(self, schema: Any, msgtype: str) -> None:
         if msgtype in self._registered:
             return
         from rosbags.typesys import get_types_from_msg
@@ -279,6 +280,7 @@ class _McapFile:
         if self._linear_topics is not None:
             return self._linear_topics
         summary = self._summary
+        assert summary is not None  # a file without one was scanned front to back at opening
         counts = summary.statistics.channel_message_counts if summary.statistics else {}
         out = []
         for channel_id, channel in summary.channels.items():
@@ -287,7 +289,7 @@ class _McapFile:
             out.append((channel.topic, msgtype, int(counts.get(channel_id, 0))))
         return out
 
-    def records(self, topics: set[str]) -> Iterator[tuple[object, object, object] | Damaged]:
+    def records(self, topics: set[str]) -> Iterator[tuple[Any, Any, Any] | Damaged]:
         """(schema, channel, message) in log-time order within each chunk, chunks in time order."""
         if self._summary is None:
             yield from self._linear(topics)
@@ -295,6 +297,7 @@ class _McapFile:
         from mcap.data_stream import ReadDataStream
         from mcap.reader import SeekingReader
         from mcap.records import Chunk, MessageIndex
+        from mcap.records import Message as McapMessage
         from mcap.stream_reader import breakup_chunk
 
         summary = self._summary
@@ -328,21 +331,20 @@ class _McapFile:
                     for stamp in times:
                         yield Damaged(wanted[channel_id].topic, stamp, reason)
                 continue
-            messages = [
-                r for r in records if getattr(r, "channel_id", None) in wanted and hasattr(r, "log_time")
-            ]
+            messages = [r for r in records if isinstance(r, McapMessage) and r.channel_id in wanted]
             for message in sorted(messages, key=lambda m: m.log_time):
                 channel = wanted[message.channel_id]
                 yield summary.schemas.get(channel.schema_id), channel, message
 
-    def _linear(self, topics: set[str] | None) -> Iterator[tuple[object, object, object] | Damaged]:
+    def _linear(self, topics: set[str] | None) -> Iterator[tuple[Any, Any, Any] | Damaged]:
         """Every record front to back (what a cut-off recording still holds), then a `Damaged` for
         the point where the file ends or breaks, when it does before its footer."""
-        from mcap.records import Channel, Chunk, Message, MessageIndex, Schema
+        from mcap.records import Channel, Chunk, MessageIndex, Schema
+        from mcap.records import Message as McapMessage
         from mcap.stream_reader import StreamReader, breakup_chunk
 
-        schemas: dict[int, object] = {}
-        channels: dict[int, object] = {}
+        schemas: dict[int, Any] = {}
+        channels: dict[int, Any] = {}
         last_time = 0
         damaged: tuple[int, str, bool] | None = None  # a damaged chunk: start time, reason, named yet
         self._file.seek(0)
@@ -376,7 +378,7 @@ class _McapFile:
                         schemas[item.id] = item
                     elif isinstance(item, Channel):
                         channels[item.id] = item
-                    elif isinstance(item, Message) and item.channel_id in channels:
+                    elif isinstance(item, McapMessage) and item.channel_id in channels:
                         channel = channels[item.channel_id]
                         last_time = max(last_time, item.log_time)
                         if topics is None or channel.topic in topics:

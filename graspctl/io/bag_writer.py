@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -111,11 +112,11 @@ def cloud_messages(
 class _Connections:
     """Registers a topic with the writer on its first message, so no empty topics are written."""
 
-    def __init__(self, register: Callable[[str, str], object]) -> None:
+    def __init__(self, register: Callable[[str, str], Any]) -> None:
         self._register = register
-        self._known: dict[str, object] = {}
+        self._known: dict[str, Any] = {}
 
-    def __getitem__(self, topic_and_type: tuple[str, str]) -> object:
+    def __getitem__(self, topic_and_type: tuple[str, str]) -> Any:
         topic, msgtype = topic_and_type
         if topic not in self._known:
             self._known[topic] = self._register(topic, msgtype)
@@ -154,7 +155,7 @@ def write_rosbag1(
                 writer.write(connections[topic, msgtype], stamp, typestore.serialize_ros1(msg, msgtype))
 
 
-def _ros1_typestore():
+def _ros1_typestore() -> Any:
     """Noetic's standard types plus tf2_msgs/TFMessage, which rosbags' Noetic store does not ship."""
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 

@@ -6,7 +6,7 @@ holds them beside a bag, keyed by capture id; either way the captures come out w
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sized
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -56,7 +56,9 @@ class DatasetSource:
         self.format = f"dataset ({self.inner.format})"
 
     def __len__(self) -> int:
-        return len(self.inner)  # type: ignore[arg-type]  (TypeError when the container cannot tell)
+        if not isinstance(self.inner, Sized):  # a bag does not know how many pairs it holds
+            raise TypeError(f"a {self.inner.format} source does not know its length")
+        return len(self.inner)
 
     @property
     def scenario(self) -> str:
@@ -101,7 +103,7 @@ class DatasetSource:
         self.close()
 
 
-def _mask(path: Path, default):
+def _mask(path: Path, default: np.ndarray | None) -> np.ndarray | None:
     if not path.exists():
         return default
     try:

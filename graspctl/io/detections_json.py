@@ -43,9 +43,9 @@ def detections_path(folder: str | Path, capture: str) -> Path:
 def write_detections(folder: str | Path, result: DetectionSet) -> Path:
     folder = Path(folder)
     masks_name = None
-    masked = [d for d in result.detections if d.mask is not None]
-    if masked:
-        label = np.zeros(masked[0].mask.shape, np.uint16)
+    masks = [d.mask for d in result.detections if d.mask is not None]
+    if masks:
+        label = np.zeros(masks[0].shape, np.uint16)
         for index, detection in enumerate(result.detections):
             if detection.mask is not None:
                 label[detection.mask & (label == 0)] = index + 1

@@ -167,7 +167,7 @@ class FolderSource:
             )
         return image_codec.to_depth_metres(raw, self.depth_scale)
 
-    def _read_mask(self, frame_id: str, kind: str, dtype) -> np.ndarray | None:
+    def _read_mask(self, frame_id: str, kind: str, dtype: type | None) -> np.ndarray | None:
         path = self.path / f"{frame_id}.{kind}.png"
         if not path.exists():
             return None

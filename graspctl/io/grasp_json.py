@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -142,7 +143,7 @@ _GRASP_KEYS = {
 def validate(data: Any, path: Path) -> None:
     """Raise InputError naming the first field that breaks the `graspctl.grasps/1` contract."""
 
-    def fail(problem: str) -> None:
+    def fail(problem: str) -> NoReturn:
         raise InputError(path, problem)
 
     if not isinstance(data, dict):
@@ -185,7 +186,7 @@ def validate(data: Any, path: Path) -> None:
             fail(f"{where}.contacts must be a list of 3-D points")
 
 
-def _check_keys(data: dict, spec: dict, prefix: str, fail) -> None:
+def _check_keys(data: dict, spec: dict, prefix: str, fail: Callable[[str], NoReturn]) -> None:
     for key, kind in spec.items():
         if key not in data:
             fail(f"{prefix}{key} is missing")
@@ -194,5 +195,5 @@ def _check_keys(data: dict, spec: dict, prefix: str, fail) -> None:
             fail(f"{prefix}{key} has type {type(value).__name__}")
 
 
-def _as_tuple(kind) -> tuple:
+def _as_tuple(kind: type | tuple[type, ...]) -> tuple[type, ...]:
     return kind if isinstance(kind, tuple) else (kind,)

@@ -34,7 +34,7 @@ def decode_raw(
     channels = _CHANNELS[encoding]
     dtype = np.dtype(_DTYPES.get(encoding, np.uint8)).newbyteorder(">" if bigendian else "<")
     row_bytes = width * channels * dtype.itemsize
-    buffer = np.frombuffer(memoryview(data), dtype=np.uint8)
+    buffer = np.frombuffer(data, dtype=np.uint8)
     if step < row_bytes or buffer.size < step * height:
         raise CodecError(
             f"image data holds {buffer.size} bytes, {encoding} {width}x{height} needs {step * height}"
@@ -176,7 +176,7 @@ def decode_compressed(fmt: str, data: np.ndarray) -> tuple[np.ndarray, str]:
     Accepts the image_transport formats: plain "jpeg"/"png", "<enc>; jpeg compressed <enc>", and the
     compressed_depth_image_transport form "<16UC1|32FC1>; compressedDepth [png]" with its 12-byte header.
     """
-    buffer = np.frombuffer(memoryview(data), dtype=np.uint8)
+    buffer = np.frombuffer(data, dtype=np.uint8)
     if (reason := incomplete_reason(buffer.tobytes()) or _too_large(buffer.tobytes())) is not None:
         raise CodecError(f"compressed image ({fmt!r}): {reason}")
     parts = [p.strip() for p in fmt.split(";")]

@@ -66,7 +66,7 @@ def read_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     import open3d as o3d
 
     o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)  # missing texture maps are fine
-    mesh = o3d.io.read_triangle_mesh(str(path))
+    mesh = o3d.io.read_triangle_mesh(Path(path))
     if len(mesh.triangles) == 0:
         raise InputError(path, "mesh has no triangles")
     return np.asarray(mesh.vertices, dtype=float), np.asarray(mesh.triangles, dtype=np.int32)

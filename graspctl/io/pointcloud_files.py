@@ -9,6 +9,7 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
@@ -121,7 +122,7 @@ def read_pcd(path: str | Path) -> PointCloud:
 
 
 def _parse_ascii(path: Path, body: bytes, dtype: np.dtype, points: int) -> np.ndarray:
-    columns = sum(int(np.prod(dtype[name].shape or (1,))) for name in dtype.names)
+    columns = sum(int(np.prod(dtype[name].shape or (1,))) for name in _names(dtype))
     values = np.array(body.split(), dtype=np.float64)
     if values.size != points * columns:
         raise InputError(
@@ -130,7 +131,7 @@ def _parse_ascii(path: Path, body: bytes, dtype: np.dtype, points: int) -> np.nd
     table = values.reshape(points, columns)
     records = np.empty(points, dtype=dtype)
     column = 0
-    for name in dtype.names:
+    for name in _names(dtype):
         width = int(np.prod(dtype[name].shape or (1,)))
         block = table[:, column : column + width]
         if dtype[name].base.kind in "ui" and name in ("rgb", "rgba"):
@@ -154,7 +155,7 @@ def _parse_compressed(path: Path, body: memoryview, dtype: np.dtype, points: int
         raise InputError(path, f"corrupt binary_compressed data ({err})") from None
     records = np.empty(points, dtype=dtype)
     offset = 0
-    for name in dtype.names:
+    for name in _names(dtype):
         field_bytes = points * dtype[name].itemsize
         records[name] = np.frombuffer(
             raw, dtype=dtype[name].base, count=points * max(1, int(np.prod(dtype[name].shape))), offset=offset
@@ -217,7 +218,7 @@ def write_pcd(
         raise ValueError(f"a {width}x{height} grid needs {width * height} points, not {len(records)}")
     dtype = records.dtype
     fields, sizes, types, counts = [], [], [], []
-    for name in dtype.names:
+    for name in _names(dtype):
         base = dtype[name].base
         fields.append(name)
         sizes.append(str(base.itemsize))
@@ -230,9 +231,9 @@ def write_pcd(
         f"WIDTH {width}\nHEIGHT {height}\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {len(records)}\nDATA {data}\n"
     )
     if data == "ascii":
-        columns = [records[n].reshape(len(records), -1) for n in dtype.names]
+        columns = [records[n].reshape(len(records), -1) for n in _names(dtype)]
         formats = []
-        for name, block in zip(dtype.names, columns, strict=True):
+        for name, block in zip(_names(dtype), columns, strict=True):
             formats += ["%.9g" if dtype[name].base.kind == "f" else "%d"] * block.shape[1]
         table = np.hstack([c.astype(np.float64) for c in columns])
         lines = "\n".join(" ".join(f % v for f, v in zip(formats, row, strict=True)) for row in table)
@@ -240,7 +241,7 @@ def write_pcd(
     elif data == "binary":
         payload = records.tobytes()
     elif data == "binary_compressed":
-        raw = b"".join(np.ascontiguousarray(records[n]).tobytes() for n in dtype.names)
+        raw = b"".join(np.ascontiguousarray(records[n]).tobytes() for n in _names(dtype))
         packed = lzf_literal_stream(raw)
         payload = struct.pack("<II", len(packed), len(raw)) + packed
     else:
@@ -281,7 +282,8 @@ def read_ply(path: str | Path) -> PointCloud:
         raise InputError(path, "not a PLY file")
     body_start = content.index(b"\n", end) + 1
     lines = content[:end].decode("ascii", "replace").splitlines()
-    fmt, vertex_count, properties, element = None, 0, [], None
+    fmt, vertex_count, element = None, 0, None
+    properties: list[tuple[str, str]] = []
     for line in lines:
         words = line.split()
         if not words:
@@ -355,8 +357,13 @@ def write_ply(path: str | Path, cloud: PointCloud, binary: bool = True) -> None:
 # --- shared ------------------------------------------------------------------------------------------
 
 
+def _names(dtype: np.dtype) -> tuple[str, ...]:
+    """A structured dtype's field names (none for a plain one)."""
+    return dtype.names or ()
+
+
 def _cloud_from_records(path: Path, records: np.ndarray) -> PointCloud:
-    names = records.dtype.names
+    names = _names(records.dtype)
     if not {"x", "y", "z"} <= set(names):
         raise InputError(path, f"no x, y, z fields (fields: {' '.join(names)})")
     points = np.stack([records[c].astype(np.float32) for c in "xyz"], axis=1)
@@ -379,7 +386,7 @@ def _cloud_from_records(path: Path, records: np.ndarray) -> PointCloud:
 
 
 def _records_from_cloud(cloud: PointCloud) -> np.ndarray:
-    layout = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
+    layout: list[tuple] = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
     if cloud.colors is not None:
         layout.append(("rgb", "<f4"))
     if cloud.normals is not None:
@@ -400,7 +407,7 @@ def _records_from_cloud(cloud: PointCloud) -> np.ndarray:
     return records
 
 
-def _open(path: Path):
+def _open(path: Path) -> BinaryIO:
     try:
         return path.open("rb")
     except FileNotFoundError:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from graspctl.core.registration import RegistrationResult
 from graspctl.io.atomic import output_folder, write_text_atomic
 from graspctl.io.pointcloud_files import write_pcd, write_ply
 
@@ -16,7 +17,9 @@ SCHEMA = "graspctl.registration/1"
 FILE = "registration.json"
 
 
-def write_registration(folder: str | Path, result, view_ids: list[str], source: str) -> Path:
+def write_registration(
+    folder: str | Path, result: RegistrationResult, view_ids: list[str], source: str
+) -> Path:
     folder = Path(folder)
     output_folder(folder)
     for name, cloud in (("object", result.object_cloud), ("table", result.table_cloud)):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -43,11 +44,11 @@ class DecodedImage:
         return image_codec.depth_from_encoding(self.array, self.encoding)
 
 
-def stamp_ns(header) -> int:
+def stamp_ns(header: Any) -> int:
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
-def decode_image(msg, msgtype: str) -> DecodedImage:
+def decode_image(msg: Any, msgtype: str) -> DecodedImage:
     """Image or CompressedImage to an array; raises image_codec.CodecError when unsupported."""
     if msgtype == IMAGE:
         array = image_codec.decode_raw(
@@ -59,7 +60,7 @@ def decode_image(msg, msgtype: str) -> DecodedImage:
     return DecodedImage(array, encoding, stamp_ns(msg.header), msg.header.frame_id)
 
 
-def image_encoding(msg, msgtype: str) -> str:
+def image_encoding(msg: Any, msgtype: str) -> str:
     """The encoding a message declares, without decoding the pixels (used to tell depth topics)."""
     if msgtype == IMAGE:
         return msg.encoding
@@ -69,13 +70,13 @@ def image_encoding(msg, msgtype: str) -> str:
     return parts[0] if parts[0] in image_codec.DEPTH_ENCODINGS else "rgb8"
 
 
-def camera_info_to_intrinsics(msg) -> CameraIntrinsics:
+def camera_info_to_intrinsics(msg: Any) -> CameraIntrinsics:
     k = _field(msg, "k")
     d = _field(msg, "d")
     return CameraIntrinsics(int(msg.width), int(msg.height), np.asarray(k, dtype=float).reshape(3, 3), d)
 
 
-def pointcloud2_to_cloud(msg) -> PointCloud:
+def pointcloud2_to_cloud(msg: Any) -> PointCloud:
     """PointCloud2 to points, with the dtype built from `fields` and `offsets` (padding is skipped).
 
     Packed `rgb`/`rgba` (float32 or uint32 holding 0x00RRGGBB) becomes colours; every other non-xyz field
@@ -119,7 +120,7 @@ def pointcloud2_to_cloud(msg) -> PointCloud:
     )
 
 
-def tf_edges(msg) -> list[tuple[str, str, int, np.ndarray]]:
+def tf_edges(msg: Any) -> list[tuple[str, str, int, np.ndarray]]:
     """TFMessage to (parent, child, stamp_ns, T_parent_child) tuples."""
     edges = []
     for tr in msg.transforms:
@@ -131,7 +132,7 @@ def tf_edges(msg) -> list[tuple[str, str, int, np.ndarray]]:
     return edges
 
 
-def _field(msg, name: str):
+def _field(msg: Any, name: str) -> Any:
     """CameraInfo fields are lower case in ROS 2 (k, d) and upper case in ROS 1 (K, D)."""
     return getattr(msg, name) if hasattr(msg, name) else getattr(msg, name.upper())
 
@@ -142,10 +143,10 @@ def _field(msg, name: str):
 class MessageFactory:
     """Builds message objects of one typestore (ROS 1 or ROS 2 field spellings hidden from callers)."""
 
-    def __init__(self, typestore) -> None:
+    def __init__(self, typestore: Any) -> None:
         self.typestore = typestore
 
-    def make(self, typename: str, **values):
+    def make(self, typename: str, **values: Any) -> Any:
         cls = self.typestore.types[typename]
         names = {f.name.lower(): f.name for f in dataclasses.fields(cls) if f.name != "__msgtype__"}
         kwargs = {names[key.lower()]: value for key, value in values.items()}
@@ -153,13 +154,13 @@ class MessageFactory:
             kwargs["seq"] = 0
         return cls(**kwargs)
 
-    def header(self, stamp: int, frame_id: str):
+    def header(self, stamp: int, frame_id: str) -> Any:
         time = self.make(
             "builtin_interfaces/msg/Time", sec=stamp // 1_000_000_000, nanosec=stamp % 1_000_000_000
         )
         return self.make("std_msgs/msg/Header", stamp=time, frame_id=frame_id)
 
-    def image(self, array: np.ndarray, encoding: str, stamp: int, frame_id: str):
+    def image(self, array: np.ndarray, encoding: str, stamp: int, frame_id: str) -> Any:
         height, width = array.shape[:2]
         data = np.ascontiguousarray(array).view(np.uint8).reshape(-1)
         return self.make(
@@ -173,7 +174,7 @@ class MessageFactory:
             data=data,
         )
 
-    def compressed_image(self, fmt: str, payload: bytes, stamp: int, frame_id: str):
+    def compressed_image(self, fmt: str, payload: bytes, stamp: int, frame_id: str) -> Any:
         return self.make(
             COMPRESSED_IMAGE,
             header=self.header(stamp, frame_id),
@@ -181,7 +182,7 @@ class MessageFactory:
             data=np.frombuffer(payload, dtype=np.uint8),
         )
 
-    def camera_info(self, intrinsics: CameraIntrinsics, stamp: int, frame_id: str):
+    def camera_info(self, intrinsics: CameraIntrinsics, stamp: int, frame_id: str) -> Any:
         K = intrinsics.K
         projection = np.zeros((3, 4))
         projection[:, :3] = K
@@ -203,7 +204,7 @@ class MessageFactory:
             roi=roi,
         )
 
-    def tf_message(self, edges: list[tuple[str, str, int, np.ndarray]]):
+    def tf_message(self, edges: list[tuple[str, str, int, np.ndarray]]) -> Any:
         from scipy.spatial.transform import Rotation
 
         transforms = []
@@ -224,9 +225,9 @@ class MessageFactory:
             )
         return self.make(TF_MESSAGE, transforms=transforms)
 
-    def pointcloud2(self, cloud: PointCloud, stamp: int, frame_id: str):
+    def pointcloud2(self, cloud: PointCloud, stamp: int, frame_id: str) -> Any:
         """x y z float32, packed rgb when the cloud has colours, then every extra field with its own type."""
-        layout = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
+        layout: list[tuple[str, str | np.dtype]] = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
         if cloud.colors is not None:
             layout.append(("rgb", "<f4"))
         layout += [(name, values.dtype.newbyteorder("<")) for name, values in cloud.fields.items()]
@@ -238,15 +239,16 @@ class MessageFactory:
         for name, values in cloud.fields.items():
             records[name] = values
         codes = {np.dtype(v).str[1:]: k for k, v in _POINT_FIELD_DTYPES.items()}
+        offsets = {name: spec[1] for name, spec in (records.dtype.fields or {}).items()}
         fields = [
             self.make(
                 "sensor_msgs/msg/PointField",
                 name=name,
-                offset=records.dtype.fields[name][1],
+                offset=offsets[name],
                 datatype=codes[records.dtype[name].str[1:]],
                 count=1,
             )
-            for name in records.dtype.names
+            for name in offsets
         ]
         return self.make(
             POINT_CLOUD2,

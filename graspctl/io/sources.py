@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from graspctl.core.capture import Capture
+from graspctl.core.pointcloud import PointCloud
 from graspctl.errors import InputError
 from graspctl.io.bag_source import BagOptions, BagSource
 from graspctl.io.dataset import DATASET_FILE, DatasetSource, is_dataset
@@ -181,7 +182,7 @@ def _describe_three_view(path: Path, names: list[str]) -> SourceSummary:
     return summary
 
 
-def _cloud_fields(cloud) -> list[str]:
+def _cloud_fields(cloud: PointCloud) -> list[str]:
     names = ["x", "y", "z"]
     if cloud.colors is not None:
         names.append("rgb")

@@ -8,15 +8,8 @@ The captures are read in this process and handed out in order, so the outputs do
 
 from __future__ import annotations
 
-import ctypes
-import multiprocessing
-import os
-import signal
-import sys
-import threading
-import time
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
@@ -26,6 +19,7 @@ from graspctl.errors import CaptureFailure, InputError, OutputError
 from graspctl.io.limits import MAX_PIXELS_VARIABLE, max_pixels
 from graspctl.io.request import same_request
 from graspctl.io.sources import open_captures
+from graspctl.pipeline.workers import forked_pool
 
 
 def check_size(capture: Capture, limit: int) -> None:
@@ -60,30 +54,6 @@ class BatchResult:
     kept: list[str] = field(default_factory=list)  # captures whose finished output was kept (resume)
 
 
-PARENT_POLL_S = 1.0
-
-
-def end_with_parent(parent_pid: int) -> None:
-    """Make a worker process end when the process that started it does, even by SIGKILL: on Linux the
-    kernel sends the worker SIGKILL (PR_SET_PDEATHSIG); elsewhere, and as a second guard, a thread
-    exits the worker once its parent id changes."""
-    if sys.platform.startswith("linux"):
-        try:
-            libc = ctypes.CDLL(None, use_errno=True)
-            libc.prctl(1, signal.SIGKILL)  # 1 = PR_SET_PDEATHSIG
-        except (OSError, AttributeError):
-            pass
-    if os.getppid() != parent_pid:  # the parent ended before the guard was in place
-        os._exit(1)
-
-    def watch() -> None:
-        while os.getppid() == parent_pid:
-            time.sleep(PARENT_POLL_S)
-        os._exit(1)
-
-    threading.Thread(target=watch, name="graspctl-parent-watch", daemon=True).start()
-
-
 def run_per_capture(
     source: str | Path,
     process: Callable[[Capture], Path],
@@ -101,13 +71,7 @@ def run_per_capture(
     captures = open_captures(source)
     pool, own_pool = executor, False
     if pool is None and jobs > 1:
-        pool = ProcessPoolExecutor(
-            jobs,
-            mp_context=multiprocessing.get_context("fork"),
-            initializer=end_with_parent,
-            initargs=(os.getpid(),),
-        )
-        own_pool = True
+        pool, own_pool = forked_pool(jobs), True
     in_flight = 2 * (jobs if executor is None else max(jobs, 8))
     pending: dict[Future, str] = {}
     seen: set[str] = set()

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from graspctl.core.pointcloud import PointCloud
+from graspctl.core.registration import Edge, RegistrationResult
 from graspctl.core.transforms import invert
 from graspctl.pipeline.timing import StageClock
 
@@ -48,6 +49,13 @@ class RegistrationOptions:
     scan_shift_m: float = 0.03  # shifts along the table searched around the centroids' agreement
     scan_shift_step_m: float = 0.01
     color_tolerance: float = 0.015  # mean RGB difference (0-1) that still counts as the same surface
+    plane_iterations: int = 500  # RANSAC trials for one view's table plane
+    merged_plane_iterations: int = 1000  # and for the merged cloud's, which holds three views' points
+    edge_length_ratio: float = 0.9  # global RANSAC: matched edges agree in length to this ratio
+    ransac_confidence: float = 0.999  # global RANSAC stops once this sure of its best hypothesis
+    edge_prune_threshold: float = 0.25  # pose graph: loop-closure edges below this weight are dropped
+    outlier_neighbours: int = 20  # the object's statistical outlier filter: neighbours per point
+    outlier_std_ratio: float = 2.0  # and the distance (in standard deviations) beyond which a point goes
     seed: int = 0
 
 
@@ -60,32 +68,6 @@ class ViewSet:
     T_ref_view: np.ndarray | None = None
     reference: int = 0
     view_ids: list[str] = field(default_factory=list)
-
-
-@dataclass
-class Edge:
-    source: int
-    target: int
-    fitness: float
-    inlier_rmse_m: float
-    initial_fitness: float
-    initial_rmse_m: float
-
-
-@dataclass
-class RegistrationResult:
-    name: str
-    reference: int
-    T_ref_view: np.ndarray
-    edges: list[Edge]
-    table_plane: np.ndarray  # (a, b, c, d) in the reference view, normal towards its camera
-    object_cloud: PointCloud
-    table_cloud: PointCloud
-    merged_views: list[PointCloud]  # each view's downsampled points in the reference frame
-    initial_from: str  # "given poses" or "global registration"
-    reconciled_by: str  # "pose graph", "pairwise to the reference" or "initial"
-    timing_s: dict[str, float]
-    warnings: list[str] = field(default_factory=list)
 
 
 def views_from_captures(name: str, captures, use_poses: bool = True) -> ViewSet:
@@ -207,6 +189,16 @@ class _View:
     objects: object  # open3d cloud: the fine points standing above the view's table plane
 
 
+def fit_plane(cloud, threshold_m: float, iterations: int) -> tuple[np.ndarray, list[int]]:
+    """The dominant plane of an open3d cloud by RANSAC (three points a hypothesis): `plane` (4,) float
+    (a, b, c, d) with a unit normal pointing towards the camera at the origin (d >= 0), and the inlier
+    indices."""
+    plane, inliers = cloud.segment_plane(threshold_m, 3, iterations)
+    plane = np.asarray(plane, dtype=float)
+    plane /= np.linalg.norm(plane[:3])
+    return (-plane if plane[3] < 0 else plane), inliers
+
+
 def _prepare(cloud: PointCloud, options: RegistrationOptions) -> _View:
     """The view cropped to `roi_radius_m` around what it looks at (the table far away adds cost and,
     for textured tables, repeated patterns), at each coarse scale and at the working resolution."""
@@ -220,8 +212,7 @@ def _prepare(cloud: PointCloud, options: RegistrationOptions) -> _View:
     full = PointCloud(points[keep], colors).to_open3d()
     coarse = [_level(full, max(options.voxel_m, scale / 3), options) for scale in options.icp_scales_m[:-1]]
     fine = _level(full, options.voxel_m, options)
-    plane, _ = fine.segment_plane(options.table_threshold_m, 3, 500)
-    plane = np.asarray(plane) / np.linalg.norm(plane[:3])
+    plane, _ = fit_plane(fine, options.table_threshold_m, options.plane_iterations)
     height = np.abs(np.asarray(fine.points) @ plane[:3] + plane[3])
     objects = fine.select_by_index(np.flatnonzero(height > 2 * options.min_object_height_m))
     return _View(coarse, fine, objects if len(objects.points) >= options.cluster_min_points else fine)
@@ -273,10 +264,10 @@ def _global_alignment(views: list[_View], reference: int, options: RegistrationO
             reg.TransformationEstimationPointToPoint(False),
             3,
             [
-                reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
+                reg.CorrespondenceCheckerBasedOnEdgeLength(options.edge_length_ratio),
                 reg.CorrespondenceCheckerBasedOnDistance(options.ransac_distance_m),
             ],
-            reg.RANSACConvergenceCriteria(options.ransac_iterations, 0.999),
+            reg.RANSACConvergenceCriteria(options.ransac_iterations, options.ransac_confidence),
         )
         hypotheses = [ransac.transformation, *_yaw_hypotheses(frames[k], frames[reference], tree, options)]
         best, best_fit = hypotheses[0], -1.0
@@ -309,9 +300,7 @@ class _TableFrame:
 
 
 def _table_frame(view: _View, crop, options: RegistrationOptions) -> _TableFrame:
-    plane, _ = view.fine.segment_plane(options.table_threshold_m, 3, 500)
-    plane = np.asarray(plane) / np.linalg.norm(plane[:3])
-    plane = -plane if plane[3] < 0 else plane  # normal towards the camera
+    plane, _ = fit_plane(view.fine, options.table_threshold_m, options.plane_iterations)
     normal = plane[:3]
     objects = np.asarray(view.objects.points)
     center = objects.mean(axis=0)
@@ -528,7 +517,7 @@ def _optimise(initial: np.ndarray, edges, reference: int, options: RegistrationO
         reg.GlobalOptimizationConvergenceCriteria(),
         reg.GlobalOptimizationOption(
             max_correspondence_distance=options.icp_scales_m[-1],
-            edge_prune_threshold=0.25,
+            edge_prune_threshold=options.edge_prune_threshold,
             reference_node=reference,
         ),
     )
@@ -575,11 +564,7 @@ def _extract(merged, options: RegistrationOptions):
     for cloud in merged[1:]:
         everything = everything + cloud
     everything = everything.voxel_down_sample(options.voxel_m)
-    plane, table_index = everything.segment_plane(options.table_threshold_m, 3, 1000)
-    plane = np.asarray(plane, dtype=float)
-    plane /= np.linalg.norm(plane[:3])
-    if plane[3] < 0:  # normal towards the reference camera at the origin
-        plane = -plane
+    plane, table_index = fit_plane(everything, options.table_threshold_m, options.merged_plane_iterations)
     points = np.asarray(everything.points)
     height = points @ plane[:3] + plane[3]
     above = np.flatnonzero((height > options.min_object_height_m) & (height < options.max_object_height_m))
@@ -591,7 +576,7 @@ def _extract(merged, options: RegistrationOptions):
     tall = height[above] > 3 * options.min_object_height_m
     chosen = np.bincount(labels[(labels >= 0) & tall], minlength=labels.max() + 1).argmax()
     obj = candidates.select_by_index(np.flatnonzero(labels == chosen))
-    obj, _ = obj.remove_statistical_outlier(nb_neighbors=20, std_ratio=2.0)
+    obj, _ = obj.remove_statistical_outlier(options.outlier_neighbours, options.outlier_std_ratio)
     table = everything.select_by_index(table_index)
     center = np.asarray(obj.points).mean(axis=0)
     near = np.linalg.norm(np.asarray(table.points) - center, axis=1) < options.table_radius_m

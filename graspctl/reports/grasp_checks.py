@@ -39,6 +39,9 @@ STATIC_ID = "static"
 OBSTACLES = (TABLE_ID, STATIC_ID, MEASURED_ID)  # bodies that are never a grasp's target
 
 
+DEFAULT_CUP_RADIUS_M = 0.01  # the cup of a gripper that names no diameter: 20 mm, the common small cup
+
+
 @dataclass(frozen=True)
 class CheckOptions:
     friction: float = 0.5
@@ -75,6 +78,7 @@ class GroundTruthScene:
         self.scene = o3d.t.geometry.RaycastingScene()
         self.ids: list[str] = []
         self.meshes: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self._object_scenes: dict[str, object] = {}
         cache = mesh_cache if mesh_cache is not None else {}
         for obj in labels.objects:
             vertices, triangles = _object_mesh(obj, mesh_root, cache)
@@ -92,6 +96,15 @@ class GroundTruthScene:
             if labels.table_plane is not None
             else np.array([0, 0, -1.0])
         )
+
+    def _object_scene(self, object_id: str):
+        """A ray-casting scene of one object's mesh alone, built on first use and kept."""
+        if object_id not in self._object_scenes:
+            vertices, triangles = self.meshes[object_id]
+            scene = self._o3d.t.geometry.RaycastingScene()
+            scene.add_triangles(vertices.astype(np.float32), np.asarray(triangles, dtype=np.uint32))
+            self._object_scenes[object_id] = scene
+        return self._object_scenes[object_id]
 
     def _add(self, name: str, vertices: np.ndarray, triangles: np.ndarray) -> None:
         self.scene.add_triangles(vertices.astype(np.float32), np.asarray(triangles, dtype=np.uint32))
@@ -118,9 +131,8 @@ class GroundTruthScene:
     def is_free(self, object_id: str, options: CheckOptions) -> bool:
         """No other object touches this one from above (rests on it)."""
         o3d = self._o3d
-        vertices, triangles = self.meshes[object_id]
-        scene = o3d.t.geometry.RaycastingScene()
-        scene.add_triangles(vertices.astype(np.float32), np.asarray(triangles, dtype=np.uint32))
+        vertices, _ = self.meshes[object_id]
+        scene = self._object_scene(object_id)
         bottom = float((vertices @ self.up).min())
         for other, (points, _) in self.meshes.items():
             if other == object_id or float((points @ self.up).min()) < bottom + options.rest_height_m:
@@ -133,9 +145,8 @@ class GroundTruthScene:
     def occupied(self, points: np.ndarray) -> str | None:
         """The first object any of the points lies inside (watertight meshes), or None."""
         o3d = self._o3d
-        for object_id, (vertices, triangles) in self.meshes.items():
-            scene = o3d.t.geometry.RaycastingScene()
-            scene.add_triangles(vertices.astype(np.float32), np.asarray(triangles, dtype=np.uint32))
+        for object_id in self.meshes:
+            scene = self._object_scene(object_id)
             if scene.compute_occupancy(o3d.core.Tensor(points.astype(np.float32))).numpy().any():
                 return object_id
         return None
@@ -143,10 +154,12 @@ class GroundTruthScene:
     def surface_within(self, centres: np.ndarray, radii: np.ndarray) -> str | None:
         """An object whose surface comes within a radius of one of the sphere centres, or None."""
         o3d = self._o3d
-        for object_id, (vertices, triangles) in self.meshes.items():
-            scene = o3d.t.geometry.RaycastingScene()
-            scene.add_triangles(vertices.astype(np.float32), np.asarray(triangles, dtype=np.uint32))
-            distance = scene.compute_distance(o3d.core.Tensor(centres.astype(np.float32))).numpy()
+        for object_id in self.meshes:
+            distance = (
+                self._object_scene(object_id)
+                .compute_distance(o3d.core.Tensor(centres.astype(np.float32)))
+                .numpy()
+            )
             if np.any(distance < radii):
                 return object_id
         return None
@@ -281,7 +294,7 @@ def _two_finger(grasp: Grasp, scene, gripper: GripperSpec, options: CheckOptions
 
 
 def _cups(grasp: Grasp, scene, gripper: GripperSpec, options: CheckOptions) -> Verdict:
-    radius = gripper.cup_diameters_m[0] / 2 if gripper.cup_diameters_m else 0.01
+    radius = gripper.cup_diameters_m[0] / 2 if gripper.cup_diameters_m else DEFAULT_CUP_RADIUS_M
     cups = grasp.contacts if len(grasp.contacts) else grasp.position[None]
     if grasp.modality in ("double_suction", "double_object_suction") and len(cups) != 2:
         return Verdict(False, "a double suction grasp needs two cup contacts")
@@ -349,7 +362,7 @@ def _multi_cup(grasp: Grasp, scene, gripper: GripperSpec, options: CheckOptions)
     else:
         return Verdict(False, "no active cup lands on an object")
     off_target = any(name != target for name in landed)
-    radius = max(gripper.cup_diameters_m) / 2 if gripper.cup_diameters_m else 0.01
+    radius = max(gripper.cup_diameters_m) / 2 if gripper.cup_diameters_m else DEFAULT_CUP_RADIUS_M
     verdicts = [_cup(cup, grasp.rotation, radius, scene, options) for cup in grasp.contacts]
     sealing = sum(v.valid and v.target == target for v in verdicts)
     if sealing:

@@ -6,9 +6,7 @@ Panda and Schmalz results count the objects each could pick."""
 
 from __future__ import annotations
 
-import multiprocessing
 from collections import Counter, defaultdict
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +19,7 @@ from graspctl.grippers.spec import GripperSpec
 from graspctl.io.dataset import GroundTruth
 from graspctl.io.failures import read_failures
 from graspctl.io.grasp_json import read_grasps
+from graspctl.pipeline.workers import forked_pool
 from graspctl.reports.grasp_checks import CheckOptions, GroundTruthScene, check_grasp
 from graspctl.reports.points_truth import PointsGroundTruthScene
 from graspctl.reports.report import Report
@@ -142,7 +141,7 @@ def score_grasps(
                 raise InputError(path, f"gripper {plan.gripper!r} is not known ({err.problem})") from None
         work.append((path, ground, truth.mesh_root, grippers[plan.gripper], options))
     if jobs > 1 and len(work) > 1:
-        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork")) as pool:
+        with forked_pool(jobs) as pool:
             scored = list(pool.map(_score_file, *zip(*work, strict=True)))
     else:
         scored = [_score_file(*item) for item in work]

@@ -60,8 +60,8 @@ def load_ycb(folder: Path) -> ObjectClass:
     urdf = folder / "model.urdf"
     try:
         root = ET.parse(urdf).getroot()
-        mass = float(root.find(".//inertial/mass").get("value"))
-        scale_text = root.find(".//visual//mesh").get("scale", "1 1 1")
+        mass = float(_element(root, ".//inertial/mass").get("value", "nan"))
+        scale_text = _element(root, ".//visual//mesh").get("scale", "1 1 1")
         scale = np.array([float(v) for v in scale_text.split()])
     except (OSError, ET.ParseError, AttributeError, ValueError) as err:
         raise InputError(urdf, f"not a readable object URDF ({err})") from None
@@ -84,7 +84,22 @@ def load_ycb(folder: Path) -> ObjectClass:
     )
 
 
-def _solid(name, mesh, density, color, metallic=False, flat_top=False) -> ObjectClass:
+def _element(root: ET.Element, path: str) -> ET.Element:
+    """The first element at `path`, or a ValueError naming the path."""
+    found = root.find(path)
+    if found is None:
+        raise ValueError(f"no {path} element")
+    return found
+
+
+def _solid(
+    name: str,
+    mesh: Mesh,
+    density: float,
+    color: tuple[int, int, int],
+    metallic: bool = False,
+    flat_top: bool = False,
+) -> ObjectClass:
     return ObjectClass(name, mesh, float(mesh.volume * density), metallic, color, flat_top)
 
 

@@ -8,7 +8,7 @@ or a bag / MCAP `captures.*` with the labels and masks beside it in `labels/`.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -17,6 +17,7 @@ import numpy as np
 
 from graspctl.core.camera import CameraIntrinsics
 from graspctl.core.capture import Capture
+from graspctl.core.labels import SceneLabels
 from graspctl.io.atomic import atomic_path
 from graspctl.io.bag_writer import write_mcap, write_rosbag1, write_rosbag2
 from graspctl.io.dataset import DATASET_FILE, DATASET_SCHEMA, container_name
@@ -147,9 +148,10 @@ def varied_appearance(bodies: list[Body], rng: np.random.Generator) -> tuple[lis
         if body.instance_id == 0:
             shade = rng.uniform(60, 200)
             tint = rng.uniform([0.85, 0.8, 0.7], [1.15, 1.05, 1.0])
-            color = tuple(int(c) for c in np.clip(shade * tint, 0, 255))
+            red, green, blue = (int(c) for c in np.clip(shade * tint, 0, 255))
         else:
-            color = tuple(int(c) for c in rng.integers(40, 256, 3))
+            red, green, blue = (int(c) for c in rng.integers(40, 256, 3))
+        color = (red, green, blue)
         varied.append(replace(body, color=color))
     azimuth, elevation = rng.uniform(0, 2 * np.pi), rng.uniform(np.radians(30), np.radians(90))
     direction = (np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation))
@@ -173,24 +175,29 @@ def write_dataset(
 ) -> Path:
     """Generate and write a whole dataset atomically; returns the dataset folder."""
     out = Path(out)
-    classes: dict[str, ObjectClass] = {}
+    used: dict[str, None] = {}  # the classes the scenes hold, in the order they first appear
     with atomic_path(out) as tmp:
         tmp.mkdir()
 
         def captures() -> Iterator[Capture]:
             for capture in generate(options, on_scene):
-                for obj in capture.labels.objects:
-                    classes.setdefault(obj.class_name, None)
+                for obj in labels_of(capture).objects:
+                    used[obj.class_name] = None
                 if options.format != "folder":
                     _write_sidecar(tmp / "labels", capture)
                 yield capture
 
         target = tmp / container_name(options.format)
-        writer = {"folder": write_folder, "bag": write_rosbag1, "rosbag2": write_rosbag2, "mcap": write_mcap}
+        writer: dict[str, Callable[[Path, Iterable[Capture]], None]] = {
+            "folder": write_folder,
+            "bag": write_rosbag1,
+            "rosbag2": write_rosbag2,
+            "mcap": write_mcap,
+        }
         writer[options.format](target, captures())
         catalog = {**_parametric(), **options.ycb()}
         (tmp / "meshes").mkdir()
-        for name in classes:
+        for name in used:
             mesh = catalog[name].mesh
             write_mesh_ply(tmp / "meshes" / mesh_file_name(name), mesh.vertices, mesh.triangles)
         description = {
@@ -208,7 +215,7 @@ def write_dataset(
             **({"appearance": options.appearance} if options.appearance != "fixed" else {}),
             "noise": _noise_description(options.noise),
             "classes": {
-                n: {"mass_kg": catalog[n].mass_kg, "metallic": catalog[n].metallic} for n in sorted(classes)
+                n: {"mass_kg": catalog[n].mass_kg, "metallic": catalog[n].metallic} for n in sorted(used)
             },
         }
         (tmp / DATASET_FILE).write_text(json.dumps(description, indent=1) + "\n")
@@ -221,9 +228,18 @@ def _parametric() -> dict[str, ObjectClass]:
     return parametric_classes()
 
 
+def labels_of(capture: Capture) -> SceneLabels:
+    """A generated capture's labels (every scene graspctl makes is labelled)."""
+    assert capture.labels is not None
+    return capture.labels
+
+
 def _write_sidecar(folder: Path, capture: Capture) -> None:
     folder.mkdir(exist_ok=True)
-    write_labels(named_file(folder, capture.id, ".labels.json"), capture.labels)
+    write_labels(named_file(folder, capture.id, ".labels.json"), labels_of(capture))
+    assert (
+        capture.instance_mask is not None and capture.metallic_mask is not None
+    )  # generated scenes have both
     instances = capture.instance_mask.astype(np.uint16)
     cv2.imwrite(str(named_file(folder, capture.id, ".instances.png")), instances)
     metallic = capture.metallic_mask.astype(np.uint8) * 255

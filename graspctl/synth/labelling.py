@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
+from graspctl.core.camera import CameraIntrinsics
 from graspctl.core.cuboid import Cuboid
 from graspctl.core.labels import ObjectLabel, PlanarPatch, SceneLabels
 from graspctl.core.meshes import Mesh
@@ -57,7 +58,12 @@ def planar_patches(mesh: Mesh) -> list[tuple[np.ndarray, np.ndarray, float]]:
 
 
 def visible_fraction(
-    mesh: Mesh, pose: np.ndarray, instance_id: int, view: RenderedView, intrinsics, rng: np.random.Generator
+    mesh: Mesh,
+    pose: np.ndarray,
+    instance_id: int,
+    view: RenderedView,
+    intrinsics: CameraIntrinsics,
+    rng: np.random.Generator,
 ) -> float:
     """Share of the surface facing the camera that the rendered view shows as this object.
 
@@ -83,7 +89,7 @@ def scene_labels(
     layout: Layout,
     T_world_camera: np.ndarray,
     view: RenderedView,
-    intrinsics,
+    intrinsics: CameraIntrinsics,
     rng: np.random.Generator,
     extras: dict,
 ) -> SceneLabels:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
@@ -168,13 +169,13 @@ class CollisionWorld:
         self._scene = self._scene_of(self.bodies)
         self._object_scene = self._scene_of(self.object_meshes) if self.object_meshes else None
 
-    def _scene_of(self, bodies: list[Mesh]):
+    def _scene_of(self, bodies: list[Mesh]) -> Any:
         scene = self._o3d.t.geometry.RaycastingScene()
         for mesh in bodies:
             scene.add_triangles(mesh.vertices.astype(np.float32), mesh.triangles.astype(np.uint32))
         return scene
 
-    def _cast(self, scene, origins: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    def _cast(self, scene: Any, origins: np.ndarray, direction: np.ndarray) -> np.ndarray:
         rays = np.empty((len(origins), 6), np.float32)
         rays[:, :3] = origins
         rays[:, 3:] = direction

@@ -12,6 +12,7 @@ from graspctl.synth.placement import (
     CollisionWorld,
     Layout,
     PlacedObject,
+    StablePose,
     StaticBody,
     drop,
     footprint,
@@ -83,7 +84,7 @@ def bin_walls() -> list[StaticBody]:
     return walls
 
 
-def _at(center) -> np.ndarray:
+def _at(center: tuple[float, float, float] | np.ndarray) -> np.ndarray:
     transform = np.eye(4)
     transform[:3, 3] = center
     return transform
@@ -93,7 +94,14 @@ def _pick(rng: np.random.Generator, classes: list[ObjectClass], count: int) -> l
     return [classes[i] for i in rng.choice(len(classes), size=count, replace=count > len(classes))]
 
 
-def _separated(layout: Layout, rng, classes, area, margin=0.015, reach=0.05) -> None:
+def _separated(
+    layout: Layout,
+    rng: np.random.Generator,
+    classes: list[ObjectClass],
+    area: np.ndarray | tuple[float, float],
+    margin: float = 0.015,
+    reach: float = 0.05,
+) -> None:
     """Objects standing on the table in their stable poses, footprints at least `margin` apart.
 
     Positions are drawn in `area`; footprints may stick out of it by `reach`."""
@@ -116,9 +124,9 @@ def _separated(layout: Layout, rng, classes, area, margin=0.015, reach=0.05) -> 
 
 def _piled(
     layout: Layout,
-    rng,
-    classes,
-    area,
+    rng: np.random.Generator,
+    classes: list[ObjectClass],
+    area: np.ndarray | tuple[float, float],
     inside_bin: bool,
     slide_together: bool,
     settle: int = 1,
@@ -161,7 +169,13 @@ def _piled(
             layout.objects.append(min(rests, key=lambda r: r.world_mesh.vertices[:, 2].max()))
 
 
-def _pairs(layout: Layout, rng, classes: list[ObjectClass], pairs: int, area) -> None:
+def _pairs(
+    layout: Layout,
+    rng: np.random.Generator,
+    classes: list[ObjectClass],
+    pairs: int,
+    area: np.ndarray | tuple[float, float],
+) -> None:
     """Pairs of flat-topped objects side by side (a few millimetres apart) at different heights."""
     flat = [c for c in classes if c.flat_top]
     for _ in range(ATTEMPTS):
@@ -195,12 +209,12 @@ def _pairs(layout: Layout, rng, classes: list[ObjectClass], pairs: int, area) ->
             layout.objects += [a, b]
 
 
-def _flat_pose(cls: ObjectClass, rng):
+def _flat_pose(cls: ObjectClass, rng: np.random.Generator) -> StablePose | None:
     poses = [p for p in stable_poses(cls.mesh) if p.flat_top]
     return poses[rng.choice(len(poses), p=_weights(poses))] if poses else None
 
 
-def _weights(poses) -> np.ndarray:
+def _weights(poses: list[StablePose]) -> np.ndarray:
     areas = np.array([p.area for p in poses])
     return areas / areas.sum()
 

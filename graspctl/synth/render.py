@@ -6,6 +6,7 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 
@@ -104,8 +105,8 @@ SHADOW_TOLERANCE_M = 0.002  # a projector ray ending this short of its surface p
 
 
 def _projector_shadow(
-    scene, T_world_camera: np.ndarray, points: np.ndarray, hit: np.ndarray, baseline_m: float
-):
+    scene: Any, T_world_camera: np.ndarray, points: np.ndarray, hit: np.ndarray, baseline_m: float
+) -> np.ndarray:
     """Which hit points (H, W) a projector at `baseline_m` along the camera's +x sees only through
     another surface."""
     import open3d as o3d
@@ -123,7 +124,15 @@ def _projector_shadow(
     return shadowed
 
 
-def _shade(bodies, body_index, normals, view, points, metallic, lighting: Lighting) -> np.ndarray:
+def _shade(
+    bodies: list[Body],
+    body_index: np.ndarray,
+    normals: np.ndarray,
+    view: np.ndarray,
+    points: np.ndarray,
+    metallic: np.ndarray,
+    lighting: Lighting,
+) -> np.ndarray:
     """Lambert shading with an ambient term, a procedural texture per body and highlights on metal."""
     base = np.array([b.color for b in bodies] + [(25, 25, 30)], dtype=np.float32)[body_index]
     texture = np.ones(body_index.shape, np.float32)
@@ -215,7 +224,9 @@ class DepthNoise:
         depth[dropped | ~valid] = np.nan
         return depth
 
-    def _stereo(self, depth: np.ndarray, view: RenderedView, edges: np.ndarray, rng, fx: float) -> np.ndarray:
+    def _stereo(
+        self, depth: np.ndarray, view: RenderedView, edges: np.ndarray, rng: np.random.Generator, fx: float
+    ) -> np.ndarray:
         """Mixed pixels at `edges` (a depth drawn between the pixel's and its farthest neighbour's) and
         disparity quantisation."""
         filled = np.nan_to_num(view.depth, nan=np.nan)

@@ -63,7 +63,7 @@ def foreground_objects(
     count, components = cv2.connectedComponents(foreground.astype(np.uint8), connectivity=8)
     points = intrinsics.backproject(depth)
     instances = np.zeros(foreground.shape, np.uint8)
-    objects = []
+    objects: list[ObjectLabel] = []
     for component in range(1, count):
         region = (components == component) & np.isfinite(depth)
         if region.sum() < MIN_OBJECT_PIXELS:

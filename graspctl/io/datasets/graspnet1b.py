@@ -172,7 +172,7 @@ def read_frame(frame: FrameFiles, index: int) -> Capture:
     objects = []
     for i, (number, pose) in enumerate(zip(classes, poses, strict=True)):
         surface = None
-        if label is not None:
+        if label is not None and points is not None:
             pixels = (label == number) & np.isfinite(depth)
             surface = points[pixels].astype(float) if pixels.sum() >= MIN_OBJECT_PIXELS else None
         objects.append(

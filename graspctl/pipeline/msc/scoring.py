@@ -6,10 +6,9 @@ from __future__ import annotations
 import numpy as np
 
 from graspctl.core.camera import CameraIntrinsics
+from graspctl.core.physics import GRAVITY_M_S2
 from graspctl.pipeline.msc.cups import CupLayout
 from graspctl.pipeline.msc.homography import SurfaceView
-
-GRAVITY = 9.81
 
 
 def stability(
@@ -24,7 +23,7 @@ def stability(
     weight, capped at 1) times how much of the torque the weight makes about the cups' centroid the
     cups can resist. Each active cup resists with its force on a lever of its rim plus its distance
     from that centroid; `com_offset` is the centre of mass projected onto the surface (2,)."""
-    weight = mass_kg * GRAVITY
+    weight = mass_kg * GRAVITY_M_S2
     count = active.sum(axis=1)
     force = count * layout.force_n
     force_share = np.minimum(1.0, force / (margin * weight))

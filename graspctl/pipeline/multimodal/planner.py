@@ -32,6 +32,7 @@ from graspctl.core.cuboid import Cuboid
 from graspctl.core.detection import Detection
 from graspctl.core.grasp import Grasp, GraspPlan
 from graspctl.core.option_checks import all_non_negative, at_least, non_negative, one_of, within
+from graspctl.core.physics import GRAVITY_M_S2
 from graspctl.core.sat import cuboids_intersect
 from graspctl.grippers.spec import GripperSpec
 from graspctl.pipeline.multimodal.cad_checks import close_on_model, seal_on_model
@@ -75,6 +76,9 @@ PLANNER_NAME = "multimodal"
 STACKED_HEIGHT_M = 0.005  # an object whose bottom is this much above another's, touching it, rests on it
 MIN_SAMPLE_STEP_M = 0.001  # lambda and delta below this would sample a face finer than depth resolves
 PLANNED_MODALITIES = ("two_finger", "suction", "double_suction", "double_object_suction", "magnetic")
+
+
+MAGNET_OWNER_MARGIN_M = 0.01  # a metal region belongs to the object whose cuboid it lies within this far
 
 
 @dataclass(frozen=True)
@@ -325,7 +329,7 @@ class MultimodalPlanner:
     def _big_or_heavy(self, detection: Detection) -> bool:
         options, spec = self.options, self.gripper
         mass = detection.cuboid.volume * options.assumed_density_kg_m3
-        one_cup_kg = spec.cup_force_n / 9.81 if spec.cup_force_n > 0 else np.inf
+        one_cup_kg = spec.cup_force_n / GRAVITY_M_S2 if spec.cup_force_n > 0 else np.inf
         return bool(detection.cuboid.extents.max() >= options.big_object_m or mass > one_cup_kg)
 
     def _visible_on_surface(self, result, faces, candidates: Candidates, frame: _Frame, clock):
@@ -611,7 +615,7 @@ class MultimodalPlanner:
                     r
                     for r in objects
                     if r.view.lookup(r.view.silhouette, np.array([region.pixel]))[0]
-                    or r.detection.cuboid.contains(region.point[None], tol=0.01)[0]
+                    or r.detection.cuboid.contains(region.point[None], tol=MAGNET_OWNER_MARGIN_M)[0]
                 ),
                 None,
             )

@@ -5,9 +5,7 @@ left, the metrics on the collision-free."""
 
 from __future__ import annotations
 
-import multiprocessing
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,6 +22,7 @@ from graspctl.pipeline.spheres.metrics import (
     total_metric,
 )
 from graspctl.pipeline.spheres.orientations import grid_rotations, uniform_rotations
+from graspctl.pipeline.workers import forked_pool
 
 MAX_POSITIONS = 100_000  # position samples; with the Allegro's 2916 rotations a search is then ~3e8 poses
 MAX_GRID_STEPS = 36  # orientation grid steps per axis (10-degree steps)
@@ -134,10 +133,7 @@ def search(
     total = len(rotations) * len(positions)
     if options.workers > 1 and total >= PARALLEL_FROM:
         chunks = np.array_split(np.arange(len(rotations)), 4 * options.workers)
-        context = multiprocessing.get_context("fork")
-        with ProcessPoolExecutor(
-            options.workers, mp_context=context, initializer=_hold_job, initargs=(job,)
-        ) as pool:
+        with forked_pool(options.workers, _hold_job, (job,)) as pool:
             parts = list(pool.map(_run_held_job, [rotations[c] for c in chunks]))
     else:
         parts = [job.run(rotations)]
