@@ -5,13 +5,15 @@ Usage: .venv/bin/python scripts/same_outputs.py COMMIT
 Checks out COMMIT into a temporary git worktree, runs segment, plan (every planner on its demo scene,
 ground-truth and segment detections) and register-views with both trees, and compares every JSON
 output after dropping what may differ between runs: timing fields (`timing_s`, `time_s`, seconds) and
-the request record (`request`, which names the tree's own version and paths). Exit 1 on a difference,
-naming the file and the first differing key.
+the request record (`request`, which names the tree's own version and paths). Numbers count as the
+same within a relative 1e-9: Open3D's registration is multi-threaded and differs from run to run in the
+last bits. Exit 1 on a difference, naming the file and the first differing key.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -46,14 +48,28 @@ def _stable(value: object) -> object:
     return value
 
 
+def _same(a: object, b: object) -> bool:
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, float) or isinstance(b, float):
+        return (
+            isinstance(a, int | float)
+            and isinstance(b, int | float)
+            and math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
+        )
+    return a == b
+
+
 def _first_difference(a: object, b: object, where: str = "") -> str:
     if isinstance(a, dict) and isinstance(b, dict):
         for key in sorted(set(a) | set(b)):
-            if a.get(key) != b.get(key):
+            if not _same(a.get(key), b.get(key)):
                 return _first_difference(a.get(key), b.get(key), f"{where}.{key}")
     if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
         for i, (x, y) in enumerate(zip(a, b, strict=True)):
-            if x != y:
+            if not _same(x, y):
                 return _first_difference(x, y, f"{where}[{i}]")
     return f"{where or '.'}: {str(a)[:80]} != {str(b)[:80]}"
 
@@ -91,7 +107,7 @@ def main() -> int:
                     continue
                 a = _stable(json.loads((before / name).read_text()))
                 b = _stable(json.loads((after / name).read_text()))
-                if a != b:
+                if not _same(a, b):
                     differences.append(f"{name}: {_first_difference(a, b)}")
             print(f"{len(names)} files compared against {commit}: {len(differences)} differ")
             for line in differences:
