@@ -79,9 +79,12 @@ def _violations(fault: Fault, result: dict, before: dict[str, str]) -> list[str]
             problems.append(f"lost {sorted(set(fault.lost) - failed)} not named (named: {sorted(failed)})")
     elif rc != 0:
         problems.append(f"exit {rc}, not 0: {lines[-1:]}")
-    for capture in fault.captures or []:
-        if capture not in failed and not (Path(fault.out or "") / f"{capture}{fault.suffix}").exists():
-            problems.append(f"intact capture {capture} has no output")
+    out_folder = Path(fault.out or "")
+    problems += [
+        f"intact capture {capture} has no output"
+        for capture in fault.captures or []
+        if capture not in failed and not (out_folder / f"{capture}{fault.suffix}").exists()
+    ]
     return problems
 
 

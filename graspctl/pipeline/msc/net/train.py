@@ -113,7 +113,7 @@ def train_msc_net(
 
 def _seed(seed: int) -> None:
     random.seed(seed)
-    np.random.seed(seed)
+    np.random.seed(seed)  # noqa: NPY002  (libraries that draw from numpy's global generator)
     torch.manual_seed(seed)
     torch.set_num_threads(os.cpu_count() or 1)
 
