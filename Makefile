@@ -10,7 +10,7 @@ demo: setup
 test: setup
 	.venv/bin/ruff check graspctl tests benchmarks scripts
 	.venv/bin/ruff format --check graspctl tests benchmarks scripts
-	.venv/bin/mypy graspctl/core graspctl/io graspctl/grippers graspctl/synth
+	.venv/bin/mypy graspctl
 	.venv/bin/python -m pytest
 
 bench: setup

@@ -79,7 +79,10 @@ def plan_command(
             raise InputError(Path(item), "a --param must look like KEY=VALUE")
         params[key.strip()] = value.strip()
     request = PlanRequest(
-        planner, load_gripper(gripper), GROUND_TRUTH if gt_detections else detections, params
+        planner,
+        load_gripper(gripper),
+        GROUND_TRUTH if gt_detections or detections is None else detections,
+        params,
     )
     per_capture = entry.per == PER_CAPTURE
     total = count_captures(source) if per_capture else None

@@ -32,7 +32,7 @@ class _Rate(ProgressColumn):
 @contextlib.contextmanager
 def progress_bar(
     description: str, total: int | None, quiet: bool, unit: str = "captures"
-) -> Iterator[Callable[[str], None]]:
+) -> Iterator[Callable[[object], None]]:
     """Yields a callback to call once per finished item."""
     if quiet:
         yield lambda _item: None

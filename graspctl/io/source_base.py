@@ -31,6 +31,15 @@ class CaptureSource(Protocol):
     def __exit__(self, *exc: object) -> None: ...
 
 
+def every_capture(source: CaptureSource) -> Iterator[Capture]:
+    """A source's captures, the first one that cannot be read raising its `InputError` (for callers
+    that need them all, such as training and evaluation)."""
+    for capture in source.captures():
+        if isinstance(capture, CaptureFailure):  # captures() without skip_failures raises instead
+            raise capture.error
+        yield capture
+
+
 class FileFrameSource:
     """A source whose captures are read one by one from their own files (dataset layouts).
 

@@ -11,7 +11,6 @@ from pathlib import Path
 
 import numpy as np
 
-from graspctl.core.capture import Capture
 from graspctl.core.pointcloud import PointCloud
 from graspctl.errors import InputError
 from graspctl.io.bag_source import BagOptions, BagSource
@@ -24,7 +23,7 @@ from graspctl.io.datasets.ycb_video import YcbVideoSource, is_ycb_video
 from graspctl.io.folder import FolderSource, is_capture_folder
 from graspctl.io.organized_cloud import OrganizedCloudSource, is_organized_pcd
 from graspctl.io.pointcloud_files import read_pcd, read_pcd_header, read_ply
-from graspctl.io.source_base import CaptureSource
+from graspctl.io.source_base import CaptureSource, every_capture
 from graspctl.io.threeview import find_sets, read_three_view
 
 
@@ -126,8 +125,7 @@ def _describe_captures(source: CaptureSource) -> SourceSummary:
             return summary
         summary.notes.append(f"colour {choice.color}, depth {choice.depth}, info {choice.info}")
     count, low, high = 0, float("inf"), float("-inf")
-    for capture in source.captures():
-        assert isinstance(capture, Capture)  # without skip_failures a bad capture raises instead
+    for capture in every_capture(source):
         if count == 0:
             summary.resolution = [capture.intrinsics.width, capture.intrinsics.height]
             summary.intrinsics = capture.intrinsics.to_dict()

@@ -122,7 +122,7 @@ def run_per_capture(
         while pending:
             settle()
     finally:
-        if own_pool:
+        if own_pool and pool is not None:
             pool.shutdown(cancel_futures=True)
         captures.close()
     result.written.sort()

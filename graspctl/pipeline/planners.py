@@ -108,12 +108,13 @@ def _scalar(kind: type) -> Callable[[str], object] | None:
 
         return parse
 
-    return {
+    parsers: dict[type, Callable[[str], object]] = {
         bool: boolean,
         int: number(int, "a whole number"),
         float: number(float, "a number"),
         str: str,
-    }.get(kind)
+    }
+    return parsers.get(kind)
 
 
 def _parser(hint: object) -> Callable[[str], object] | None:

@@ -100,7 +100,7 @@ def plan_source(
     jobs: int = 1,
     resume: bool = False,
     executor: Executor | None = None,
-    on_object: Callable[[PlannedObject], None] | None = None,
+    on_object: Callable[[PlannedObject], object] | None = None,
 ) -> BatchResult:
     """Plan every capture of `source` and write `<capture>.grasps.json` files into `out` (and
     `failures.json` when some capture failed). The spheres planner plans per object instead, and hands
@@ -149,7 +149,7 @@ def _plan_objects(
     request: PlanRequest,
     out: Path,
     on_capture: Callable[[str], None] | None,
-    on_object: Callable[[PlannedObject], None] | None,
+    on_object: Callable[[PlannedObject], object] | None,
 ) -> BatchResult:
     """A view-set planner (spheres) plans per object, a registered view set, not per capture."""
     from graspctl.pipeline.spheres.planner import object_clouds
@@ -168,10 +168,10 @@ def _plan_objects(
         plan = planner.plan(cloud)
         write_grasps(path, plan)
         result.written.append(path)
-        if on_object is not None and plan.best is not None:
-            on_object(
-                PlannedObject(cloud.name, cloud.points, cloud.table_points, planner.gripper_points(plan))
-            )
+        gripper_points = planner.gripper_points(plan) if on_object is not None else None
+        if on_object is not None and gripper_points is not None:
+            table = cloud.table_points if cloud.table_points is not None else np.zeros((0, 3))
+            on_object(PlannedObject(cloud.name, cloud.points, table, gripper_points))
         if on_capture:
             on_capture(cloud.name)
     write_failures(out, result.failed)

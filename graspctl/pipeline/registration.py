@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -184,9 +185,9 @@ def register(views: ViewSet, options: RegistrationOptions = RegistrationOptions(
 class _View:
     """One view at each coarse ICP scale and at the working resolution, normals facing its camera."""
 
-    coarse: list  # open3d clouds, one per coarse scale
-    fine: object  # open3d cloud
-    objects: object  # open3d cloud: the fine points standing above the view's table plane
+    coarse: list[Any]  # open3d clouds, one per coarse scale
+    fine: Any  # open3d cloud
+    objects: Any  # open3d cloud: the fine points standing above the view's table plane
 
 
 def fit_plane(cloud, threshold_m: float, iterations: int) -> tuple[np.ndarray, list[int]]:

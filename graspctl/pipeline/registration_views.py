@@ -7,6 +7,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from graspctl.errors import CaptureFailure, InputError
+from graspctl.io.source_base import every_capture
 from graspctl.io.sources import open_captures
 from graspctl.io.threeview import find_sets, read_three_view, sets_without_tf
 from graspctl.pipeline.registration import ViewSet, views_from_captures
@@ -40,7 +41,9 @@ def view_sets(
             yield ViewSet(set_name, views.views, poses, views.reference_view, ids)
         return
     groups: dict[str, list] = {}
-    for capture in open_captures(path).captures():
+    with open_captures(path) as source:
+        captures_read = list(every_capture(source))
+    for capture in captures_read:
         scene = capture.labels.extras.get("scene") if capture.labels else None
         groups.setdefault("all" if scene is None else f"scene{int(scene):04d}", []).append(capture)
     if name is not None:

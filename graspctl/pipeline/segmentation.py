@@ -87,7 +87,7 @@ def segment(capture: Capture, options: SegmentOptions = SegmentOptions()) -> Seg
         table_support(valid & (np.abs(smooth) < options.plane_threshold_m)) if options.support_share else None
     )
     clock.lap("instances")
-    detections = []
+    detections: list[Detection] = []
     for index in range(1, labels.max() + 1):
         mask = labels == index
         # geometry from pixels measured above the table (the mask also covers bridged dropouts and the
@@ -252,8 +252,8 @@ def _merge_convex(
 ) -> np.ndarray:
     """Union of neighbouring regions whose junction is convex (LCCP's criterion on region centroids and
     mean normals: (n_a - n_b) . (x_a - x_b) > 0), when they touch in 3-D across the cut."""
-    _, regions = np.unique(regions, return_inverse=True)
-    regions = regions.reshape(points.shape[:2])
+    inverse: np.ndarray = np.unique(regions, return_inverse=True)[1]
+    regions = inverse.reshape(points.shape[0], points.shape[1])
     count = int(regions.max()) + 1
     if count <= 2:
         return regions.astype(np.int32)
@@ -265,7 +265,7 @@ def _merge_convex(
         np.stack([np.bincount(flat[finite], points.reshape(-1, 3)[finite, k], count) for k in range(3)], 1)
         / safe
     )
-    normal = np.stack(
+    normal: np.ndarray = np.stack(
         [np.bincount(flat[finite], normals.reshape(-1, 3)[finite, k], count) for k in range(3)], 1
     )
     normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-9)
@@ -323,7 +323,7 @@ def _detection(object_id, points, heights, normals, mask, plane, capture, option
     origin = -plane[3] * normal  # the point of the table plane nearest the camera origin
     center = origin + cu * u + cv_ * v + normal * (top / 2)
     rotation = np.column_stack([axis_a, axis_b, normal])
-    cuboid = Cuboid.from_pose_extents(rotation, center, [width, depth, top])
+    cuboid = Cuboid.from_pose_extents(rotation, center, np.array([width, depth, top]))
     metallic = False
     if capture.metallic_mask is not None:
         metallic = bool((capture.metallic_mask & mask).sum() >= options.metallic_fraction * mask.sum())

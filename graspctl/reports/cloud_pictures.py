@@ -23,7 +23,8 @@ def draw_views(result, path: str | Path, points_per_view: int = 6000) -> Path:
     views = []
     for cloud in result.merged_views:
         near = cloud.points[np.linalg.norm(cloud.points - center, axis=1) < 0.25]
-        pick = rng.choice(len(near), size=min(points_per_view, len(near)), replace=False) if len(near) else []
+        count = min(points_per_view, len(near))
+        pick = rng.choice(len(near), size=count, replace=False) if len(near) else np.zeros(0, int)
         views.append(near[pick])
     figure = plt.figure(figsize=(13, 4.5))
     for column, (elevation, azimuth) in enumerate(((-60, -90), (-20, -30), (-20, 60))):

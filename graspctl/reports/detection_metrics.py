@@ -64,7 +64,8 @@ def evaluate_capture(
 ) -> CaptureResult:
     """Match detections to labelled objects one-to-one, maximising total 3-D IoU (Hungarian method)."""
     objects = [o for o in labels.objects if o.cuboid is not None]
-    iou = np.array([[iou_3d(d.cuboid, o.cuboid) for o in objects] for d in detections]).reshape(
+    boxes = [o.cuboid for o in objects if o.cuboid is not None]
+    iou = np.array([[iou_3d(d.cuboid, box) for box in boxes] for d in detections]).reshape(
         len(detections), len(objects)
     )
     rows, cols = linear_sum_assignment(-iou) if iou.size else (np.array([], int), np.array([], int))
@@ -85,7 +86,7 @@ def evaluate_capture(
                 expected=expected,
                 detection=found,
                 iou3d=float(iou[found, index]) if found is not None else 0.0,
-                corner_error_m=corner_error(detections[found].cuboid, obj.cuboid)
+                corner_error_m=corner_error(detections[found].cuboid, boxes[index])
                 if found is not None
                 else np.nan,
                 mask_iou=mask_iou,

@@ -21,6 +21,7 @@ from graspctl.io.detections_json import SUFFIX as DETECTIONS_SUFFIX
 from graspctl.io.detections_json import read_detections
 from graspctl.io.grasp_json import GRASPS_SUFFIX, read_grasps
 from graspctl.io.registration_json import FILE as REGISTRATION_FILE
+from graspctl.io.source_base import every_capture
 from graspctl.io.sources import open_captures
 from graspctl.reports.calibration import calibration_seconds
 from graspctl.reports.detection_metrics import CaptureResult, MatchOptions, evaluate_capture
@@ -55,7 +56,7 @@ def load_ground_truth(path: str | Path) -> Truth:
         if isinstance(source, DatasetSource):
             truth = Truth(source.scenario, {g.capture_id: g for g in source.ground_truth()}, source.path)
         else:
-            labelled = {c.id: _ground_truth(c) for c in source.captures() if c.labels}
+            labelled = {c.id: _ground_truth(c) for c in every_capture(source) if c.labels}
             truth = Truth(source.format, labelled, None)
     finally:
         source.close()
@@ -66,10 +67,15 @@ def load_ground_truth(path: str | Path) -> Truth:
 
 def _ground_truth(capture: Capture) -> GroundTruth:
     """A real capture's labels; when they are points, also the measured rest of its scene."""
-    rest = None
-    if capture.labels.ground_truth_kind == "points":
-        rest = measured_rest(capture, capture.labels, capture.instance_mask)
-    return GroundTruth(capture.id, capture.labels, capture.instance_mask, rest)
+    labels = capture.labels
+    if labels is None:
+        raise InputError(Path(capture.source_path or capture.id), f"capture {capture.id} has no labels")
+    rest = (
+        measured_rest(capture, labels, capture.instance_mask)
+        if labels.ground_truth_kind == "points"
+        else None
+    )
+    return GroundTruth(capture.id, labels, capture.instance_mask, rest)
 
 
 def evaluate(results: str | Path, labels: str | Path, options: EvaluateOptions = EvaluateOptions()) -> Report:
@@ -137,15 +143,15 @@ def _detections(
         )
         by_detector[result.detector].append((scored, result.timing_s.get("total")))
     objects = []
-    for detector, scored in sorted(by_detector.items()):
-        captures = [s for s, _ in scored]
-        times = np.array([t for _, t in scored if t is not None], dtype=float)
+    for detector, runs in sorted(by_detector.items()):
+        captures = [s for s, _ in runs]
+        times = np.array([t for _, t in runs if t is not None], dtype=float)
         found = [o for c in captures for o in c.objects if o.expected and o.detection is not None]
         matched = sum(c.matched for c in captures)
         missed = sum(c.missed for c in captures)
         spurious = sum(c.spurious for c in captures)
         masks = [o.mask_iou for o in found if o.mask_iou is not None]
-        material = [o.metallic_correct for o in found]
+        material = [o.metallic_correct for o in found if o.metallic_correct is not None]
         report.rows.append(
             {
                 "kind": "detections",

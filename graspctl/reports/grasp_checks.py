@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
@@ -61,6 +62,35 @@ class Verdict:
     reason: str
     target: str | None = None  # ground-truth object id the grasp acts on
     off_target: bool = False  # an active cup lands on another object
+
+
+class TruthScene(Protocol):
+    """What the checks ask of ground truth: `GroundTruthScene` answers from meshes,
+    `points_truth.PointsGroundTruthScene` from points."""
+
+    kind: str
+    labels: SceneLabels
+    up: np.ndarray
+    contact_band_m: float
+    meshes: dict[str, tuple[np.ndarray, np.ndarray]]  # object id -> (vertices or points, triangles)
+
+    def cast(
+        self, origins: np.ndarray, direction: np.ndarray, length: float
+    ) -> tuple[np.ndarray, list[str | None], np.ndarray]: ...
+
+    def unobserved(
+        self, points: np.ndarray, names: list[str | None], direction: np.ndarray
+    ) -> np.ndarray: ...
+
+    def is_free(self, object_id: str, options: CheckOptions) -> bool: ...
+
+    def occupied(self, points: np.ndarray) -> str | None: ...
+
+    def surface_within(self, centres: np.ndarray, radii: np.ndarray) -> str | None: ...
+
+    def narrowest_width(self, object_id: str) -> float: ...
+
+    def label(self, object_id: str) -> ObjectLabel: ...
 
 
 class GroundTruthScene:
@@ -110,7 +140,9 @@ class GroundTruthScene:
         self.scene.add_triangles(vertices.astype(np.float32), np.asarray(triangles, dtype=np.uint32))
         self.ids.append(name)
 
-    def cast(self, origins: np.ndarray, direction: np.ndarray, length: float):
+    def cast(
+        self, origins: np.ndarray, direction: np.ndarray, length: float
+    ) -> tuple[np.ndarray, list[str | None], np.ndarray]:
         """First hits of rays from `origins` (N, 3) along the unit `direction`(s): distance (inf when
         nothing within `length`), body id per ray (None for no hit), unit normals (N, 3)."""
         o3d = self._o3d
@@ -201,9 +233,7 @@ def _table_slab(plane: np.ndarray, size: float = 4.0, thickness: float = 0.05):
     return mesh.vertices @ frame.T + origin - normal * thickness / 2, mesh.triangles
 
 
-def check_grasp(
-    grasp: Grasp, scene: GroundTruthScene, gripper: GripperSpec, options: CheckOptions
-) -> Verdict:
+def check_grasp(grasp: Grasp, scene: TruthScene, gripper: GripperSpec, options: CheckOptions) -> Verdict:
     if grasp.modality == "two_finger":
         verdict = _two_finger(grasp, scene, gripper, options)
     elif grasp.modality in ("suction", "double_suction", "double_object_suction"):
@@ -223,7 +253,7 @@ def check_grasp(
     return verdict
 
 
-def _two_finger(grasp: Grasp, scene, gripper: GripperSpec, options: CheckOptions) -> Verdict:
+def _two_finger(grasp: Grasp, scene: TruthScene, gripper: GripperSpec, options: CheckOptions) -> Verdict:
     axis, binormal, approach = grasp.rotation.T
     length, thickness = gripper.fingertip_size_m
     height = length  # square pads: the planner centres them `length / 2` above their lowest point
@@ -293,7 +323,7 @@ def _two_finger(grasp: Grasp, scene, gripper: GripperSpec, options: CheckOptions
     return Verdict(True, "antipodal", targets[0])
 
 
-def _cups(grasp: Grasp, scene, gripper: GripperSpec, options: CheckOptions) -> Verdict:
+def _cups(grasp: Grasp, scene: TruthScene, gripper: GripperSpec, options: CheckOptions) -> Verdict:
     radius = gripper.cup_diameters_m[0] / 2 if gripper.cup_diameters_m else DEFAULT_CUP_RADIUS_M
     cups = grasp.contacts if len(grasp.contacts) else grasp.position[None]
     if grasp.modality in ("double_suction", "double_object_suction") and len(cups) != 2:
@@ -307,7 +337,7 @@ def _cups(grasp: Grasp, scene, gripper: GripperSpec, options: CheckOptions) -> V
     if grasp.modality == "double_object_suction":
         if targets[0] == targets[1]:
             return Verdict(False, "both cups on the same object", targets[0])
-        return Verdict(True, "both cups seal", "+".join(targets))
+        return Verdict(True, "both cups seal", "+".join(t for t in targets if t))
     if len(set(targets)) != 1:
         return Verdict(False, "the cups are on different objects")
     return Verdict(True, "cup seals" if len(cups) == 1 else "both cups seal", targets[0])
@@ -348,7 +378,7 @@ def _cup(centre: np.ndarray, rotation: np.ndarray, radius: float, scene, options
     return Verdict(True, "cup seals", target)
 
 
-def _multi_cup(grasp: Grasp, scene, gripper: GripperSpec, options: CheckOptions) -> Verdict:
+def _multi_cup(grasp: Grasp, scene: TruthScene, gripper: GripperSpec, options: CheckOptions) -> Verdict:
     approach = grasp.approach
     if not len(grasp.contacts):
         return Verdict(False, "no active cup", grasp.object_id or None)
@@ -371,7 +401,7 @@ def _multi_cup(grasp: Grasp, scene, gripper: GripperSpec, options: CheckOptions)
     return Verdict(False, reasons[0], target, off_target)
 
 
-def _hand(grasp: Grasp, scene, gripper: GripperSpec, options: CheckOptions) -> Verdict:
+def _hand(grasp: Grasp, scene: TruthScene, gripper: GripperSpec, options: CheckOptions) -> Verdict:
     """A gripper-frame pose with open fingers (the spheres planner): the gripper's links at the pose
     must be free of the true meshes and the table; a jaw gripper then closes onto the target with
     antipodal contacts; a hand needs three fingertip workspaces on the target's surface with the thumb
@@ -407,6 +437,8 @@ def _hand(grasp: Grasp, scene, gripper: GripperSpec, options: CheckOptions) -> V
             target = target or touched
     if len(reached) < 3 or 0 not in reached:
         return Verdict(False, f"{len(reached)} fingertip workspaces reach the object", target)
+    if target is None:
+        return Verdict(False, "no fingertip workspace reaches the object")
     obj = scene.meshes[target][0].mean(axis=0)
     fingers = model.finger_centroids @ grasp.rotation.T + grasp.position
     if (fingers[0] - obj) @ (fingers[1:].mean(axis=0) - obj) >= 0:
@@ -422,7 +454,7 @@ def _plane_spread(points: np.ndarray) -> float:
     return float(np.ptp(centred @ normal))
 
 
-def _magnetic(grasp: Grasp, scene, options: CheckOptions) -> Verdict:
+def _magnetic(grasp: Grasp, scene: TruthScene, options: CheckOptions) -> Verdict:
     failure, target, *_ = _landing(grasp.position[None], grasp.approach, scene, options, "magnet")
     if failure is not None:
         return failure

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections import Counter, defaultdict
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -20,7 +21,7 @@ from graspctl.io.dataset import GroundTruth
 from graspctl.io.failures import read_failures
 from graspctl.io.grasp_json import read_grasps
 from graspctl.pipeline.workers import forked_pool
-from graspctl.reports.grasp_checks import CheckOptions, GroundTruthScene, check_grasp
+from graspctl.reports.grasp_checks import CheckOptions, GroundTruthScene, TruthScene, check_grasp
 from graspctl.reports.points_truth import PointsGroundTruthScene
 from graspctl.reports.report import Report
 
@@ -36,7 +37,12 @@ def _score_file(path: Path, ground, mesh_root, gripper: GripperSpec, options: Ch
         raise InputError(path, f"cannot be scored against capture {plan.capture}'s labels: {err}") from None
     detections = str(plan.planner_params.get("detections", "-"))
     key = (plan.planner, plan.gripper, detections)
-    row = {"capture": plan.capture, "planner": plan.planner, "gripper": plan.gripper, "file": str(path)}
+    row: dict[str, Any] = {
+        "capture": plan.capture,
+        "planner": plan.planner,
+        "gripper": plan.gripper,
+        "file": str(path),
+    }
     row |= {"detections": detections, "time_s": plan.timing_s.get("total")}
     row["ground_truth"] = scene.kind
     row["labelled_objects"] = sum(
@@ -66,7 +72,7 @@ def _score_file(path: Path, ground, mesh_root, gripper: GripperSpec, options: Ch
             continue
         seen.add(grasp.object_id)
         verdict = check_grasp(grasp, scene, gripper, options)
-        if verdict.valid:
+        if verdict.valid and verdict.target:
             picked |= set(verdict.target.split("+"))
         object_rows.append(
             row
@@ -80,9 +86,7 @@ def _score_file(path: Path, ground, mesh_root, gripper: GripperSpec, options: Ch
 _MESHES: dict = {}  # ground-truth meshes read so far, per process
 
 
-def ground_truth_scene(
-    ground: GroundTruth, mesh_root: Path | None
-) -> GroundTruthScene | PointsGroundTruthScene:
+def ground_truth_scene(ground: GroundTruth, mesh_root: Path | None) -> TruthScene:
     """The scene grasps are checked in: meshes at their poses, or, when the dataset publishes points,
     the objects' points and the measured rest of the scene."""
     if ground.labels.ground_truth_kind == "points":
@@ -90,7 +94,7 @@ def ground_truth_scene(
     return GroundTruthScene(ground.labels, mesh_root, _MESHES)
 
 
-def _volume_fields(scene: GroundTruthScene, gripper: GripperSpec) -> dict:
+def _volume_fields(scene: TruthScene, gripper: GripperSpec) -> dict:
     """For a scene of one object (the spheres paper's protocol): its narrowest width and whether it is
     within the gripper's grasping volume (at most the gripper's span)."""
     span = grasp_span_m(gripper)

@@ -5,6 +5,7 @@ workspace spheres)."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -12,6 +13,8 @@ from graspctl.io.atomic import save_figure_atomic
 from graspctl.io.names import named_file
 from graspctl.pipeline.planning import PlannedObject
 from graspctl.pipeline.spheres.special_ellipsoid import SpecialEllipsoids
+
+Layer = tuple[np.ndarray, Any, str | None, float]  # points (n, 3), colour, legend label, marker size
 
 
 def draw_hand_grasp(
@@ -23,7 +26,7 @@ def draw_hand_grasp(
 ) -> Path:
     """All points in one frame (the reference camera's); written atomically as a PNG."""
     every = np.concatenate([object_points, gripper_points])
-    layers = [(object_points, "#d03ad0", "object", 2), (gripper_points, "#1aa3c8", "gripper", 2)]
+    layers: list[Layer] = [(object_points, "#d03ad0", "object", 2), (gripper_points, "#1aa3c8", "gripper", 2)]
     if table_points is not None and len(table_points):
         centre, radius = every.mean(axis=0), max(np.ptp(every, axis=0).max() / 2, 0.05)
         near = table_points[np.linalg.norm(table_points - centre, axis=1) < 1.5 * radius]
@@ -36,7 +39,7 @@ def draw_hand_model(model, path: str | Path, power: float = 10.0) -> Path:
     finger's workspace spheres, in the base frame."""
     from matplotlib import colormaps
 
-    layers = [(model.cloud, "#444444", "gripper cloud", 2)]
+    layers: list[Layer] = [(model.cloud, "#444444", "gripper cloud", 2)]
     layers.append(
         (model.ellipsoids.surface_points(300, power).reshape(-1, 3), "#1aa3c8", "special ellipsoids", 0.3)
     )

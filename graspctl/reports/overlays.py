@@ -5,15 +5,17 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 
 from graspctl.core.capture import Capture
 from graspctl.core.grasp import Grasp
 from graspctl.grippers.spec import GripperSpec
+from graspctl.io.source_base import every_capture
 
 GOOD, BAD = (40, 200, 60), (230, 40, 40)
 
 
-def _pixels(capture: Capture, points: np.ndarray) -> np.ndarray:
+def _pixels(capture: Capture, points: npt.ArrayLike) -> np.ndarray:
     points = np.asarray(points, dtype=float).reshape(-1, 3)
     return np.rint(capture.intrinsics.project(points)).astype(np.int32)
 
@@ -87,7 +89,7 @@ def best_and_worst(captures, labels_source) -> dict[str, bytes]:
     images: dict[str, Capture] = {}
     source = open_captures(labels_source)
     try:
-        for capture in source.captures():
+        for capture in every_capture(source):
             if capture.id in wanted:
                 images[capture.id] = capture
             if len(images) == len(wanted):
@@ -96,12 +98,10 @@ def best_and_worst(captures, labels_source) -> dict[str, bytes]:
         source.close()
     figures = {}
     for name, (which, row) in chosen.items():
-        capture = images.get(row["capture"])
-        if capture is None:
+        shown = images.get(row["capture"])
+        if shown is None:
             continue
         plan = read_grasps(Path(row["file"]))
         caption = f"{which}: {row['capture']} {row['modality']} - {row['reason']}"
-        figures[name] = overlay_png(
-            capture, plan.best, load_gripper(plan.gripper), bool(row["valid"]), caption
-        )
+        figures[name] = overlay_png(shown, plan.best, load_gripper(plan.gripper), bool(row["valid"]), caption)
     return figures

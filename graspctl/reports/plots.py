@@ -64,7 +64,9 @@ def summary_figures(report: Report) -> dict[str, bytes]:
         figure, axes = plt.subplots(figsize=(8, 0.45 * len(grasp_rows) + 1.6))
         left = np.zeros(len(grasp_rows))
         names = [_label(r) for r in grasp_rows]
-        for modality, color in zip(PLANNED_MODALITIES, plt.get_cmap("tab10").colors, strict=False):
+        tab10 = plt.get_cmap("tab10")
+        palette = [tab10(i) for i in range(tab10.N)]
+        for modality, color in zip(PLANNED_MODALITIES, palette, strict=False):
             counts = np.array([r.get(f"n_{modality}", 0) for r in grasp_rows], dtype=float)
             axes.barh(names, counts, left=left, label=modality.replace("_", " "), color=color)
             left += counts

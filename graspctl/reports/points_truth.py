@@ -97,7 +97,9 @@ class PointsGroundTruthScene:
             else np.array([0, 0, -1.0])
         )
 
-    def cast(self, origins: np.ndarray, direction: np.ndarray, length: float):
+    def cast(
+        self, origins: np.ndarray, direction: np.ndarray, length: float
+    ) -> tuple[np.ndarray, list[str | None], np.ndarray]:
         """First hits of rays from `origins` (N, 3) along the unit `direction`(s): distance (inf when
         nothing within `length`), body id per ray (None for no hit), unit normals facing the ray (N, 3).
 

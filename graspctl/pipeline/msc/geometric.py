@@ -153,7 +153,7 @@ class MscPlanner:
         cups = layout.cup_offsets(centres, thetas)
         ratios = on_mask_ratios(surface.mask, surface.view, cups, layout.radius, self.samples)
         active = activation(ratios, options.threshold)
-        keep = active.any(axis=1)
+        keep = np.asarray(active.any(axis=1))
         if keep.any():
             clear = hand_clear(
                 surface.view,

@@ -64,4 +64,4 @@ def hand_clear(
     measured = grid[rows[inside], cols[inside]]
     # a measured point on the outline's line of sight but nearer the gripper stands above the surface
     height[inside] = np.nan_to_num((points[inside] - measured) @ view.approach, nan=0.0)
-    return (height.reshape(len(centres), -1) <= clearance_m).all(axis=1)
+    return np.asarray((height.reshape(len(centres), -1) <= clearance_m).all(axis=1))

@@ -125,7 +125,7 @@ def object_surfaces(
     remaining = small_mask & np.isfinite(grid[..., 2]) & np.isfinite(normals[..., 0])
     cos_agree = np.cos(np.radians(options.normal_agreement_deg))
     cos_tilt = np.cos(np.radians(options.max_tilt_deg))
-    surfaces = []
+    surfaces: list[Surface] = []
     for _ in range(options.max_surfaces_per_object + 2):
         if len(surfaces) == options.max_surfaces_per_object or remaining.sum() < 12:
             break

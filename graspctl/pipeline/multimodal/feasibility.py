@@ -96,12 +96,14 @@ def fingertip_space(
         return np.zeros(0, bool)
     axis, binormal, approach = rotations[:, :, 0], rotations[:, :, 1], rotations[:, :, 2]
     grid = (np.arange(RECTANGLE_GRID) + 0.5) / RECTANGLE_GRID - 0.5
-    gu, gv = np.meshgrid(grid * (fingertip_size_m[0] + margin_m), grid * (fingertip_size_m[1] + margin_m))
-    gu, gv = gu.ravel(), gv.ravel()
+    mesh_u, mesh_v = np.meshgrid(
+        grid * (fingertip_size_m[0] + margin_m), grid * (fingertip_size_m[1] + margin_m)
+    )
+    gu, gv = mesh_u.ravel(), mesh_v.ravel()
     core = (np.abs(gu) <= fingertip_size_m[0] / 2) & (np.abs(gv) <= fingertip_size_m[1] / 2)
     # heights above the face: the fingertip's lowest point (the paper's test), then the way down
-    heights = [-affordance_depth] + [np.full(n, h) for h in np.linspace(0.0, descent_m, 8) if descent_m > 0]
-    heights = np.stack(heights)  # (levels, n)
+    levels = [-affordance_depth] + [np.full(n, h) for h in np.linspace(0.0, descent_m, 8) if descent_m > 0]
+    heights = np.stack(levels)  # (levels, n)
     ok = np.ones(n, bool)
     for side in (-1.0, 1.0):
         centre = surface + side * half_spans[:, None] * binormal
@@ -185,7 +187,7 @@ def cup_fits(
     with np.errstate(invalid="ignore", divide="ignore"):
         pixels = np.rint(intrinsics.project(samples.reshape(-1, 3)))
     pixels = np.nan_to_num(pixels, nan=-1, posinf=-1, neginf=-1).astype(int)
-    return view.lookup(region, pixels).reshape(n, len(disc)).all(axis=1)
+    return np.asarray(view.lookup(region, pixels).reshape(n, len(disc)).all(axis=1))
 
 
 def _lookup_values(view: ObjectView, values: np.ndarray, pixels: np.ndarray) -> np.ndarray:

@@ -8,9 +8,14 @@ by millimetre, so a scene's many candidates with equal openings cost one solve.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from graspctl.grippers.spec import GripperSpec
+
+if TYPE_CHECKING:
+    from graspctl.grippers.kinematics import GripperKinematics
 
 
 class FingerPlacement:
@@ -45,13 +50,14 @@ class FingerPlacement:
     def _solve(self, key: tuple[float, float]) -> dict[str, float] | None:
         if self.kinematics is None:
             return None
-        key = tuple(round(v, 3) for v in key)
-        if key not in self._cache:
-            self._cache[key] = self._inverse(*key)
-        return self._cache[key]
+        rounded = (round(key[0], 3), round(key[1], 3))
+        if rounded not in self._cache:
+            self._cache[rounded] = self._inverse(self.kinematics, *rounded)
+        return self._cache[rounded]
 
-    def _inverse(self, separation: float, height_difference: float) -> dict[str, float] | None:
-        kinematics = self.kinematics
+    def _inverse(
+        self, kinematics: GripperKinematics, separation: float, height_difference: float
+    ) -> dict[str, float] | None:
         first, second = self.spec.fingertip_frames[:2]
         neutral = kinematics.forward(kinematics.neutral)
         z = float(np.mean([neutral[first][2, 3], neutral[second][2, 3]]))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -59,10 +60,12 @@ class ModelScenes:
 
     def __init__(self, mesh_root: Path | None = None) -> None:
         self.mesh_root = mesh_root
-        self._scenes: dict[str, object] = {}
+        self._scenes: dict[str, Any] = {}
         self._vertices: dict[str, np.ndarray] = {}
 
     def _path(self, detection: Detection) -> Path:
+        if detection.mesh is None:
+            raise ValueError(f"detection {detection.object_id} names no mesh")
         path = Path(detection.mesh)
         if not path.is_absolute() and self.mesh_root is not None:
             path = self.mesh_root / path
@@ -76,7 +79,7 @@ class ModelScenes:
         pose = np.asarray(detection.pose, dtype=float)
         return self._vertices[str(self._path(detection))] @ pose[:3, :3].T + pose[:3, 3]
 
-    def model(self, detection: Detection) -> tuple[object, np.ndarray]:
+    def model(self, detection: Detection) -> tuple[Any, np.ndarray]:
         """The scene of the detection's model and the model-to-camera transform."""
         if detection.mesh is not None and detection.pose is not None:
             key = str(self._path(detection))

@@ -10,6 +10,7 @@ import os
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.cluster.vq import kmeans2
@@ -259,7 +260,7 @@ def _write_model(path: Path, model: HandModel) -> None:
     """Best effort: a read-only home only costs the rebuild next time."""
     from graspctl.io.atomic import atomic_path
 
-    arrays = {
+    arrays: dict[str, Any] = {
         "q_open": model.q_open,
         "cloud": model.cloud,
         "sphere_centres": model.sphere_centres,
@@ -272,7 +273,8 @@ def _write_model(path: Path, model: HandModel) -> None:
         arrays[f"{prefix}_rotations"] = shapes.rotations
     try:
         with atomic_path(path) as temporary, open(temporary, "wb") as handle:
-            np.savez(handle, name=model.name, joint_names=np.array(model.joint_names), **arrays)
+            arrays |= {"name": np.array(model.name), "joint_names": np.array(model.joint_names)}
+            np.savez(handle, **arrays)
     except OSError:
         pass
 

@@ -52,7 +52,8 @@ class MetricGrid:
         parts = [
             self.counts(self.voxels(points, shifts[s : s + CHUNK])) for s in range(0, len(shifts), CHUNK)
         ]
-        return tuple(np.concatenate(part) for part in zip(*parts, strict=True))
+        a, b, c = (np.concatenate(part) for part in zip(*parts, strict=True))
+        return a, b, c
 
     def counts(self, voxels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """From candidates' point voxels (N, M): n_o^f and n_sp^f (N, F), and points per support region
@@ -80,7 +81,8 @@ def build_metric_grid(model: HandModel, power: float) -> MetricGrid:
     centres = np.concatenate([model.sphere_centres.reshape(-1, 3), support.offsets])
     reach = np.concatenate([sphere_reach, region_reach])
     low, high = (centres - reach).min(axis=0), (centres + reach).max(axis=0)
-    shape = tuple(int(v) for v in np.ceil((high - low) / VOXEL_M) + 1)
+    nx, ny, nz = (int(v) for v in np.ceil((high - low) / VOXEL_M) + 1)
+    shape = (nx, ny, nz)
     masks = np.zeros(int(np.prod(shape)) + 1, np.int64)  # the extra last voxel stays empty
     flags = np.zeros(len(masks), np.uint16)
     for shape_index, (centre, half) in enumerate(zip(centres, reach, strict=True)):

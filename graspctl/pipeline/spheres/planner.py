@@ -88,11 +88,13 @@ def _registered_cloud(folder: Path) -> ObjectCloud:
 
 class SpheresPlanner:
     def __init__(self, gripper: GripperSpec, options: SpheresOptions | None = None) -> None:
-        if gripper.kind not in KINDS or gripper.urdf is None:
+        if gripper.kind not in KINDS or gripper.urdf is None or gripper.base_frame is None:
             raise InputError(
-                Path(gripper.source or gripper.name), "the spheres planner needs a URDF jaw gripper or hand"
+                Path(gripper.source or gripper.name),
+                "the spheres planner needs a URDF jaw gripper or hand with its base frame",
             )
         self.gripper = gripper
+        self.base_frame: str = gripper.base_frame
         self.options = options or SpheresOptions()
         self.model = hand_model_for(gripper)  # built once, then read from the cache
         metric_grid(self.model, self.options.power)  # built here, not inside the first search's timing
@@ -123,7 +125,7 @@ class SpheresPlanner:
                     position=pose[:3, 3],
                     rotation=pose[:3, :3],
                     score=result.scores["total"],
-                    pose_frame=self.gripper.base_frame,
+                    pose_frame=self.base_frame,
                     opening_m=self.gripper.max_opening_m if self.gripper.kind == "parallel" else None,
                     contacts=contacts,
                     joints=dict(zip(self.model.joint_names, map(float, self.model.q_open), strict=True)),

@@ -178,7 +178,7 @@ class _Job:
         from scipy.spatial import cKDTree
 
         model, options, positions, points = self.model, self.options, self.positions, self.points
-        best = (-np.inf, None, None)
+        best: tuple[float, tuple[np.ndarray, np.ndarray] | None, np.ndarray | None] = (-np.inf, None, None)
         free_count = 0
         timing = {"collision": 0.0, "metrics": 0.0}
         for rotation in rotations:

@@ -6,6 +6,7 @@ the grasp head turned back into a hand pose on the surface, and the cups activat
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -51,7 +52,8 @@ class NetPlanner:
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
         self.device = device
-        self.model, meta = load_network(self.options.checkpoint, device)
+        checkpoint = None if self.options.checkpoint is None else Path(self.options.checkpoint)
+        self.model, meta = load_network(checkpoint, device)
         self.period = float(meta.get("theta_period", self.layout.symmetry_period()))
         self.samples = disk_samples(self.options.disk_samples)
         self._warm_up()
@@ -157,10 +159,10 @@ class NetPlanner:
         for level, source, n in zip(warped, features, config.windows, strict=True):
             scale = feature_scale(image_shape, tuple(source.shape[-2:]))
             prior = tuple(o * f * scale / config.d_off_m for o, f in zip(layout.outline, focal, strict=True))
-            scores, boxes = decode_grasps(self.model.grasp_head(level), prior, self.period)
-            boxes = boxes.flatten(1, 2).cpu().numpy()
+            level_scores, level_boxes = decode_grasps(self.model.grasp_head(level), prior, self.period)
+            boxes = level_boxes.flatten(1, 2).cpu().numpy()
             centre = (n - 1) / 2
-            all_scores.append(torch.sigmoid(scores).flatten(1).cpu().numpy())
+            all_scores.append(torch.sigmoid(level_scores).flatten(1).cpu().numpy())
             all_poses.append(
                 np.stack(
                     [(boxes[..., 0] - centre) / scale, (boxes[..., 1] - centre) / scale, boxes[..., 4]], -1
@@ -183,16 +185,18 @@ def detect_masks(model, prototypes, outputs, shape: tuple[int, int], options: Ne
     threshold, non-maximum suppression on their boxes, prototypes mixed by their coefficients and
     cropped to their boxes (YOLACT's assembly), resized to `shape`."""
     k = model.config.prototypes
-    scores, boxes, coeffs = [], [], []
+    scores: list[torch.Tensor] = []
+    boxes: list[torch.Tensor] = []
+    coeffs: list[torch.Tensor] = []
     for level, out in enumerate(outputs):
-        score = torch.sigmoid(out[0]).flatten()
-        keep = score > options.surface_threshold
-        scores.append(score[keep])
-        boxes.append(decode_boxes(out[1:5], LEVELS[level]).reshape(-1, 4)[keep])
-        coeffs.append(out[5 : 5 + k].reshape(k, -1).T[keep])
-    score, box, coeff = (torch.cat(t).cpu().numpy() for t in (scores, boxes, coeffs))
-    strongest = np.argsort(-score)[:PRE_NMS]
-    score, box, coeff = score[strongest], box[strongest], coeff[strongest]
+        level_score = torch.sigmoid(out[0]).flatten()
+        passing = level_score > options.surface_threshold
+        scores.append(level_score[passing])
+        boxes.append(decode_boxes(out[1:5], LEVELS[level]).reshape(-1, 4)[passing])
+        coeffs.append(out[5 : 5 + k].reshape(k, -1).T[passing])
+    all_scores, all_boxes, all_coeffs = (torch.cat(t).cpu().numpy() for t in (scores, boxes, coeffs))
+    strongest = np.argsort(-all_scores)[:PRE_NMS]
+    score, box, coeff = all_scores[strongest], all_boxes[strongest], all_coeffs[strongest]
     keep = _nms(box, score, options.nms_iou)[: options.max_surfaces]
     if not len(keep):
         return []
@@ -203,7 +207,7 @@ def detect_masks(model, prototypes, outputs, shape: tuple[int, int], options: Ne
         x0, y0, x1, y1 = box[index] / MASK_STRIDE
         crop = np.zeros_like(mask_logits, dtype=bool)
         crop[max(int(y0), 0) : int(np.ceil(y1)), max(int(x0), 0) : int(np.ceil(x1))] = True
-        probability = np.where(crop, 1 / (1 + np.exp(-mask_logits)), 0.0).astype(np.float32)
+        probability: np.ndarray = np.where(crop, 1 / (1 + np.exp(-mask_logits)), 0.0).astype(np.float32)
         if probability.shape != (height, width):
             probability = cv2.resize(probability, (width, height), interpolation=cv2.INTER_LINEAR)
         mask = probability > options.mask_threshold

@@ -97,7 +97,7 @@ def network_input(capture: Capture, config: NetConfig) -> torch.Tensor:
     valid = np.isfinite(depth)
     median = float(np.median(depth[valid])) if valid.any() else 0.0
     relative = np.clip(np.where(valid, (depth - median) / DEPTH_SPAN_M, 0.0), -3, 3).astype(np.float32)
-    channels = [color.transpose(2, 0, 1), relative[None]]
+    channels: list[np.ndarray] = [color.transpose(2, 0, 1), relative[None]]
     if config.normals:
         scale = capture.depth.shape[1] / width
         small = CameraIntrinsics.from_focal(
@@ -123,7 +123,7 @@ def label_capture(capture: Capture, planner: MscPlanner, config: NetConfig) -> S
     height, width = config.input_size
     image_h, image_w = capture.depth.shape
     surface_map = np.zeros((height // MASK_STRIDE, width // MASK_STRIDE), dtype=np.int16)
-    labels = []
+    labels: list[SurfaceLabel] = []
     for surface in surfaces:
         small = cv2.resize(
             surface.mask.astype(np.uint8), surface_map.shape[::-1], interpolation=cv2.INTER_NEAREST

@@ -142,7 +142,9 @@ def grasp_box_in_window(box: np.ndarray, scale: float, window: int, period: floa
     return np.array([u * scale + centre, v * scale + centre, w * scale, h * scale, theta])
 
 
-def decode_grasps(raw: torch.Tensor, prior: tuple[float, float], period: float) -> torch.Tensor:
+def decode_grasps(
+    raw: torch.Tensor, prior: tuple[float, float], period: float
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Grasp head outputs (S, 6, n, n) to scores (S, n, n) and boxes (S, n, n, 5) in window cells:
     centre within 1.5 cells of its cell, width and height around the hand outline `prior` (cells),
     theta within the layout's symmetry."""

@@ -10,6 +10,7 @@ import random
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -17,6 +18,7 @@ import torch
 from graspctl.errors import InputError
 from graspctl.grippers.spec import GripperSpec
 from graspctl.io.atomic import atomic_path
+from graspctl.io.source_base import every_capture
 from graspctl.io.sources import open_captures
 from graspctl.pipeline.msc.cups import CupLayout
 from graspctl.pipeline.msc.geometric import MscOptions, MscPlanner
@@ -87,7 +89,7 @@ def train_msc_net(
         initial = read_checkpoint(start_from)
         model = MultipleCupSuctionNet(NetConfig.from_dict(initial["config"])).to(device)
         model.load_state_dict(initial["state"])
-    state = {"stage": "mask", "epoch": 0, "history": [], "optimizer": None}
+    state: dict[str, Any] = {"stage": "mask", "epoch": 0, "history": [], "optimizer": None}
     if resume and checkpoint.is_file():
         saved = read_checkpoint(checkpoint)
         model = MultipleCupSuctionNet(NetConfig.from_dict(saved["config"])).to(device)
@@ -138,7 +140,7 @@ def _samples(
     for dataset in datasets:
         source = open_captures(dataset)
         try:
-            samples += label_source(source.captures(), planner, config, progress.on_label)
+            samples += label_source(every_capture(source), planner, config, progress.on_label)
         except ValueError as err:
             raise InputError(dataset, str(err)) from None
         finally:
@@ -253,8 +255,8 @@ def _surface_features(model, samples: list[Sample], device, layout: CupLayout, p
     """For every surface of the samples: its warped F3'-F5' (frozen network) and its grasp box in each
     level's window cells (NaN when the planner found no grasp)."""
     config = model.config
-    features_out = [[] for _ in config.windows]
-    boxes_out = [[] for _ in config.windows]
+    features_out: list[list[torch.Tensor]] = [[] for _ in config.windows]
+    boxes_out: list[list[torch.Tensor]] = [[] for _ in config.windows]
     priors = None
     model.eval()
     with torch.no_grad():
