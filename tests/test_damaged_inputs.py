@@ -227,3 +227,40 @@ def test_native_library_chatter_shows_only_with_verbose(tmp_path, small_captures
     assert all(line.startswith("graspctl: ") for line in quiet.stderr.splitlines()), quiet.stderr
     loud = run("--verbose", "segment", folder, "-o", tmp_path / "b", "-q")
     assert loud.returncode == 1 and "libpng" in loud.stderr, loud.stderr
+
+
+def test_a_bag_of_organised_point_clouds_gives_captures(tmp_path, small_captures):
+    """A depth camera that records only its organised PointCloud2 (one point per pixel, NaN where the
+    depth has none): each cloud reads back as the capture it came from, intrinsics fitted to its points."""
+    from graspctl.core.pointcloud import PointCloud
+
+    clouds = []
+    for capture in small_captures[:3]:
+        points = capture.intrinsics.backproject(capture.depth).reshape(-1, 3).astype(np.float32)
+        grid = (capture.intrinsics.width, capture.intrinsics.height)
+        clouds.append(
+            PointCloud(
+                points,
+                colors=capture.color.reshape(-1, 3),
+                frame_id="camera",
+                stamp_ns=capture.stamp_ns,
+                grid=grid,
+            )
+        )
+    for write, name in ((write_rosbag1, "clouds.bag"), (write_mcap, "clouds.mcap")):
+        path = tmp_path / name
+        write(path, [], clouds={"/camera/depth/points": clouds})
+        good, failures = _read_all(path)
+        assert not failures and sorted(good) == ["000000", "000001", "000002"]
+        for read, capture in zip((good[k] for k in sorted(good)), small_captures, strict=False):
+            assert np.array_equal(np.isnan(read.depth), np.isnan(capture.depth))
+            assert np.allclose(
+                read.depth[~np.isnan(read.depth)], capture.depth[~np.isnan(capture.depth)], atol=1e-6
+            )
+            assert np.array_equal(read.color, capture.color)
+            assert read.intrinsics.fx == pytest.approx(capture.intrinsics.fx, abs=0.01)
+    result = run("segment", tmp_path / "clouds.mcap", "-o", tmp_path / "det", "-q")
+    assert result.returncode == 0, result.stderr
+    assert len(list((tmp_path / "det").glob("*.detections.json"))) == 3
+    unorganised = run("segment", shared_data("bags", "test.bag"), "-o", tmp_path / "lidar", "-q")
+    assert unorganised.returncode == 2 and "no image topic" in unorganised.stderr

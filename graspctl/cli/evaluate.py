@@ -15,7 +15,7 @@ from graspctl.reports.detection_metrics import MatchOptions
 from graspctl.reports.evaluate import EvaluateOptions, evaluate
 from graspctl.reports.gate import GateOptions, read_baseline, regressions
 from graspctl.reports.html import row_title as _title
-from graspctl.reports.report import write_report
+from graspctl.reports.report import Report, write_report
 
 
 def evaluate_command(
@@ -58,7 +58,7 @@ def evaluate_command(
         typer.echo(f"no regression against {baseline}", err=as_json)
 
 
-def _print(report, folder: Path) -> None:
+def _print(report: Report, folder: Path) -> None:
     console = Console()
     for kind in dict.fromkeys(r["kind"] for r in report.rows):
         rows = [r for r in report.rows if r["kind"] == kind]
@@ -71,7 +71,7 @@ def _print(report, folder: Path) -> None:
     console.print(f"report written to {folder} (open {folder / 'report.html'})")
 
 
-def _cell(value) -> str:
+def _cell(value: object) -> str:
     if value is None:
         return "-"
     if isinstance(value, float):

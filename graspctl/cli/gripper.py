@@ -10,6 +10,7 @@ from rich.console import Console
 from rich.table import Table
 
 from graspctl.grippers.registry import builtin_names, load_gripper
+from graspctl.grippers.spec import GripperSpec
 
 app = typer.Typer(help="Gripper specifications: list the built-ins, show one.", no_args_is_help=True)
 
@@ -102,7 +103,7 @@ def show(
         console.print(f"wrote {draw(spec, png)}")
 
 
-def _show_spheres_model(spec, png: Path | None, console: Console) -> None:
+def _show_spheres_model(spec: GripperSpec, png: Path | None, console: Console) -> None:
     from graspctl.errors import InputError
     from graspctl.pipeline.spheres.hand_model import hand_model_for
 

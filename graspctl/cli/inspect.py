@@ -75,7 +75,7 @@ def _print(summary: SourceSummary) -> None:
         console.print(clouds)
 
 
-def _cell(value) -> str:
+def _cell(value: object) -> str:
     if isinstance(value, float):
         return f"{value:.3f}"
     if isinstance(value, list):

@@ -21,6 +21,9 @@ class PointCloud:
     fields: dict[str, np.ndarray] = field(default_factory=dict)
     frame_id: str = ""
     stamp_ns: int = 0
+    grid: tuple[int, int] | None = (
+        None  # (width, height) of an organised cloud: point k is pixel k, row-major
+    )
 
     def __post_init__(self) -> None:
         if self.points.ndim != 2 or self.points.shape[1] != 3:
@@ -29,6 +32,10 @@ class PointCloud:
         for name, values in (("colors", self.colors), ("normals", self.normals), *self.fields.items()):
             if values is not None and len(values) != n:
                 raise ValueError(f"{name} has {len(values)} rows for {n} points")
+        if self.grid is not None and self.grid[0] * self.grid[1] != n:
+            raise ValueError(
+                f"a {self.grid[0]}x{self.grid[1]} grid needs {self.grid[0] * self.grid[1]} points, not {n}"
+            )
 
     def __len__(self) -> int:
         return len(self.points)

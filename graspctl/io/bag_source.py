@@ -22,6 +22,7 @@ from graspctl.errors import CaptureFailure, InputError
 from graspctl.io import rosmsg
 from graspctl.io.bag_streams import Damaged, McapStream, Message, RosbagsStream, TopicInfo
 from graspctl.io.image_codec import CodecError
+from graspctl.io.organized_cloud import capture_from_cloud
 from graspctl.io.pairing import PairingStats, Stamped, pair_by_stamp
 from graspctl.io.tf_tree import TfTree
 
@@ -69,13 +70,47 @@ class BagSource:
 
     # --- topic choice ------------------------------------------------------------------------------
 
+    def image_topics(self) -> list[str]:
+        """The image topics (Image or CompressedImage) that hold messages."""
+        return [t.name for t in self.topics if t.msgtype in rosmsg.IMAGE_TYPES and t.count > 0]
+
+    def organised_cloud_topic(self) -> str | None:
+        """The first PointCloud2 topic whose first readable message is organised (height > 1)."""
+        for topic in sorted(t.name for t in self.topics if t.msgtype == rosmsg.POINT_CLOUD2 and t.count > 0):
+            first = next((m for m in self._stream.messages({topic}) if isinstance(m, Message)), None)
+            if first is not None and int(first.msg.height) > 1:
+                return topic
+        return None
+
+    def _cloud_captures(self, topic: str, skip_failures: bool) -> Iterator[Capture | CaptureFailure]:
+        """A capture per organised cloud of `topic`, in log order; world poses from /tf as for images."""
+        _, tf = self._read_info_and_tf(None)
+        for index, message in enumerate(self._stream.messages({topic})):
+            try:
+                if isinstance(message, Damaged):
+                    where = f"{message.topic} at {_seconds(message.log_time_ns)}"
+                    raise InputError(self.path, f"capture {index}: {where}: {message.reason}")
+                try:
+                    cloud = rosmsg.pointcloud2_to_cloud(message.msg)
+                except ValueError as err:
+                    raise InputError(self.path, f"capture {index}: {topic}: {err}") from None
+                stamp = cloud.stamp_ns or message.log_time_ns
+                capture = capture_from_cloud(cloud, f"{index:06d}", stamp, index, self.path)
+                capture.T_world_camera = self._world_pose(tf, cloud.frame_id, stamp)
+            except InputError as err:
+                if not skip_failures:
+                    raise
+                yield CaptureFailure(f"{index:06d}", err)
+                continue
+            yield capture
+
     def choose_topics(self) -> TopicChoice:
         topics = {t.name: t for t in self.topics}
         given = self.options
         for name in (given.color_topic, given.depth_topic, given.info_topic):
             if name is not None and name not in topics:
                 raise InputError(self.path, f"topic {name} is not in the bag")
-        images = [t.name for t in self.topics if t.msgtype in rosmsg.IMAGE_TYPES and t.count > 0]
+        images = self.image_topics()
         if not images:
             raise InputError(self.path, "no image topic (sensor_msgs/Image or CompressedImage)")
         depth = given.depth_topic or self._pick_depth(images)
@@ -110,8 +145,13 @@ class BagSource:
 
         With `skip_failures` a pair that does not decode, or whose colour or depth message is damaged,
         comes out as a `CaptureFailure` in its place; a damaged message that pairs with nothing as one
-        named by its log time; and damage that ends the stream as a last one.
+        named by its log time; and damage that ends the stream as a last one. A bag without image
+        topics whose PointCloud2 topic is organised (a depth camera's points, one per pixel) gives a
+        capture per cloud (`organized_cloud.capture_from_cloud`).
         """
+        if not self.image_topics() and (cloud_topic := self.organised_cloud_topic()) is not None:
+            yield from self._cloud_captures(cloud_topic, skip_failures)
+            return
         choice = self.choose_topics()
         infos, tf = self._read_info_and_tf(choice.info)
         if not infos:

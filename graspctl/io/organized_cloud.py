@@ -13,6 +13,7 @@ import numpy as np
 
 from graspctl.core.camera import CameraIntrinsics
 from graspctl.core.capture import Capture
+from graspctl.core.pointcloud import PointCloud
 from graspctl.errors import InputError
 from graspctl.io.names import check_name
 from graspctl.io.pointcloud_files import read_pcd, read_pcd_header
@@ -53,6 +54,39 @@ def fit_intrinsics(points: np.ndarray) -> tuple[CameraIntrinsics, float]:
     return CameraIntrinsics.from_focal(width, height, float(fx), float(fy), float(cx), float(cy)), rms
 
 
+def capture_from_cloud(
+    cloud: PointCloud, capture_id: str, stamp_ns: int, index: int, source: Path
+) -> Capture:
+    """The RGB-D capture an organised cloud (`cloud.grid` set) is: depth its z, colour its rgb (grey
+    without one), the intrinsics fitted to its points. Raises InputError naming `source` for a cloud
+    that is not organised or whose points are not one camera's rays."""
+    if cloud.grid is None:
+        raise InputError(source, f"not an organised cloud (one row of {len(cloud)} points)")
+    width, height = cloud.grid
+    points = cloud.points.reshape(height, width, 3)
+    try:
+        intrinsics, rms = fit_intrinsics(points)
+    except ValueError as err:
+        raise InputError(source, str(err)) from None
+    if rms > MAX_FIT_RESIDUAL_PX:
+        raise InputError(source, f"the points miss a pinhole camera by {rms:.1f} px RMS; not a depth image")
+    depth = points[..., 2].astype(np.float32)
+    depth[~np.isfinite(depth) | (depth <= 0)] = np.nan
+    if cloud.colors is not None:
+        color = np.ascontiguousarray(cloud.colors.reshape(height, width, 3))
+    else:
+        color = np.full((height, width, 3), GREY, np.uint8)
+    return Capture(
+        id=capture_id,
+        stamp_ns=stamp_ns,
+        color=color,
+        depth=depth,
+        intrinsics=intrinsics,
+        source_path=str(source),
+        source_index=index,
+    )
+
+
 def capture_from_organized(path: str | Path, index: int = 0) -> Capture:
     path = Path(path)
     header = read_pcd_header(path)
@@ -60,29 +94,7 @@ def capture_from_organized(path: str | Path, index: int = 0) -> Capture:
         raise InputError(
             path, f"not an organised cloud ({header.width}x{header.height}, {header.points} points)"
         )
-    cloud = read_pcd(path)
-    points = cloud.points.reshape(header.height, header.width, 3)
-    try:
-        intrinsics, rms = fit_intrinsics(points)
-    except ValueError as err:
-        raise InputError(path, str(err)) from None
-    if rms > MAX_FIT_RESIDUAL_PX:
-        raise InputError(path, f"the points miss a pinhole camera by {rms:.1f} px RMS; not a depth image")
-    depth = points[..., 2].astype(np.float32)
-    depth[~np.isfinite(depth) | (depth <= 0)] = np.nan
-    if cloud.colors is not None:
-        color = np.ascontiguousarray(cloud.colors.reshape(header.height, header.width, 3))
-    else:
-        color = np.full((header.height, header.width, 3), GREY, np.uint8)
-    return Capture(
-        id=check_name(path.stem, path),
-        stamp_ns=index,
-        color=color,
-        depth=depth,
-        intrinsics=intrinsics,
-        source_path=str(path),
-        source_index=index,
-    )
+    return capture_from_cloud(read_pcd(path), check_name(path.stem, path), index, index, path)
 
 
 class OrganizedCloudSource(FileFrameSource):

@@ -118,7 +118,10 @@ def read_pcd(path: str | Path) -> PointCloud:
         records = np.frombuffer(body, dtype=dtype, count=header.points)
     else:
         records = _parse_compressed(path, body, dtype, header.points)
-    return _cloud_from_records(path, records)
+    cloud = _cloud_from_records(path, records)
+    if header.height > 1 and header.width * header.height == header.points:
+        cloud.grid = (header.width, header.height)
+    return cloud
 
 
 def _parse_ascii(path: Path, body: bytes, dtype: np.dtype, points: int) -> np.ndarray:
@@ -210,10 +213,10 @@ def lzf_literal_stream(data: bytes) -> bytes:
 def write_pcd(
     path: str | Path, cloud: PointCloud, data: str = "binary", grid: tuple[int, int] | None = None
 ) -> None:
-    """Write x y z (+ rgb packed float, + normals, + extra fields), atomically. `grid` (width, height)
-    writes an organised cloud, its points in row order (NaN for pixels without a point)."""
+    """Write x y z (+ rgb packed float, + normals, + extra fields), atomically. `grid` (width, height),
+    or the cloud's own, writes an organised cloud, its points in row order (NaN for pixels without one)."""
     records = _records_from_cloud(cloud)
-    width, height = grid if grid is not None else (len(records), 1)
+    width, height = grid or cloud.grid or (len(records), 1)
     if width * height != len(records):
         raise ValueError(f"a {width}x{height} grid needs {width * height} points, not {len(records)}")
     dtype = records.dtype

@@ -115,8 +115,14 @@ def pointcloud2_to_cloud(msg: Any) -> PointCloud:
             colors = unpack_rgb(records[name])
         else:
             extra[name] = np.ascontiguousarray(records[name])
+    grid = (int(msg.width), int(msg.height)) if int(msg.height) > 1 else None
     return PointCloud(
-        points, colors=colors, fields=extra, frame_id=msg.header.frame_id, stamp_ns=stamp_ns(msg.header)
+        points,
+        colors=colors,
+        fields=extra,
+        frame_id=msg.header.frame_id,
+        stamp_ns=stamp_ns(msg.header),
+        grid=grid,
     )
 
 
@@ -226,7 +232,9 @@ class MessageFactory:
         return self.make(TF_MESSAGE, transforms=transforms)
 
     def pointcloud2(self, cloud: PointCloud, stamp: int, frame_id: str) -> Any:
-        """x y z float32, packed rgb when the cloud has colours, then every extra field with its own type."""
+        """x y z float32, packed rgb when the cloud has colours, then every extra field with its own type;
+        an organised cloud keeps its grid as height x width."""
+        width, height = cloud.grid if cloud.grid is not None else (len(cloud), 1)
         layout: list[tuple[str, str | np.dtype]] = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
         if cloud.colors is not None:
             layout.append(("rgb", "<f4"))
@@ -253,12 +261,12 @@ class MessageFactory:
         return self.make(
             POINT_CLOUD2,
             header=self.header(stamp, frame_id),
-            height=1,
-            width=len(cloud),
+            height=height,
+            width=width,
             fields=fields,
             is_bigendian=False,
             point_step=records.dtype.itemsize,
-            row_step=records.dtype.itemsize * len(cloud),
+            row_step=records.dtype.itemsize * width,
             data=records.view(np.uint8).reshape(-1),
             is_dense=True,
         )

@@ -115,15 +115,19 @@ def _describe_captures(source: CaptureSource) -> SourceSummary:
             summary.point_clouds.append(
                 {"frame_id": cloud.frame_id, "points": len(cloud), "fields": _cloud_fields(cloud)}
             )
-        try:
-            choice = source.choose_topics()
-        except InputError as err:
-            if not summary.point_clouds:
-                raise
-            summary.captures = 0
-            summary.notes.append(err.problem)
-            return summary
-        summary.notes.append(f"colour {choice.color}, depth {choice.depth}, info {choice.info}")
+        organised = source.organised_cloud_topic() if not source.image_topics() else None
+        if organised is not None:
+            summary.notes.append(f"captures from the organised point clouds of {organised}")
+        else:
+            try:
+                choice = source.choose_topics()
+            except InputError as err:
+                if not summary.point_clouds:
+                    raise
+                summary.captures = 0
+                summary.notes.append(err.problem)
+                return summary
+            summary.notes.append(f"colour {choice.color}, depth {choice.depth}, info {choice.info}")
     count, low, high = 0, float("inf"), float("-inf")
     for capture in every_capture(source):
         if count == 0:

@@ -46,13 +46,13 @@ class PlannerEntry:
         return f"{self.per}s" if self.per == PER_VIEW_SET else "captures"
 
 
-def _spheres(gripper: GripperSpec, options: SpheresOptions, _mesh_root: Path | None):
+def _spheres(gripper: GripperSpec, options: SpheresOptions, _mesh_root: Path | None) -> Any:
     from graspctl.pipeline.spheres.planner import SpheresPlanner
 
     return SpheresPlanner(gripper, options)
 
 
-def _msc_net(gripper: GripperSpec, options: NetOptions, _mesh_root: Path | None):
+def _msc_net(gripper: GripperSpec, options: NetOptions, _mesh_root: Path | None) -> Any:
     """Imported when used: loading PyTorch takes longer than most plans."""
     from graspctl.pipeline.msc.net.planner import NetPlanner
 

@@ -7,6 +7,7 @@ from collections.abc import Callable
 from concurrent.futures import Executor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -63,7 +64,7 @@ class PlanTask:
     def __getstate__(self) -> dict:
         return self.__dict__ | {"_planner": None}
 
-    def planner(self):
+    def planner(self) -> Any:
         """The planner, built on first use (in each worker process)."""
         if self._planner is None:
             gripper = self.request.gripper

@@ -14,7 +14,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 
+from graspctl.core.capture import Capture
 from graspctl.core.pointcloud import PointCloud
 from graspctl.core.registration import Edge, RegistrationResult
 from graspctl.core.transforms import invert
@@ -71,7 +73,7 @@ class ViewSet:
     view_ids: list[str] = field(default_factory=list)
 
 
-def views_from_captures(name: str, captures, use_poses: bool = True) -> ViewSet:
+def views_from_captures(name: str, captures: list[Capture], use_poses: bool = True) -> ViewSet:
     """Back-projected RGB-D captures; poses relative to the first capture when they all have one."""
     clouds = []
     for capture in captures:
@@ -79,9 +81,11 @@ def views_from_captures(name: str, captures, use_poses: bool = True) -> ViewSet:
         points = capture.intrinsics.backproject(capture.depth)[valid]
         clouds.append(PointCloud(points.astype(np.float32), colors=capture.color[valid]))
     poses = None
-    if use_poses and all(c.T_world_camera is not None for c in captures):
-        reference = invert(captures[0].T_world_camera)
-        poses = np.array([reference @ c.T_world_camera for c in captures])
+    world = [c.T_world_camera for c in captures]
+    if use_poses and all(pose is not None for pose in world):
+        known = [pose for pose in world if pose is not None]
+        reference = invert(known[0])
+        poses = np.array([reference @ pose for pose in known])
     return ViewSet(name, clouds, poses, 0, [c.id for c in captures])
 
 
@@ -89,7 +93,9 @@ class RegistrationFailed(ValueError):
     """Views that do not overlap or do not align: never merged silently."""
 
 
-def register(views: ViewSet, options: RegistrationOptions = RegistrationOptions(), allow_poor: bool = False):
+def register(
+    views: ViewSet, options: RegistrationOptions = RegistrationOptions(), allow_poor: bool = False
+) -> RegistrationResult:
     import open3d as o3d
 
     o3d.utility.random.seed(options.seed)
@@ -109,7 +115,7 @@ def register(views: ViewSet, options: RegistrationOptions = RegistrationOptions(
         clock.lap("global_registration")
     pairs = [(i, j) for i in range(len(prepared)) for j in range(i + 1, len(prepared))]
 
-    def refine_pair(pair: tuple[int, int]):
+    def refine_pair(pair: tuple[int, int]) -> tuple[Edge, tuple[int, int, np.ndarray, np.ndarray]]:
         i, j = pair
         start = invert(initial[j]) @ initial[i]  # view i into view j
         before = o3d.pipelines.registration.evaluate_registration(
@@ -190,7 +196,7 @@ class _View:
     objects: Any  # open3d cloud: the fine points standing above the view's table plane
 
 
-def fit_plane(cloud, threshold_m: float, iterations: int) -> tuple[np.ndarray, list[int]]:
+def fit_plane(cloud: Any, threshold_m: float, iterations: int) -> tuple[np.ndarray, list[int]]:
     """The dominant plane of an open3d cloud by RANSAC (three points a hypothesis): `plane` (4,) float
     (a, b, c, d) with a unit normal pointing towards the camera at the origin (d >= 0), and the inlier
     indices."""
@@ -219,7 +225,7 @@ def _prepare(cloud: PointCloud, options: RegistrationOptions) -> _View:
     return _View(coarse, fine, objects if len(objects.points) >= options.cluster_min_points else fine)
 
 
-def _level(cloud, voxel: float, options: RegistrationOptions):
+def _level(cloud: Any, voxel: float, options: RegistrationOptions) -> Any:
     import open3d as o3d
 
     level = cloud.voxel_down_sample(voxel)
@@ -229,7 +235,7 @@ def _level(cloud, voxel: float, options: RegistrationOptions):
     return level
 
 
-def _fpfh(cloud, options: RegistrationOptions):
+def _fpfh(cloud: Any, options: RegistrationOptions) -> Any:
     import open3d as o3d
 
     return o3d.pipelines.registration.compute_fpfh_feature(
@@ -243,7 +249,6 @@ def _global_alignment(views: list[_View], reference: int, options: RegistrationO
     on a table differ mainly by that and a shift along the table); each is refined by ICP and the one
     whose object and surrounding table agree best with the reference, in shape and colour, is kept."""
     import open3d as o3d
-    from scipy.spatial import cKDTree
 
     reg = o3d.pipelines.registration
     crops = [_object_crop(v, options) for v in views]
@@ -284,7 +289,7 @@ def _global_alignment(views: list[_View], reference: int, options: RegistrationO
     return poses
 
 
-def _object_crop(view: _View, options: RegistrationOptions):
+def _object_crop(view: _View, options: RegistrationOptions) -> Any:
     """The view's points within a margin of its object (the whole recorded table would dominate)."""
     center = np.asarray(view.objects.points).mean(axis=0)
     reach = np.linalg.norm(np.asarray(view.objects.points) - center, axis=1).max() + options.crop_margin_m
@@ -300,7 +305,7 @@ class _TableFrame:
     crop_colors: np.ndarray | None  # their colours (0-1), when the view has colours
 
 
-def _table_frame(view: _View, crop, options: RegistrationOptions) -> _TableFrame:
+def _table_frame(view: _View, crop: Any, options: RegistrationOptions) -> _TableFrame:
     plane, _ = fit_plane(view.fine, options.table_threshold_m, options.plane_iterations)
     normal = plane[:3]
     objects = np.asarray(view.objects.points)
@@ -323,7 +328,7 @@ def _same_up(transform: np.ndarray, source: _TableFrame, target: _TableFrame, ma
 
 
 def _yaw_hypotheses(
-    source: _TableFrame, target: _TableFrame, tree, options: RegistrationOptions
+    source: _TableFrame, target: _TableFrame, tree: cKDTree, options: RegistrationOptions
 ) -> list[np.ndarray]:
     """The best rotations about the table normal, each with its best shift along the table, scored by
     how much of the source crop lands on the target crop with the same colour (a box looks the same
@@ -371,7 +376,16 @@ class _Scan:
     points: np.ndarray
     colors: np.ndarray | None
 
-    def best(self, yaw: float, centre: np.ndarray, reach: float, step: float, target, tree, options):
+    def best(
+        self,
+        yaw: float,
+        centre: np.ndarray,
+        reach: float,
+        step: float,
+        target: _TableFrame,
+        tree: cKDTree,
+        options: RegistrationOptions,
+    ) -> tuple[float, np.ndarray]:
         """(share on the target, shift) for the best shift on a square grid of `step` within `reach`
         of `centre`, the source turned by `yaw` about the table normal."""
         offsets = np.arange(-reach, reach + 1e-9, step)
@@ -392,7 +406,13 @@ def _angle_between(a: float, b: float) -> float:
     return abs((a - b + np.pi) % (2 * np.pi) - np.pi)
 
 
-def _agreement(source: _TableFrame, target: _TableFrame, tree, in_table: np.ndarray, options) -> float:
+def _agreement(
+    source: _TableFrame,
+    target: _TableFrame,
+    tree: cKDTree,
+    in_table: np.ndarray,
+    options: RegistrationOptions,
+) -> float:
     """Share of the source crop on the target crop after `in_table` (a transform between the two table
     frames)."""
     moved = _scored_points(source) @ in_table[:3, :3].T + in_table[:3, 3]
@@ -405,13 +425,26 @@ def _scored_points(frame: _TableFrame) -> np.ndarray:
     return frame.crop if frame.crop_colors is not None else frame.object_xy
 
 
-def _same_surface(moved: np.ndarray, colors, target: _TableFrame, tree, options) -> np.ndarray:
+def _same_surface(
+    moved: np.ndarray,
+    colors: np.ndarray | None,
+    target: _TableFrame,
+    tree: cKDTree,
+    options: RegistrationOptions,
+) -> np.ndarray:
     """Whether each moved source point lies within the RANSAC distance of the target crop, and has the
     same colour when both have colours."""
     return _landing(moved, colors, tree, target.crop_colors, options.ransac_distance_m, options)
 
 
-def _landing(moved: np.ndarray, colors, tree, target_colors, distance: float, options) -> np.ndarray:
+def _landing(
+    moved: np.ndarray,
+    colors: np.ndarray | None,
+    tree: cKDTree,
+    target_colors: np.ndarray | None,
+    distance: float,
+    options: RegistrationOptions,
+) -> np.ndarray:
     """Whether each moved point has a target point (in `tree`) within `distance`, of the same colour
     (within `color_tolerance`) when both sides have colours."""
     found, index = tree.query(moved, distance_upper_bound=distance)
@@ -424,7 +457,9 @@ def _landing(moved: np.ndarray, colors, tree, target_colors, distance: float, op
     return same
 
 
-def _refine(source: _View, target: _View, start: np.ndarray, options: RegistrationOptions):
+def _refine(
+    source: _View, target: _View, start: np.ndarray, options: RegistrationOptions
+) -> tuple[np.ndarray, np.ndarray, float, float]:
     """Coarse-to-fine ICP: coloured when both views have colours, else point-to-point (point-to-plane
     spins a scene of a table and a round object about its axis, a direction it cannot observe). Each
     schedule from the coarsest, the next one, ... the finest alone is run from the start, and the result
@@ -458,8 +493,6 @@ class _FitScore:
     """How well a transform puts the source view on the target, at the finest ICP scale."""
 
     def __init__(self, source: _View, target: _View, options: RegistrationOptions) -> None:
-        from scipy.spatial import cKDTree
-
         self.options = options
         colored = options.use_color and source.fine.has_colors() and target.fine.has_colors()
         chosen = source.fine if colored else source.objects
@@ -475,7 +508,9 @@ class _FitScore:
         return float(landed.mean())
 
 
-def _icp(source: _View, target: _View, start: np.ndarray, options: RegistrationOptions, scales) -> np.ndarray:
+def _icp(
+    source: _View, target: _View, start: np.ndarray, options: RegistrationOptions, scales: tuple[float, ...]
+) -> np.ndarray:
     import open3d as o3d
 
     reg = o3d.pipelines.registration
@@ -501,7 +536,12 @@ def _icp(source: _View, target: _View, start: np.ndarray, options: RegistrationO
     return transform
 
 
-def _optimise(initial: np.ndarray, edges, reference: int, options: RegistrationOptions) -> np.ndarray:
+def _optimise(
+    initial: np.ndarray,
+    edges: list[tuple[int, int, np.ndarray, np.ndarray]],
+    reference: int,
+    options: RegistrationOptions,
+) -> np.ndarray:
     """Multiway registration: pose graph over all pairs, optimised with the reference view fixed."""
     import open3d as o3d
 
@@ -526,7 +566,9 @@ def _optimise(initial: np.ndarray, edges, reference: int, options: RegistrationO
     return np.einsum("ij,njk->nik", invert(poses[reference]), poses)  # the reference view is the identity
 
 
-def _edge_scores(prepared, edges: list[Edge], poses: np.ndarray, options: RegistrationOptions):
+def _edge_scores(
+    prepared: list[Any], edges: list[Edge], poses: np.ndarray, options: RegistrationOptions
+) -> list[tuple[float, float]]:
     """(fitness, inlier RMSE) of every view pair under `poses`, at the finest ICP scale."""
     import open3d as o3d
 
@@ -539,7 +581,9 @@ def _edge_scores(prepared, edges: list[Edge], poses: np.ndarray, options: Regist
     return scores
 
 
-def _spanning(initial: np.ndarray, edges, reference: int) -> np.ndarray:
+def _spanning(
+    initial: np.ndarray, edges: list[tuple[int, int, np.ndarray, np.ndarray]], reference: int
+) -> np.ndarray:
     """Each view placed by its own refined pair with the reference view."""
     poses = initial.copy()
     for i, j, transform, _ in edges:
@@ -550,7 +594,7 @@ def _spanning(initial: np.ndarray, edges, reference: int) -> np.ndarray:
     return poses
 
 
-def _transformed(cloud, pose: np.ndarray):
+def _transformed(cloud: Any, pose: np.ndarray) -> Any:
     import copy
 
     moved = copy.deepcopy(cloud)
@@ -558,7 +602,7 @@ def _transformed(cloud, pose: np.ndarray):
     return moved
 
 
-def _extract(merged, options: RegistrationOptions):
+def _extract(merged: list[Any], options: RegistrationOptions) -> tuple[np.ndarray, PointCloud, PointCloud]:
     """Table plane, object cluster above it, and the two clouds at their target sizes."""
 
     everything = merged[0]
@@ -587,11 +631,11 @@ def _extract(merged, options: RegistrationOptions):
     return plane, _to_cloud(obj), _to_cloud(table)
 
 
-def _at_most(cloud, count: int):
+def _at_most(cloud: Any, count: int) -> Any:
     return cloud.farthest_point_down_sample(count) if len(cloud.points) > count else cloud
 
 
-def _to_cloud(cloud) -> PointCloud:
+def _to_cloud(cloud: Any) -> PointCloud:
     colors = (np.asarray(cloud.colors) * 255).round().astype(np.uint8) if cloud.has_colors() else None
     normals = np.asarray(cloud.normals, dtype=np.float32) if cloud.has_normals() else None
     return PointCloud(np.asarray(cloud.points, dtype=np.float32), colors=colors, normals=normals)

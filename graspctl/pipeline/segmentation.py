@@ -122,7 +122,7 @@ def segment(capture: Capture, options: SegmentOptions = SegmentOptions()) -> Seg
 
 
 def fit_table_plane(
-    points: np.ndarray, valid: np.ndarray, T_world_camera, options: SegmentOptions
+    points: np.ndarray, valid: np.ndarray, T_world_camera: np.ndarray | None, options: SegmentOptions
 ) -> np.ndarray:
     """The dominant plane, oriented towards the camera; with a world pose, only near-horizontal planes."""
     sample = points[::4, ::4][valid[::4, ::4]].astype(np.float64)
@@ -308,7 +308,16 @@ def _merge_convex(
     return merged[regions].astype(np.int32)
 
 
-def _detection(object_id, points, heights, normals, mask, plane, capture, options) -> Detection | None:
+def _detection(
+    object_id: str,
+    points: np.ndarray,
+    heights: np.ndarray,
+    normals: np.ndarray,
+    mask: np.ndarray,
+    plane: np.ndarray,
+    capture: Capture,
+    options: SegmentOptions,
+) -> Detection | None:
     normal = plane[:3]
     u, v = plane_basis(normal)
     flat = np.column_stack([points @ u, points @ v]).astype(np.float32)

@@ -7,12 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
+from graspctl.core.registration import RegistrationResult
 from graspctl.io.atomic import save_figure_atomic
 
 VIEW_COLORS = ("tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown")
 
 
-def draw_views(result, path: str | Path, points_per_view: int = 6000) -> Path:
+def draw_views(result: RegistrationResult, path: str | Path, points_per_view: int = 6000) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")

@@ -81,7 +81,9 @@ def run_demo(out: str | Path, on_step: Callable[[str], None] | None = None) -> D
     return result
 
 
-def _evaluate(result: DemoResult, scene: str, data: Path, folder: Path, runs: list[Path], step) -> None:
+def _evaluate(
+    result: DemoResult, scene: str, data: Path, folder: Path, runs: list[Path], step: Callable[[str], None]
+) -> None:
     """One report per scene over everything planned and detected in its folder."""
     step(f"{scene}: evaluate")
     report = evaluate(folder, data)

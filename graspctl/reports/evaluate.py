@@ -102,7 +102,7 @@ def evaluate(results: str | Path, labels: str | Path, options: EvaluateOptions =
     if options.figures:
         report.figures |= summary_figures(report)
         if "grasp_captures" in report.tables and len(report.tables["grasp_captures"]):
-            report.figures |= best_and_worst(report.tables["grasp_captures"], labels)
+            report.figures |= best_and_worst(report.tables["grasp_captures"], Path(labels))
     return report
 
 
@@ -129,7 +129,7 @@ def _planned_on(files: list[Path], labels: Path, results: Path, report: Report) 
 
 
 def _detections(
-    report: Report, files: list[Path], truth: dict[str, GroundTruth], scenario: str, match
+    report: Report, files: list[Path], truth: dict[str, GroundTruth], scenario: str, match: MatchOptions
 ) -> None:
     by_detector: dict[str, list[tuple[CaptureResult, float | None]]] = defaultdict(list)
     for path in files:

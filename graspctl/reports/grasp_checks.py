@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -127,7 +127,7 @@ class GroundTruthScene:
             else np.array([0, 0, -1.0])
         )
 
-    def _object_scene(self, object_id: str):
+    def _object_scene(self, object_id: str) -> Any:
         """A ray-casting scene of one object's mesh alone, built on first use and kept."""
         if object_id not in self._object_scenes:
             vertices, triangles = self.meshes[object_id]
@@ -209,7 +209,7 @@ class GroundTruthScene:
         return self.labels.by_id(object_id)
 
 
-def _object_mesh(obj: ObjectLabel, mesh_root: Path | None, cache: dict):
+def _object_mesh(obj: ObjectLabel, mesh_root: Path | None, cache: dict) -> tuple[np.ndarray, np.ndarray]:
     if obj.mesh is None:
         if obj.cuboid is None:
             raise ValueError(f"object {obj.object_id} has only a pose (no mesh, points or cuboid)")
@@ -224,7 +224,9 @@ def _object_mesh(obj: ObjectLabel, mesh_root: Path | None, cache: dict):
     return cache[str(path)]
 
 
-def _table_slab(plane: np.ndarray, size: float = 4.0, thickness: float = 0.05):
+def _table_slab(
+    plane: np.ndarray, size: float = 4.0, thickness: float = 0.05
+) -> tuple[np.ndarray, np.ndarray]:
     normal = plane[:3] / np.linalg.norm(plane[:3])
     origin = -plane[3] * normal
     u, v = plane_basis(normal)
@@ -343,7 +345,9 @@ def _cups(grasp: Grasp, scene: TruthScene, gripper: GripperSpec, options: CheckO
     return Verdict(True, "cup seals" if len(cups) == 1 else "both cups seal", targets[0])
 
 
-def _landing(points: np.ndarray, approach: np.ndarray, scene, options: CheckOptions, tool: str):
+def _landing(
+    points: np.ndarray, approach: np.ndarray, scene: TruthScene, options: CheckOptions, tool: str
+) -> tuple[Verdict | None, str | None, np.ndarray, list[str | None], np.ndarray]:
     """Rays from BACK_M behind each point along the approach. The first point must land on an object
     (not the table or a wall) within `reach_m`: (a failure verdict or None, its target, distances,
     bodies and normals of all rays)."""
@@ -359,7 +363,9 @@ def _landing(points: np.ndarray, approach: np.ndarray, scene, options: CheckOpti
     return None, target, t, names, normals
 
 
-def _cup(centre: np.ndarray, rotation: np.ndarray, radius: float, scene, options: CheckOptions) -> Verdict:
+def _cup(
+    centre: np.ndarray, rotation: np.ndarray, radius: float, scene: TruthScene, options: CheckOptions
+) -> Verdict:
     axis, binormal, approach = rotation.T
     angles = np.arange(options.ring_points) * 2 * np.pi / options.ring_points
     ring = centre + radius * (np.cos(angles)[:, None] * axis + np.sin(angles)[:, None] * binormal)
@@ -456,8 +462,8 @@ def _plane_spread(points: np.ndarray) -> float:
 
 def _magnetic(grasp: Grasp, scene: TruthScene, options: CheckOptions) -> Verdict:
     failure, target, *_ = _landing(grasp.position[None], grasp.approach, scene, options, "magnet")
-    if failure is not None:
-        return failure
+    if failure is not None or target is None:
+        return failure or Verdict(False, "nothing under the magnet")
     if not scene.label(target).metallic:
         return Verdict(False, "magnet on a non-metallic object", target)
     return Verdict(True, "magnet on metal", target)

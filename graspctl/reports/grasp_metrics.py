@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections import Counter, defaultdict
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
@@ -25,10 +25,15 @@ from graspctl.reports.grasp_checks import CheckOptions, GroundTruthScene, TruthS
 from graspctl.reports.points_truth import PointsGroundTruthScene
 from graspctl.reports.report import Report
 
+if TYPE_CHECKING:
+    from graspctl.reports.evaluate import Truth
+
 MIN_VISIBLE = 0.1  # objects less visible than this are not expected to be picked
 
 
-def _score_file(path: Path, ground, mesh_root, gripper: GripperSpec, options: CheckOptions):
+def _score_file(
+    path: Path, ground: GroundTruth, mesh_root: Path | None, gripper: GripperSpec, options: CheckOptions
+) -> tuple[tuple[str, str, str], dict[str, Any], list[dict[str, Any]]]:
     """One grasp file against its capture's ground truth: (group key, capture row, object rows)."""
     plan = read_grasps(path)
     try:
@@ -119,7 +124,7 @@ def grasp_span_m(gripper: GripperSpec) -> float | None:
 def score_grasps(
     report: Report,
     files: list[Path],
-    truth,
+    truth: Truth,
     options: CheckOptions | None = None,
     grippers: dict[str, GripperSpec] | None = None,
     jobs: int = 1,

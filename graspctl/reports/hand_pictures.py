@@ -12,6 +12,7 @@ import numpy as np
 from graspctl.io.atomic import save_figure_atomic
 from graspctl.io.names import named_file
 from graspctl.pipeline.planning import PlannedObject
+from graspctl.pipeline.spheres.hand_model import HandModel
 from graspctl.pipeline.spheres.special_ellipsoid import SpecialEllipsoids
 
 Layer = tuple[np.ndarray, Any, str | None, float]  # points (n, 3), colour, legend label, marker size
@@ -34,7 +35,7 @@ def draw_hand_grasp(
     return _three_views(layers, every, path, title)
 
 
-def draw_hand_model(model, path: str | Path, power: float = 10.0) -> Path:
+def draw_hand_model(model: HandModel, path: str | Path, power: float = 10.0) -> Path:
     """The gripper's cloud, its special ellipsoids and support regions (their surfaces) and each
     finger's workspace spheres, in the base frame."""
     from matplotlib import colormaps
@@ -55,7 +56,7 @@ def draw_hand_model(model, path: str | Path, power: float = 10.0) -> Path:
     return _three_views(layers, model.cloud, path, f"{model.name}: gripper model")
 
 
-def _three_views(layers, focus: np.ndarray, path: str | Path, title: str) -> Path:
+def _three_views(layers: list[Layer], focus: np.ndarray, path: str | Path, title: str) -> Path:
     """Point layers (points, colour, label, size) seen in perspective, from the side and from the top."""
     import matplotlib
 

@@ -20,7 +20,7 @@ img { max-width: 100%; border: 1px solid #ddd; }
 """
 
 
-def _cell(value) -> str:
+def _cell(value: object) -> str:
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "-"
     if isinstance(value, float):

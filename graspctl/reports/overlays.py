@@ -3,9 +3,12 @@ magnet points and the approach, green when the ground-truth check passed and red
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 import numpy.typing as npt
+import pandas as pd
 
 from graspctl.core.capture import Capture
 from graspctl.core.grasp import Grasp
@@ -63,11 +66,9 @@ def overlay_png(
     return encoded.tobytes()
 
 
-def best_and_worst(captures, labels_source) -> dict[str, bytes]:
+def best_and_worst(captures: pd.DataFrame, labels_source: Path) -> dict[str, bytes]:
     """Overlays of the best (valid, highest score) and worst (failed) capture of each planner x gripper
     x detections group of the `grasp_captures` table, drawn on the images of `labels_source`."""
-    from pathlib import Path
-
     from graspctl.grippers.registry import load_gripper
     from graspctl.io.grasp_json import read_grasps
     from graspctl.io.sources import open_captures

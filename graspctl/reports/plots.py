@@ -6,6 +6,7 @@ from __future__ import annotations
 import io
 
 import numpy as np
+from matplotlib.figure import Figure
 
 from graspctl.core.grasp import MODALITIES
 from graspctl.reports.report import Report
@@ -20,7 +21,7 @@ def _label(row: dict) -> str:
     return " / ".join(parts)
 
 
-def _png(figure) -> bytes:
+def _png(figure: Figure) -> bytes:
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png", dpi=110, bbox_inches="tight")
     import matplotlib.pyplot as plt

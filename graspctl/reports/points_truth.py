@@ -19,12 +19,17 @@ contact alone (the verdict says so). The report names the kind of ground truth o
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from scipy.spatial import cKDTree
 
 from graspctl.core.capture import Capture
 from graspctl.core.labels import ObjectLabel, SceneLabels
 from graspctl.core.transforms import plane_basis
+
+if TYPE_CHECKING:
+    from graspctl.reports.grasp_checks import CheckOptions
 
 MEASURED_ID = "measured"
 POINT_RADIUS_M = 0.002  # the smallest ball around a ground-truth point
@@ -131,7 +136,9 @@ class PointsGroundTruthScene:
             t[np.flatnonzero(square)[close]] = np.clip(exact[close], 0.0, length)
         return t, names, normals
 
-    def _march(self, origins: np.ndarray, directions: np.ndarray, length: float, scale: float):
+    def _march(
+        self, origins: np.ndarray, directions: np.ndarray, length: float, scale: float
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Distance to the first ball (radii times `scale`) along each ray, inf for none, and the index
         of its point."""
         step = self.radius.min() / 4
@@ -164,7 +171,7 @@ class PointsGroundTruthScene:
             out[k] = float(np.asarray(direction, dtype=float) @ towards_camera) > 0
         return out
 
-    def is_free(self, object_id: str, options) -> bool:
+    def is_free(self, object_id: str, options: CheckOptions) -> bool:
         """No other labelled object touches this one from above (rests on it)."""
         points = self.meshes[object_id][0]
         bottom = float((points @ self.up).min())

@@ -82,7 +82,7 @@ def to_markdown(report: Report) -> str:
 
 
 def markdown_table(rows: list[dict], columns: list[str]) -> str:
-    def cell(value) -> str:
+    def cell(value: object) -> str:
         if value is None or (isinstance(value, float) and math.isnan(value)):
             return "-"
         if isinstance(value, float):

@@ -11,12 +11,13 @@ import cv2
 import numpy as np
 
 from graspctl.core.capture import Capture
+from graspctl.core.detection import Detection
 from graspctl.core.grasp import Grasp, GraspPlan
 from graspctl.grippers.spec import GripperSpec
 from graspctl.pipeline.msc.cups import CupLayout, multi_cup_grasp
 from graspctl.pipeline.msc.single_cup import SingleCupOptions, spread_maxima
-from graspctl.pipeline.msc.suction_quality import suction_quality, workspace
-from graspctl.pipeline.msc.surfaces import view_at
+from graspctl.pipeline.msc.suction_quality import QualityMap, suction_quality, workspace
+from graspctl.pipeline.msc.surfaces import SurfaceView, view_at
 from graspctl.pipeline.timing import StageClock
 
 PLANNER_NAME = "msc-footprint"
@@ -35,7 +36,7 @@ class FootprintPlanner:
         self.gripper, self.options = gripper, options
         self.layout = CupLayout.of(gripper)
 
-    def plan(self, capture: Capture, detections=None) -> GraspPlan:
+    def plan(self, capture: Capture, detections: list[Detection] | None = None) -> GraspPlan:
         options, layout = self.options, self.layout
         clock = StageClock()
         region = workspace(capture, options)
@@ -63,14 +64,14 @@ class FootprintPlanner:
 
     def hand_on_cups(
         self,
-        quality,
+        quality: QualityMap,
         capture: Capture,
         row: int,
         col: int,
         theta: float,
         active: np.ndarray,
         pixels_per_m: float,
-    ):
+    ) -> SurfaceView | None:
         """The hand on its active cups (the footprint's centre cell may lie over a gap): the surface
         viewpoint centred on the hand, or None without depth under the active cups."""
         offsets = (
@@ -94,7 +95,9 @@ class FootprintPlanner:
         axis = np.linalg.solve(K, [(col + 1) * quality.stride, row * quality.stride, 1.0]) - ray
         return view_at(centre, normal, axis, K)
 
-    def footprint_response(self, quality: np.ndarray, points: np.ndarray, capture: Capture):
+    def footprint_response(
+        self, quality: np.ndarray, points: np.ndarray, capture: Capture
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per cell: the best footprint score over rotations and scales (the summed quality of its
         active cups), with the rotation and activation pattern that gave it. The footprint's
         convolution is written as one disk convolution per scale read at each cup's offset, which is

@@ -13,7 +13,7 @@ import numpy as np
 
 from graspctl.core.capture import Capture
 from graspctl.core.detection import Detection
-from graspctl.core.grasp import GraspPlan
+from graspctl.core.grasp import Grasp, GraspPlan
 from graspctl.errors import InputError
 from graspctl.grippers.spec import GripperSpec
 from graspctl.pipeline.msc.cups import (
@@ -106,8 +106,8 @@ class MscPlanner:
         surfaces = self.surfaces(capture, detections, grid)
         clock.lap("surfaces")
         by_id = {d.object_id: d for d in detections}
-        poses = [self.best_pose(s, by_id[s.object_id], grid, capture) for s in surfaces]
-        poses = [p for p in poses if p is not None]
+        found = [self.best_pose(s, by_id[s.object_id], grid, capture) for s in surfaces]
+        poses = [p for p in found if p is not None]
         clock.lap("poses")
         grasps = self._scored(poses, capture, by_id)
         clock.lap("ranking")
@@ -144,7 +144,9 @@ class MscPlanner:
         keep = on.any(axis=1)
         return centres[keep], turns[keep]
 
-    def best_pose(self, surface: Surface, detection: Detection, grid: np.ndarray, capture: Capture):
+    def best_pose(
+        self, surface: Surface, detection: Detection, grid: np.ndarray, capture: Capture
+    ) -> SurfacePose | None:
         """The most stable safe pose on a surface, or None when no cup can be activated safely."""
         options, layout = self.options, self.layout
         centres, thetas = self.candidates(surface)
@@ -192,7 +194,7 @@ class MscPlanner:
         }
         return SurfacePose(surface, centres[best], float(thetas[best]), active[best], scores)
 
-    def _scored(self, poses: list[SurfacePose], capture: Capture, by_id: dict[str, Detection]):
+    def _scored(self, poses: list[SurfacePose], capture: Capture, by_id: dict[str, Detection]) -> list[Grasp]:
         up = up_in_camera(capture.T_world_camera)
         heights = np.array([p.surface.view.centre @ up for p in poses])
         span = np.ptp(heights) if len(heights) else 0.0

@@ -101,7 +101,7 @@ def scaled_intrinsics(K: np.ndarray, scale: float) -> np.ndarray:
     return scaled
 
 
-def feature_scale(image_shape: tuple[int, int], feature_shape: tuple[int, int]) -> float:
+def feature_scale(image_shape: tuple[int, ...], feature_shape: tuple[int, ...]) -> float:
     """Eq. (6): the smaller of the height and width ratios between a feature map and the image."""
     return min(feature_shape[1] / image_shape[1], feature_shape[0] / image_shape[0])
 

@@ -8,6 +8,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from graspctl.core.capture import Capture
+from graspctl.core.detection import Detection
 from graspctl.core.grasp import Grasp, GraspPlan
 from graspctl.grippers.spec import GripperSpec
 from graspctl.pipeline.msc.cups import CupLayout, multi_cup_grasp
@@ -32,7 +33,7 @@ class SingleCupPlanner:
         self.gripper, self.options = gripper, options
         self.layout = CupLayout.of(gripper)
 
-    def plan(self, capture: Capture, detections=None) -> GraspPlan:
+    def plan(self, capture: Capture, detections: list[Detection] | None = None) -> GraspPlan:
         clock = StageClock()
         quality = suction_quality(
             capture.depth,

@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 
 from graspctl.core.camera import CameraIntrinsics
+from graspctl.core.capture import Capture
 from graspctl.pipeline.msc.surfaces import up_in_camera
 
 
@@ -41,7 +42,7 @@ def suction_quality(
     depth: np.ndarray,
     intrinsics: CameraIntrinsics,
     radius_m: float,
-    T_world_camera,
+    T_world_camera: np.ndarray | None,
     options: QualityOptions,
     region: np.ndarray | None = None,
 ) -> QualityMap:
@@ -94,7 +95,9 @@ def suction_quality(
     return QualityMap(quality, np.where(complete[..., None], normal, np.nan), centre, stride)
 
 
-def floor_mask(depth: np.ndarray, intrinsics: CameraIntrinsics, T_world_camera, margin_m: float):
+def floor_mask(
+    depth: np.ndarray, intrinsics: CameraIntrinsics, T_world_camera: np.ndarray | None, margin_m: float
+) -> np.ndarray | None:
     """Pixels on the supporting plane (bin floor or table) or within `margin_m` above it, when the
     dominant plane is one that nearly everything stands in front of; None otherwise. Depth-only
     planners would otherwise pick the floor, the flattest surface in view."""
@@ -123,7 +126,7 @@ def _edge_distance_m(depth: np.ndarray, intrinsics: CameraIntrinsics, options: Q
     return pixels * np.nan_to_num(depth, nan=0.0) / intrinsics.fx
 
 
-def workspace(capture, options: QualityOptions) -> np.ndarray | None:
+def workspace(capture: Capture, options: QualityOptions) -> np.ndarray | None:
     """The region cups may go: the objects of the capture's instance mask when asked for (Dex-Net's
     segmask input), within the capture's declared workspace when it has one, else everywhere."""
     region = capture.workspace_mask

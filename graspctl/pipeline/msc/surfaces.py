@@ -67,7 +67,9 @@ def pixel_normals(points: np.ndarray) -> np.ndarray:
     return normals
 
 
-def fit_plane(points: np.ndarray, rng: np.random.Generator, options: SurfaceOptions):
+def fit_plane(
+    points: np.ndarray, rng: np.random.Generator, options: SurfaceOptions
+) -> tuple[np.ndarray, float] | None:
     """RANSAC plane (unit normal, offset) with the most points within `plane_distance_m`, refitted by
     least squares on those inliers; None for fewer than three points."""
     if len(points) < 3:
@@ -87,7 +89,7 @@ def fit_plane(points: np.ndarray, rng: np.random.Generator, options: SurfaceOpti
     return refit_plane(points[inliers])
 
 
-def refit_plane(points: np.ndarray):
+def refit_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
     """Least-squares plane (unit normal facing the camera, offset) through points (M, 3)."""
     centre = points.mean(axis=0)
     normal = np.linalg.svd(points - centre, full_matrices=False)[2][2]
@@ -186,7 +188,9 @@ def _largest_region(members: np.ndarray) -> np.ndarray:
     return labels == int(np.argmax(sizes))
 
 
-def _area(points: np.ndarray, centre: np.ndarray, intrinsics: CameraIntrinsics, stride: int, normal) -> float:
+def _area(
+    points: np.ndarray, centre: np.ndarray, intrinsics: CameraIntrinsics, stride: int, normal: np.ndarray
+) -> float:
     """Surface area covered by sampled pixels: each covers (stride z / f)^2, foreshortened by the tilt."""
     z = points[:, 2]
     per_pixel = (stride * z / intrinsics.fx) * (stride * z / intrinsics.fy)

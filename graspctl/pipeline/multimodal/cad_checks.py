@@ -5,7 +5,9 @@ within the friction cone. Suction: the cup's rim must lie on the model's surface
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -21,7 +23,7 @@ class CadContacts:
 
 
 def close_on_model(
-    scene,
+    scene: Any,
     pose: np.ndarray,
     centres: np.ndarray,
     rotations: np.ndarray,
@@ -79,7 +81,14 @@ def close_on_model(
     return CadContacts(ok, contacts, contacts.mean(axis=1), distance)
 
 
-def _cast(o3d, scene, to_model, origins, directions, with_normals: bool = False):
+def _cast(
+    o3d: Any,
+    scene: Any,
+    to_model: tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray]],
+    origins: np.ndarray,
+    directions: np.ndarray,
+    with_normals: bool = False,
+) -> Any:
     to_point, to_direction = to_model
     shape = origins.shape[:2]
     rays = np.concatenate([to_point(origins.reshape(-1, 3)), to_direction(directions.reshape(-1, 3))], axis=1)
@@ -91,7 +100,7 @@ def _cast(o3d, scene, to_model, origins, directions, with_normals: bool = False)
 
 
 def seal_on_model(
-    scene,
+    scene: Any,
     pose: np.ndarray,
     centres: np.ndarray,
     rotations: np.ndarray,

@@ -62,7 +62,14 @@ def _dilate(mask: np.ndarray, radius: int) -> np.ndarray:
 
 
 def _refine(
-    region, metallic_mask, heights, valid, points, intrinsics, up, min_margin_m
+    region: np.ndarray,
+    metallic_mask: np.ndarray,
+    heights: np.ndarray,
+    valid: np.ndarray,
+    points: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    up: np.ndarray,
+    min_margin_m: float,
 ) -> MetalRegion | None:
     ring = _dilate(region, RING_OUTER_PX) & ~_dilate(region, RING_INNER_PX) & valid & ~metallic_mask
     surface = region & valid

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from graspctl.core.camera import CameraIntrinsics
 from graspctl.core.capture import Capture
 from graspctl.core.cuboid import Cuboid
 from graspctl.core.detection import Detection
@@ -160,7 +161,7 @@ class _Frame:
     up: np.ndarray
 
     @property
-    def intrinsics(self):
+    def intrinsics(self) -> CameraIntrinsics:
         return self.capture.intrinsics
 
 
@@ -239,7 +240,9 @@ class MultimodalPlanner:
             ],
         )
 
-    def _score_objects(self, detections, views, up) -> list[_ObjectResult]:
+    def _score_objects(
+        self, detections: list[Detection], views: list[ObjectView], up: np.ndarray
+    ) -> list[_ObjectResult]:
         n = len(detections)
         heights = np.array([float((d.cuboid.corners @ up).max()) for d in detections])
         bottoms = np.array([float((d.cuboid.corners @ up).min()) for d in detections])
@@ -332,7 +335,14 @@ class MultimodalPlanner:
         one_cup_kg = spec.cup_force_n / GRAVITY_M_S2 if spec.cup_force_n > 0 else np.inf
         return bool(detection.cuboid.extents.max() >= options.big_object_m or mass > one_cup_kg)
 
-    def _visible_on_surface(self, result, faces, candidates: Candidates, frame: _Frame, clock):
+    def _visible_on_surface(
+        self,
+        result: _ObjectResult,
+        faces: list[Face],
+        candidates: Candidates,
+        frame: _Frame,
+        clock: StageClock,
+    ) -> tuple[Candidates, np.ndarray]:
         """Stage 5 then the first part of stage 4: the candidates on visible pixels, and each one's
         point on the measured surface (counts kept per modality)."""
         view = result.view
@@ -345,7 +355,14 @@ class MultimodalPlanner:
         normals = np.array([_face(faces, i).normal for i in candidates.face]).reshape(-1, 3)
         return candidates, surface_points(candidates.points, normals, view, pixels)
 
-    def _two_finger(self, result, faces, candidates: Candidates, frame: _Frame, clock) -> list[Grasp]:
+    def _two_finger(
+        self,
+        result: _ObjectResult,
+        faces: list[Face],
+        candidates: Candidates,
+        frame: _Frame,
+        clock: StageClock,
+    ) -> list[Grasp]:
         options, spec, intrinsics = self.options, self.gripper, frame.intrinsics
         view = result.view
         candidates, surface = self._visible_on_surface(result, faces, candidates, frame, clock)
@@ -430,7 +447,13 @@ class MultimodalPlanner:
         return grasps
 
     def _finger_room(
-        self, surface, rotations, widths, affordance, frame: _Frame, target: Cuboid | None = None
+        self,
+        surface: np.ndarray,
+        rotations: np.ndarray,
+        widths: np.ndarray,
+        affordance: np.ndarray,
+        frame: _Frame,
+        target: Cuboid | None = None,
     ) -> np.ndarray:
         """Room for both open fingertips (the planned opening plus clearance) beside the object."""
         options, spec = self.options, self.gripper
@@ -450,7 +473,15 @@ class MultimodalPlanner:
             shadow_tolerance_m=options.shadow_tolerance_m,
         )
 
-    def _on_model(self, detection, feasible, centres, rotations, widths, contacts):
+    def _on_model(
+        self,
+        detection: Detection,
+        feasible: np.ndarray,
+        centres: np.ndarray,
+        rotations: np.ndarray,
+        widths: np.ndarray,
+        contacts: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Close the fingertips on the CAD model: real contacts, antipodal within the friction cone,
         and a way down at the opening the fingers will really have (contacts + clearance)."""
         options, spec = self.options, self.gripper
@@ -489,8 +520,8 @@ class MultimodalPlanner:
         result: _ObjectResult,
         faces: list[Face],
         face_of: np.ndarray,
-        surface,
-        rotations,
+        surface: np.ndarray,
+        rotations: np.ndarray,
         frame: _Frame,
     ) -> np.ndarray:
         """Cup inside the face's visible region, flat on the depth image and, with a CAD model, sealing
@@ -536,7 +567,14 @@ class MultimodalPlanner:
             )
         return fits & flat
 
-    def _suction(self, result, faces, candidates: Candidates, frame: _Frame, clock) -> list[Grasp]:
+    def _suction(
+        self,
+        result: _ObjectResult,
+        faces: list[Face],
+        candidates: Candidates,
+        frame: _Frame,
+        clock: StageClock,
+    ) -> list[Grasp]:
         options = self.options
         candidates, surface = self._visible_on_surface(result, faces, candidates, frame, clock)
         clock.lap("refinement")

@@ -99,7 +99,7 @@ class ModelScenes:
         return self._scenes[key], pose
 
 
-def _scene(vertices: np.ndarray, triangles: np.ndarray):
+def _scene(vertices: np.ndarray, triangles: np.ndarray) -> Any:
     import open3d as o3d
 
     scene = o3d.t.geometry.RaycastingScene()

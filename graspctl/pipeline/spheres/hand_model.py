@@ -82,7 +82,7 @@ def _chains(kinematics: GripperKinematics, tips: list[str]) -> list[set[str]]:
     return [set(c) - shared for c in chains]
 
 
-def _surface_samples(triangles: np.ndarray, count: int, rng) -> np.ndarray:
+def _surface_samples(triangles: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
     """Points spread over triangles (T, 3, 3) by area."""
     areas = (
         np.linalg.norm(np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]), axis=1)
@@ -182,7 +182,14 @@ def _stack(parts: list[SpecialEllipsoids]) -> SpecialEllipsoids:
     )
 
 
-def _workspace(kinematics, spec, chain, q_open, finger_points, rng) -> np.ndarray:
+def _workspace(
+    kinematics: GripperKinematics,
+    spec: GripperSpec,
+    chain: set[str],
+    q_open: np.ndarray,
+    finger_points: np.ndarray,
+    rng: np.random.Generator,
+) -> np.ndarray:
     """Where the finger's distal end can be, over its joint ranges with the other joints held open: the
     tip frame's origin for a hand's finger, the pad's face (the finger's side towards the other jaw)
     for a parallel jaw, carried by the tip frame's motion."""
@@ -208,7 +215,7 @@ def _workspace(kinematics, spec, chain, q_open, finger_points, rng) -> np.ndarra
     return np.concatenate(moved)
 
 
-def _spheres(points: np.ndarray, rng) -> tuple[np.ndarray, np.ndarray]:
+def _spheres(points: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """n_sp spheres whose union covers the workspace samples (k-means centres, farthest member radius)."""
     centres, labels = kmeans2(points, SPHERES_PER_FINGER, seed=rng, minit="++")
     radii = np.array(

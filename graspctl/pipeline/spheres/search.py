@@ -7,12 +7,13 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from graspctl.core.option_checks import at_least, non_negative, one_of, within
 from graspctl.pipeline.spheres.hand_model import HandModel
-from graspctl.pipeline.spheres.metric_grid import build_metric_grid
+from graspctl.pipeline.spheres.metric_grid import MetricGrid, build_metric_grid
 from graspctl.pipeline.spheres.metrics import (
     MetricWeights,
     centroid_metric,
@@ -58,10 +59,10 @@ class SpheresResult:
     timing_s: dict[str, float]
 
 
-_GRIDS: dict[tuple[int, float], object] = {}
+_GRIDS: dict[tuple[int, float], MetricGrid] = {}
 
 
-def metric_grid(model: HandModel, power: float):
+def metric_grid(model: HandModel, power: float) -> MetricGrid:
     """The model's metric grid, built on first use."""
     key = (id(model), power)
     if key not in _GRIDS:
@@ -157,7 +158,7 @@ def _hold_job(job: _Job) -> None:
     _HELD[:] = [job]
 
 
-def _run_held_job(rotations: np.ndarray):
+def _run_held_job(rotations: np.ndarray) -> tuple:
     return _HELD[0].run(rotations)
 
 
@@ -166,14 +167,14 @@ class _Job:
     """The search over a subset of the rotations (picklable: processes take one subset each)."""
 
     model: HandModel
-    grid: object
+    grid: MetricGrid
     points: np.ndarray
     centroid: np.ndarray
     positions: np.ndarray
     table_plane: np.ndarray | None
     options: SpheresOptions
 
-    def run(self, rotations: np.ndarray):
+    def run(self, rotations: np.ndarray) -> tuple:
         """(best total, (rotation, translation), best scores, collision-free count, timing)."""
         from scipy.spatial import cKDTree
 
@@ -216,7 +217,7 @@ class _Job:
         return (*best, free_count, timing)
 
 
-def _any_within_one(tree, queries: np.ndarray, power: float) -> np.ndarray:
+def _any_within_one(tree: Any, queries: np.ndarray, power: float) -> np.ndarray:
     """For each query, whether a tree point lies within power-l distance 1 of it (inside the unit
     special ellipsoid). That ball lies inside the unit cube and holds the cube of half-side 3^(-1/l), so
     the cheaper Chebyshev distance settles most queries and the power-l distance only the rest."""
@@ -230,7 +231,15 @@ def _any_within_one(tree, queries: np.ndarray, power: float) -> np.ndarray:
 
 
 def _metrics(
-    model: HandModel, grid, rotated, taus, centroid, positions, rotation, translations, options
+    model: HandModel,
+    grid: MetricGrid,
+    rotated: np.ndarray,
+    taus: np.ndarray,
+    centroid: np.ndarray,
+    positions: np.ndarray,
+    rotation: np.ndarray,
+    translations: np.ndarray,
+    options: SpheresOptions,
 ) -> np.ndarray:
     """(N, 5): psi1..psi4 and the weighted total for the collision-free candidates of one rotation
     (object points in each gripper frame: `rotated` - tau), the sphere and support counts looked up in

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 DEFAULT_POWER = 10.0
 
@@ -37,9 +38,11 @@ class SpecialEllipsoids:
         return len(self.offsets)
 
     @classmethod
-    def axis_aligned(cls, offsets, semi_axes) -> SpecialEllipsoids:
-        offsets = np.asarray(offsets, dtype=float).reshape(-1, 3)
-        return cls(offsets, semi_axes, np.repeat(np.eye(3)[None], len(offsets), axis=0))
+    def axis_aligned(cls, offsets: npt.ArrayLike, semi_axes: npt.ArrayLike) -> SpecialEllipsoids:
+        centres = np.asarray(offsets, dtype=float).reshape(-1, 3)
+        return cls(
+            centres, np.asarray(semi_axes, dtype=float), np.repeat(np.eye(3)[None], len(centres), axis=0)
+        )
 
     def values(self, points: np.ndarray, power: float = DEFAULT_POWER) -> np.ndarray:
         """EvalSE for every ellipsoid and point: (n, m); below 1 inside, 1 on the surface."""
@@ -74,7 +77,9 @@ class SpecialEllipsoids:
         )
 
 
-def enclosing(points: np.ndarray, rotation: np.ndarray | None = None, power: float = DEFAULT_POWER):
+def enclosing(
+    points: np.ndarray, rotation: np.ndarray | None = None, power: float = DEFAULT_POWER
+) -> SpecialEllipsoids:
     """The smallest special ellipsoid with the given axes (default: the frame's) around `points`: the
     points' box in those axes, its semi-axes grown by one common factor until every point is inside."""
     points = np.asarray(points, dtype=float).reshape(-1, 3)

@@ -5,6 +5,7 @@ rotated boxes on surface feature maps warped by G (eq. 3)."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -65,7 +66,7 @@ class Backbone(nn.Module):
         self.p4 = nn.Sequential(conv(w[2], w[3], 3, 2), Residual(w[3]))
         self.p5 = nn.Sequential(conv(w[3], w[4], 3, 2), Residual(w[4]))
 
-    def forward(self, x: torch.Tensor):
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         p3 = self.p3(self.stem(x))
         p4 = self.p4(p3)
         return p3, p4, self.p5(p4)
@@ -82,7 +83,9 @@ class Neck(nn.Module):
         self.down = nn.ModuleList([conv(channels, channels, 3, 2) for _ in range(2)])
         self.bottom_up = nn.ModuleList([conv(2 * channels, channels) for _ in range(2)])
 
-    def forward(self, p3, p4, p5):
+    def forward(
+        self, p3: torch.Tensor, p4: torch.Tensor, p5: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         l3, l4, l5 = (lat(p) for lat, p in zip(self.lateral, (p3, p4, p5), strict=True))
         t4 = self.top_down[0](torch.cat([F.interpolate(l5, size=l4.shape[-2:]), l4], 1))
         f3 = self.top_down[1](torch.cat([F.interpolate(t4, size=l3.shape[-2:]), l3], 1))
@@ -107,7 +110,7 @@ class MaskHead(nn.Module):
         self.tower = conv(channels, channels)
         self.predict = nn.Conv2d(channels, 1 + 4 + prototypes, 1)
 
-    def forward(self, features):
+    def forward(self, features: Sequence[torch.Tensor]) -> tuple[torch.Tensor, list[torch.Tensor]]:
         prototypes = self.protonet(features[0])
         outputs = [self.predict(self.tower(f)) for f in features]
         return prototypes, outputs
@@ -136,18 +139,20 @@ class MultipleCupSuctionNet(nn.Module):
         self.mask_head = MaskHead(config.neck, config.prototypes)
         self.grasp_head = GraspHead(config.neck)
 
-    def features(self, image: torch.Tensor):
+    def features(self, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         return self.neck(*self.backbone(image))
 
-    def forward(self, image: torch.Tensor):
+    def forward(
+        self, image: torch.Tensor
+    ) -> tuple[tuple[torch.Tensor, list[torch.Tensor]], tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
         """Surface-mask outputs and the feature maps F3-F5 for the grasp head."""
         features = self.features(image)
         return self.mask_head(features), features
 
 
 def surface_grids(
-    view: SurfaceView, image_shape: tuple[int, int], feature_shape: tuple[int, int], window: int
-):
+    view: SurfaceView, image_shape: tuple[int, ...], feature_shape: tuple[int, ...], window: int
+) -> torch.Tensor:
     """Sampling grid (window, window, 2) for `grid_sample`: for each cell of the surface feature map
     (c2, centred on the principal point), where it comes from in the feature map of the image (c1),
     through the inverse of G at this level's scale (eqs. 3-6), in grid_sample's [-1, 1] units."""
@@ -166,7 +171,9 @@ def surface_grids(
     return torch.as_tensor(normalised, dtype=torch.float32)
 
 
-def warp_features(features, grids_per_level) -> list[torch.Tensor]:
+def warp_features(
+    features: Sequence[torch.Tensor], grids_per_level: Sequence[torch.Tensor]
+) -> list[torch.Tensor]:
     """Surface feature maps F3'-F5' (S, C, window, window) for S surfaces of one image: `features`
     are F3-F5 of that image (1, C, h, w), `grids_per_level` a list (per level) of (S, window, window, 2)."""
     return [

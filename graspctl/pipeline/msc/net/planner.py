@@ -5,6 +5,7 @@ the grasp head turned back into a hand pose on the surface, and the cups activat
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -13,6 +14,7 @@ import numpy as np
 import torch
 
 from graspctl.core.capture import Capture
+from graspctl.core.detection import Detection
 from graspctl.core.grasp import Grasp, GraspPlan
 from graspctl.grippers.spec import GripperSpec
 from graspctl.pipeline.msc.cups import (
@@ -24,7 +26,7 @@ from graspctl.pipeline.msc.cups import (
 )
 from graspctl.pipeline.msc.homography import feature_scale
 from graspctl.pipeline.msc.net.checkpoint import load_network
-from graspctl.pipeline.msc.net.model import LEVELS, surface_grids, warp_features
+from graspctl.pipeline.msc.net.model import LEVELS, MultipleCupSuctionNet, surface_grids, warp_features
 from graspctl.pipeline.msc.net.options import NetOptions
 from graspctl.pipeline.msc.net.samples import MASK_STRIDE, network_input
 from graspctl.pipeline.msc.net.targets import decode_boxes, decode_grasps
@@ -67,7 +69,7 @@ class NetPlanner:
             self.model(torch.zeros(1, config.in_channels, *config.input_size, device=self.device))
 
     @torch.no_grad()
-    def plan(self, capture: Capture, detections=None) -> GraspPlan:
+    def plan(self, capture: Capture, detections: list[Detection] | None = None) -> GraspPlan:
         clock = StageClock()
         image = network_input(capture, self.model.config)[None].to(self.device)
         (prototypes, outputs), features = self.model(image)
@@ -83,7 +85,7 @@ class NetPlanner:
         )
 
     def detect_surfaces(
-        self, prototypes, outputs, capture: Capture, grid: np.ndarray
+        self, prototypes: torch.Tensor, outputs: list[torch.Tensor], capture: Capture, grid: np.ndarray
     ) -> list[DetectedSurface]:
         """Surface masks at the image's resolution, with their planes from depth (`grid`)."""
         found = []
@@ -100,7 +102,11 @@ class NetPlanner:
         return found
 
     def grasps_on(
-        self, found: list[DetectedSurface], features, capture: Capture, grid: np.ndarray
+        self,
+        found: list[DetectedSurface],
+        features: Sequence[torch.Tensor],
+        capture: Capture,
+        grid: np.ndarray,
     ) -> list[Grasp]:
         """For each surface, the grasp head's boxes best first (`candidates` of them) turned into hand
         poses; the first whose cups activate on the mask and whose hand clears its surroundings is the
@@ -144,7 +150,13 @@ class NetPlanner:
                 break
         return grasps
 
-    def candidate_poses(self, found: list[DetectedSurface], features, image_shape, focal):
+    def candidate_poses(
+        self,
+        found: list[DetectedSurface],
+        features: Sequence[torch.Tensor],
+        image_shape: tuple[int, int],
+        focal: tuple[float, float],
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Per surface, the `candidates` best cells of all levels: scores (S, k) and poses (S, k, 3) as
         (u, v) in full-resolution surface pixels from the principal point and theta."""
         config, layout = self.model.config, self.layout
@@ -180,7 +192,13 @@ def _shrunk(mask: np.ndarray, margin_px: int) -> np.ndarray:
     return cv2.erode(mask.astype(np.uint8), np.ones((size, size), np.uint8)).astype(bool)
 
 
-def detect_masks(model, prototypes, outputs, shape: tuple[int, int], options: NetOptions):
+def detect_masks(
+    model: MultipleCupSuctionNet,
+    prototypes: torch.Tensor,
+    outputs: list[torch.Tensor],
+    shape: tuple[int, int],
+    options: NetOptions,
+) -> list[tuple[np.ndarray, float]]:
     """The mask head's surfaces as (mask (shape), objectness) pairs: cells above the objectness
     threshold, non-maximum suppression on their boxes, prototypes mixed by their coefficients and
     cropped to their boxes (YOLACT's assembly), resized to `shape`."""

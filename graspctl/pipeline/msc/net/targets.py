@@ -22,7 +22,9 @@ LEVEL_SIZES = (48.0, 112.0)  # surfaces up to this box size (input pixels) go to
 MAX_MASKS = 48  # positives per image whose masks enter the loss
 
 
-def assign_surfaces(sample: Sample, shapes: list[tuple[int, int]]):
+def assign_surfaces(
+    sample: Sample, shapes: list[tuple[int, int]]
+) -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
     """Per level: objectness targets (h, w), target boxes (h, w, 4) and surface index (h, w; -1 none)."""
     out = []
     sizes = [max(s.box[2] - s.box[0], s.box[3] - s.box[1]) for s in sample.surfaces]
@@ -86,26 +88,36 @@ def decode_boxes(raw: torch.Tensor, stride: int) -> torch.Tensor:
     return torch.stack([xs - left, ys[:, None] - top, xs + right, ys[:, None] + bottom], dim=-1)
 
 
-def mask_loss(prototypes, outputs, samples: list[Sample], config: NetConfig, rng: np.random.Generator):
+def mask_loss(
+    prototypes: torch.Tensor,
+    outputs: list[torch.Tensor],
+    samples: list[Sample],
+    config: NetConfig,
+    rng: np.random.Generator,
+) -> tuple[torch.Tensor, dict[str, float]]:
     """The surface-mask detection loss L_sur = L_bbox + L_obj + L_mask over a batch."""
     k = config.prototypes
-    shapes = [tuple(o.shape[-2:]) for o in outputs]
+    shapes = [(int(o.shape[-2]), int(o.shape[-1])) for o in outputs]
     total_obj = total_box = total_mask = torch.zeros(())
     count = 0
     for b, sample in enumerate(samples):
         targets = assign_surfaces(sample, shapes)
         positives = sum(int(t[0].sum()) for t in targets)
-        picked_coeffs, picked_index, picked_boxes = [], [], []
-        for level, (objectness, boxes, index) in enumerate(targets):
+        picked_coeffs: list[torch.Tensor] = []
+        picked_index: list[torch.Tensor] = []
+        picked_boxes: list[torch.Tensor] = []
+        for level, (objectness, level_boxes, index) in enumerate(targets):
             out = outputs[level][b]
             total_obj = total_obj + focal_loss(out[0], objectness, positives)
             cells = index >= 0
             if cells.any():
                 decoded = decode_boxes(out[1:5], LEVELS[level])[cells]
-                total_box = total_box + ciou_loss(decoded, boxes[cells]) * cells.sum() / max(positives, 1)
+                total_box = total_box + ciou_loss(decoded, level_boxes[cells]) * cells.sum() / max(
+                    positives, 1
+                )
                 picked_coeffs.append(out[5 : 5 + k].permute(1, 2, 0)[cells])
                 picked_index.append(index[cells])
-                picked_boxes.append(boxes[cells])
+                picked_boxes.append(level_boxes[cells])
         if picked_coeffs:
             coeffs, which, boxes = torch.cat(picked_coeffs), torch.cat(picked_index), torch.cat(picked_boxes)
             if len(which) > MAX_MASKS:
@@ -113,7 +125,7 @@ def mask_loss(prototypes, outputs, samples: list[Sample], config: NetConfig, rng
                 coeffs, which, boxes = coeffs[keep], which[keep], boxes[keep]
             logits = torch.einsum("khw,nk->nhw", prototypes[b], torch.tanh(coeffs))
             truth = torch.from_numpy(sample.surface_map).long()[None] == (which[:, None, None] + 1)
-            crop = _box_crop(boxes / MASK_STRIDE, logits.shape[-2:])
+            crop = _box_crop(boxes / MASK_STRIDE, (int(logits.shape[-2]), int(logits.shape[-1])))
             ce = F.binary_cross_entropy_with_logits(logits, truth.float(), reduction="none")
             total_mask = total_mask + ((ce * crop).sum(dim=(1, 2)) / crop.sum(dim=(1, 2)).clamp(min=1)).mean()
         count += 1
@@ -124,7 +136,7 @@ def mask_loss(prototypes, outputs, samples: list[Sample], config: NetConfig, rng
     }
 
 
-def _box_crop(boxes: torch.Tensor, shape) -> torch.Tensor:
+def _box_crop(boxes: torch.Tensor, shape: tuple[int, int]) -> torch.Tensor:
     """(N, h, w) 1 inside each box (x0, y0, x1, y1 in mask cells), 0 outside."""
     height, width = shape
     ys = torch.arange(height, dtype=torch.float32)[None, :, None] + 0.5
@@ -143,7 +155,7 @@ def grasp_box_in_window(box: np.ndarray, scale: float, window: int, period: floa
 
 
 def decode_grasps(
-    raw: torch.Tensor, prior: tuple[float, float], period: float
+    raw: torch.Tensor, prior: tuple[float, ...], period: float
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Grasp head outputs (S, 6, n, n) to scores (S, n, n) and boxes (S, n, n, 5) in window cells:
     centre within 1.5 cells of its cell, width and height around the hand outline `prior` (cells),
@@ -158,7 +170,12 @@ def decode_grasps(
     return raw[:, 0], torch.stack([u, v, w, h, theta], dim=-1)
 
 
-def grasp_loss(raw_levels, boxes_levels, priors, period: float):
+def grasp_loss(
+    raw_levels: list[torch.Tensor],
+    boxes_levels: list[torch.Tensor],
+    priors: list[tuple[float, ...]],
+    period: float,
+) -> tuple[torch.Tensor, dict[str, float]]:
     """L_GP over a batch of surfaces: focal loss on the score and rotated-IoU loss on positives.
     `boxes_levels[l]` is (S, 5) in that level's window cells, NaN rows for surfaces with no grasp."""
     score_total = box_total = torch.zeros(())

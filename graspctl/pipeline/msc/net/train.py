@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import os
 import random
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -169,7 +169,9 @@ def _batches(count: int, size: int, rng: np.random.Generator) -> list[np.ndarray
     return [order[i : i + size] for i in range(0, count, size)]
 
 
-def _optimiser(parameters, options: TrainOptions, total_steps: int, state: dict):
+def _optimiser(
+    parameters: Iterable[torch.nn.Parameter], options: TrainOptions, total_steps: int, state: dict
+) -> tuple[torch.optim.Optimizer, torch.optim.lr_scheduler.OneCycleLR]:
     """AdamW with a one-cycle schedule, restored from the checkpoint's state when resuming."""
     optimizer = torch.optim.AdamW(parameters, lr=options.learning_rate, weight_decay=1e-4)
     schedule = torch.optim.lr_scheduler.OneCycleLR(
@@ -182,7 +184,14 @@ def _optimiser(parameters, options: TrainOptions, total_steps: int, state: dict)
 
 
 def _end_epoch(
-    stage: str, epoch: int, losses, figures: dict, state: dict, progress, saving, optimising
+    stage: str,
+    epoch: int,
+    losses: list[float],
+    figures: dict,
+    state: dict,
+    progress: Progress,
+    saving: tuple[Path, MultipleCupSuctionNet, dict],
+    optimising: tuple[torch.optim.Optimizer, torch.optim.lr_scheduler.OneCycleLR],
 ) -> None:
     """Record the epoch, tell the caller, and write the checkpoint that `resume` continues from."""
     checkpoint, model, meta = saving
@@ -196,7 +205,17 @@ def _end_epoch(
     save_checkpoint(checkpoint, model, meta | extra)
 
 
-def _train_masks(model, training, validation, options, state, checkpoint, meta, progress, device) -> None:
+def _train_masks(
+    model: MultipleCupSuctionNet,
+    training: list[Sample],
+    validation: list[Sample],
+    options: TrainOptions,
+    state: dict,
+    checkpoint: Path,
+    meta: dict,
+    progress: Progress,
+    device: str,
+) -> None:
     """Step one: the surface-mask detector."""
     if options.mask_epochs == 0:
         return
@@ -225,7 +244,7 @@ def _train_masks(model, training, validation, options, state, checkpoint, meta, 
 
 
 @torch.no_grad()
-def validate_masks(model, samples: list[Sample], device) -> dict:
+def validate_masks(model: MultipleCupSuctionNet, samples: list[Sample], device: str) -> dict:
     """Loss and surface recall (share of labelled surfaces that a detected mask covers with IoU >= 0.5)
     on held-out samples."""
     from graspctl.pipeline.msc.net.options import NetOptions
@@ -251,13 +270,15 @@ def validate_masks(model, samples: list[Sample], device) -> dict:
     return {"validation_loss": float(np.mean(losses)), "surface_recall": found / max(total, 1)}
 
 
-def _surface_features(model, samples: list[Sample], device, layout: CupLayout, period: float):
+def _surface_features(
+    model: MultipleCupSuctionNet, samples: list[Sample], device: str, layout: CupLayout, period: float
+) -> tuple[list[torch.Tensor], list[torch.Tensor], list[tuple[float, ...]]]:
     """For every surface of the samples: its warped F3'-F5' (frozen network) and its grasp box in each
     level's window cells (NaN when the planner found no grasp)."""
     config = model.config
     features_out: list[list[torch.Tensor]] = [[] for _ in config.windows]
     boxes_out: list[list[torch.Tensor]] = [[] for _ in config.windows]
-    priors = None
+    priors: list[tuple[float, ...]] | None = None
     model.eval()
     with torch.no_grad():
         for sample in samples:
@@ -287,11 +308,22 @@ def _surface_features(model, samples: list[Sample], device, layout: CupLayout, p
                     tuple(o * f * s / config.d_off_m for o, f in zip(layout.outline, focal, strict=True))
                     for s in scales
                 ]
+    if priors is None:
+        raise ValueError("no training capture holds a surface to learn grasps on")
     return [torch.cat(f) for f in features_out], [torch.cat(b) for b in boxes_out], priors
 
 
 def _train_grasps(
-    model, training, validation, options, state, checkpoint, meta, progress, device, layout
+    model: MultipleCupSuctionNet,
+    training: list[Sample],
+    validation: list[Sample],
+    options: TrainOptions,
+    state: dict,
+    checkpoint: Path,
+    meta: dict,
+    progress: Progress,
+    device: str,
+    layout: CupLayout,
 ) -> None:
     """Step two: the grasp head on surface feature maps of the frozen network (computed once)."""
     if options.grasp_epochs == 0:
@@ -328,7 +360,14 @@ def _train_grasps(
 
 
 @torch.no_grad()
-def validate_grasps(head, features, boxes, priors, period: float, device) -> dict:
+def validate_grasps(
+    head: torch.nn.Module,
+    features: list[torch.Tensor],
+    boxes: list[torch.Tensor],
+    priors: list[tuple[float, ...]],
+    period: float,
+    device: str,
+) -> dict:
     """Loss and the mean rotated IoU of the best-scoring box (F3' window) against the planner's."""
     head.eval()
     raw = [head(f.to(device)).cpu() for f in features]
