@@ -15,7 +15,7 @@ import numpy as np
 
 from graspctl.core.capture import Capture
 from graspctl.core.labels import SceneLabels
-from graspctl.errors import CaptureFailure, InputError
+from graspctl.errors import CaptureFailure
 from graspctl.io import image_codec
 from graspctl.io.jsonfile import read_json_object
 from graspctl.io.labels_json import read_labels
@@ -106,7 +106,4 @@ class DatasetSource:
 def _mask(path: Path, default: np.ndarray | None) -> np.ndarray | None:
     if not path.exists():
         return default
-    try:
-        return image_codec.read_image(path, cv2.IMREAD_UNCHANGED)
-    except image_codec.CodecError as err:
-        raise InputError(path, f"mask {err}") from None
+    return image_codec.load_image(path, cv2.IMREAD_UNCHANGED, "mask")

@@ -73,10 +73,7 @@ def read_detections(path: str | Path) -> DetectionSet:
     label = None
     if data.get("masks"):
         masks = path.parent / check_name(str(data["masks"]), path, "the masks file name")
-        try:
-            label = image_codec.read_image(masks)
-        except image_codec.CodecError as err:
-            raise InputError(masks, f"mask image {err}") from None
+        label = image_codec.load_image(masks, what="mask image")
     try:
         detections = [
             Detection.from_dict(d, None if label is None else label == index + 1)

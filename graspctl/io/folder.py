@@ -112,7 +112,7 @@ class FolderSource:
     def read(self, index: int, frame: dict) -> Capture:
         frame_id = str(frame["id"])
         color_path = self._find(frame_id, "color", COLOR_SUFFIXES)
-        color = _image(color_path, cv2.IMREAD_COLOR, "colour image")
+        color = image_codec.load_image(color_path, cv2.IMREAD_COLOR, "colour image")
         depth_path = self._find(frame_id, "depth", (".png", ".npy"))
         depth = self._read_depth(depth_path)
         if color.shape[:2] != depth.shape:
@@ -160,7 +160,7 @@ class FolderSource:
                     path, f"depth .npy must be HxW float metres, got {depth.shape} {depth.dtype}"
                 )
             return image_codec.to_depth_metres(depth, 1.0)
-        raw = _image(path, cv2.IMREAD_UNCHANGED, "depth image")
+        raw = image_codec.load_image(path, cv2.IMREAD_UNCHANGED, "depth image")
         if raw.dtype != np.uint16 or raw.ndim != 2:
             raise InputError(
                 path, f"depth PNG must be single-channel 16-bit, got {raw.dtype} with shape {raw.shape}"
@@ -171,17 +171,10 @@ class FolderSource:
         path = self.path / f"{frame_id}.{kind}.png"
         if not path.exists():
             return None
-        mask = _image(path, cv2.IMREAD_UNCHANGED, f"{kind} mask")
+        mask = image_codec.load_image(path, cv2.IMREAD_UNCHANGED, f"{kind} mask")
         if mask.ndim != 2:
             raise InputError(path, f"{kind} mask must be a single-channel PNG")
         return mask > 0 if dtype is bool else mask
-
-
-def _image(path: Path, flags: int, what: str) -> np.ndarray:
-    try:
-        return image_codec.read_image(path, flags)
-    except image_codec.CodecError as err:
-        raise InputError(path, f"{what}: {err}") from None
 
 
 def _result(frame_id: str, future: Future[Capture], skip_failures: bool) -> Capture | CaptureFailure:

@@ -12,6 +12,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from graspctl.errors import InputError
 from graspctl.io.limits import over_limit
 
 COLOR_ENCODINGS = ("rgb8", "bgr8", "rgba8", "bgra8", "mono8")
@@ -168,6 +169,15 @@ def read_image(path: Path, flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray:
     if image is None:
         raise CodecError("does not decode as an image")
     return image
+
+
+def load_image(path: Path, flags: int = cv2.IMREAD_UNCHANGED, what: str = "image") -> np.ndarray:
+    """`read_image` for a reader: a file that is missing, cut off or does not decode is an `InputError`
+    naming it and what it was for."""
+    try:
+        return read_image(path, flags)
+    except CodecError as err:
+        raise InputError(path, f"{what}: {err}") from None
 
 
 def decode_compressed(fmt: str, data: np.ndarray) -> tuple[np.ndarray, str]:

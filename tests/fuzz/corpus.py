@@ -21,6 +21,7 @@ import shutil
 import struct
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -95,6 +96,15 @@ class Corpus:
         write_rosbag2(self.base / "mcap2", captures, chunks, storage="mcap")
         write_mcap(self.base / "a.mcap", captures, chunks)
 
+    def dataset_case(
+        self, layout: str, captures: list[str], name: str, change: Callable[[Path], None], expect: str, **kw
+    ) -> None:
+        """A copy of the shared `layout` folder, changed, segmented; the error names the folder."""
+        here = self.folder(name)
+        data = self.copy(self.shared / layout, here)
+        change(data)
+        self.add(name, here, ["segment", data], expect, captures=captures, names=str(data), **kw)
+
     def copy(self, source: Path, here: Path, name: str | None = None) -> Path:
         target = here / (name or source.name)
         if source.is_dir():
@@ -107,6 +117,10 @@ class Corpus:
 def truncate(path: Path, size: int) -> None:
     with path.open("r+b") as stream:
         stream.truncate(size)
+
+
+def halve(path: Path) -> None:
+    truncate(path, path.stat().st_size // 2)
 
 
 def flip(path: Path, offset: int, count: int = 16) -> None:
@@ -243,7 +257,7 @@ def folder_faults(c: Corpus) -> None:
         )
     folder_case(
         "colour png of 000002 cut in half",
-        lambda f: truncate(f / "000002.color.png", (f / "000002.color.png").stat().st_size // 2),
+        lambda f: halve(f / "000002.color.png"),
         "named_loss",
         lost=["000002"],
     )
@@ -274,7 +288,7 @@ def folder_faults(c: Corpus) -> None:
         image = cv2.imread(str(f / "000001.color.png"))
         (f / "000001.color.png").unlink()
         cv2.imwrite(str(f / "000001.color.jpg"), image)
-        truncate(f / "000001.color.jpg", (f / "000001.color.jpg").stat().st_size // 2)
+        halve(f / "000001.color.jpg")
 
     folder_case("colour jpeg cut in half", jpeg_cut, "named_loss", lost=["000001"])
 
@@ -338,7 +352,7 @@ def folder_faults(c: Corpus) -> None:
         )
     folder_case(
         "camera.json cut in half",
-        lambda f: truncate(f / "camera.json", (f / "camera.json").stat().st_size // 2),
+        lambda f: halve(f / "camera.json"),
         "refused",
         names="camera.json",
     )
@@ -365,7 +379,7 @@ def folder_faults(c: Corpus) -> None:
         folder_case(f"frames.json with {label}", frames(change), "refused", names="frames.json")
     folder_case(
         "frames.json cut in half",
-        lambda f: truncate(f / "frames.json", (f / "frames.json").stat().st_size // 2),
+        lambda f: halve(f / "frames.json"),
         "refused",
         names="frames.json",
     )
@@ -408,12 +422,12 @@ def dataset_faults(c: Corpus) -> None:
     from scipy.io import loadmat, savemat
 
     def ycb_case(name: str, change: Callable[[Path], None], expect: str, **kw) -> None:
-        here = c.folder(name)
-        ycb = c.copy(c.shared / "ycb-video", here)
-        for path in sorted(ycb.glob("000001-*")):  # a second frame, so that one can be lost alone
-            shutil.copy(path, ycb / path.name.replace("000001", "000002"))
-        change(ycb)
-        c.add(name, here, ["segment", ycb], expect, captures=["000001", "000002"], names=str(ycb), **kw)
+        def second_frame_then(ycb: Path) -> None:  # a second frame, so that one can be lost alone
+            for path in sorted(ycb.glob("000001-*")):
+                shutil.copy(path, ycb / path.name.replace("000001", "000002"))
+            change(ycb)
+
+        c.dataset_case("ycb-video", ["000001", "000002"], name, second_frame_then, expect, **kw)
 
     def meta(change: Callable[[dict], None]) -> Callable[[Path], None]:
         def apply(ycb: Path) -> None:
@@ -425,7 +439,7 @@ def dataset_faults(c: Corpus) -> None:
 
     ycb_case(
         "ycb-video depth cut in half",
-        lambda y: truncate(y / "000002-depth.png", (y / "000002-depth.png").stat().st_size // 2),
+        lambda y: halve(y / "000002-depth.png"),
         "named_loss",
         lost=["000002"],
     )
@@ -455,7 +469,7 @@ def dataset_faults(c: Corpus) -> None:
     )
     ycb_case(
         "ycb-video meta cut in half",
-        lambda y: truncate(y / "000002-meta.mat", (y / "000002-meta.mat").stat().st_size // 2),
+        lambda y: halve(y / "000002-meta.mat"),
         "named_loss",
         lost=["000002"],
     )
@@ -467,15 +481,11 @@ def dataset_faults(c: Corpus) -> None:
     )
     ycb_case("ycb-video without classes.txt", lambda y: (y / "classes.txt").unlink(), "refused")
 
-    def arc_case(name: str, change: Callable[[Path], None], expect: str, **kw) -> None:
-        here = c.folder(name)
-        arc = c.copy(c.shared / "arc2017-bin", here)
-        change(arc)
-        c.add(name, here, ["segment", arc], expect, captures=["input-0", "input-1"], names=str(arc), **kw)
+    arc_case = partial(c.dataset_case, "arc2017-bin", ["input-0", "input-1"])
 
     arc_case(
         "arc depth of camera 1 cut in half",
-        lambda a: truncate(a / "input-1.depth.png", (a / "input-1.depth.png").stat().st_size // 2),
+        lambda a: halve(a / "input-1.depth.png"),
         "named_loss",
         lost=["input-1"],
     )
@@ -498,15 +508,11 @@ def dataset_faults(c: Corpus) -> None:
         lost=["input-0"],
     )
 
-    def dexnet_case(name: str, change: Callable[[Path], None], expect: str, **kw) -> None:
-        here = c.folder(name)
-        dex = c.copy(c.shared / "dexnet-clutter", here)
-        change(dex)
-        c.add(name, here, ["segment", dex], expect, captures=["0", "1"], names=str(dex), **kw)
+    dexnet_case = partial(c.dataset_case, "dexnet-clutter", ["0", "1"])
 
     dexnet_case(
         "dexnet depth cut in half",
-        lambda d: truncate(d / "depth_1.npy", (d / "depth_1.npy").stat().st_size // 2),
+        lambda d: halve(d / "depth_1.npy"),
         "named_loss",
         lost=["1"],
     )
@@ -529,22 +535,16 @@ def dataset_faults(c: Corpus) -> None:
     )
     dexnet_case(
         "dexnet colour cut in half",
-        lambda d: truncate(d / "color_0.png", (d / "color_0.png").stat().st_size // 2),
+        lambda d: halve(d / "color_0.png"),
         "named_loss",
         lost=["0"],
     )
 
-    def graspnet_case(name: str, change: Callable[[Path], None], expect: str, **kw) -> None:
-        here = c.folder(name)
-        scenes = c.copy(c.shared / "6dof-graspnet", here)
-        change(scenes)
-        c.add(
-            name, here, ["segment", scenes], expect, captures=["cheezit", "mustard"], names=str(scenes), **kw
-        )
+    graspnet_case = partial(c.dataset_case, "6dof-graspnet", ["cheezit", "mustard"])
 
     graspnet_case(
         "6-dof graspnet scene cut in half",
-        lambda g: truncate(g / "mustard.npy", (g / "mustard.npy").stat().st_size // 2),
+        lambda g: halve(g / "mustard.npy"),
         "named_loss",
         lost=["mustard"],
     )
@@ -578,7 +578,7 @@ def dataset_faults(c: Corpus) -> None:
 
     here = c.folder("graspnet1b-depth-cut")
     example = c.copy(c.shared / "graspnet-example", here)
-    truncate(example / "depth.png", (example / "depth.png").stat().st_size // 2)
+    halve(example / "depth.png")
     c.add("graspnet-1billion depth cut in half", here, ["segment", example], "refused", names=str(example))
 
 
@@ -622,7 +622,7 @@ def view_set_faults(c: Corpus) -> None:
     )
     sets_case(
         "view set with a view cut in half",
-        lambda s: truncate(s / "banana_1.pcd", (s / "banana_1.pcd").stat().st_size // 2),
+        lambda s: halve(s / "banana_1.pcd"),
         "named_loss",
         lost=["banana"],
     )

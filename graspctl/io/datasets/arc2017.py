@@ -50,8 +50,12 @@ class ArcBinSource(FileFrameSource):
         pose = _matrix(self.path / f"camera-{camera}.pose.txt", (4, 4))
         if not is_rigid(pose, tol=1e-3):
             raise InputError(self.path / f"camera-{camera}.pose.txt", "not a rigid transform")
-        color = _image(self.path / f"{kind}-{camera}.color.png", cv2.IMREAD_COLOR)
-        depth = _image(self.path / f"{kind}-{camera}.depth.png", cv2.IMREAD_UNCHANGED)
+        color = image_codec.load_image(
+            self.path / f"{kind}-{camera}.color.png", cv2.IMREAD_COLOR, "view image"
+        )
+        depth = image_codec.load_image(
+            self.path / f"{kind}-{camera}.depth.png", cv2.IMREAD_UNCHANGED, "view image"
+        )
         if depth.ndim != 2:
             raise InputError(self.path / f"{kind}-{camera}.depth.png", "depth must be a single-channel image")
         height, width = depth.shape
@@ -65,13 +69,6 @@ class ArcBinSource(FileFrameSource):
             source_path=str(self.path),
             source_index=index,
         )
-
-
-def _image(path: Path, flags: int) -> np.ndarray:
-    try:
-        return image_codec.read_image(path, flags)
-    except image_codec.CodecError as err:
-        raise InputError(path, f"view image {err}") from None
 
 
 def _matrix(path: Path, shape: tuple[int, int]) -> np.ndarray:

@@ -105,9 +105,9 @@ class DexNetSource(FileFrameSource):
     def read(self, index: int, frame: int) -> Capture:
         depth_path = self.path / f"depth_{frame}.npy"
         depth = read_depth_npy(depth_path)
-        color = _image(self.path / f"color_{frame}.png", cv2.IMREAD_COLOR)
+        color = image_codec.load_image(self.path / f"color_{frame}.png", cv2.IMREAD_COLOR)
         mask_path = self.path / f"segmask_{frame}.png"
-        mask = _image(mask_path, cv2.IMREAD_GRAYSCALE) if mask_path.exists() else None
+        mask = image_codec.load_image(mask_path, cv2.IMREAD_GRAYSCALE) if mask_path.exists() else None
         if color.shape[:2] != depth.shape or (mask is not None and mask.shape != depth.shape):
             raise InputError(depth_path, f"depth is {depth.shape[1]}x{depth.shape[0]}, colour or mask is not")
         instances, labels = None, None
@@ -125,13 +125,6 @@ class DexNetSource(FileFrameSource):
             source_path=str(self.path),
             source_index=index,
         )
-
-
-def _image(path: Path, flags: int) -> np.ndarray:
-    try:
-        return image_codec.read_image(path, flags)
-    except image_codec.CodecError as err:
-        raise InputError(path, f"image {err}") from None
 
 
 MAX_DEPTH_M = 20.0  # no RGB-D sensor of a grasping cell measures beyond this: larger values are not metres

@@ -140,17 +140,10 @@ def _read_meta(path: Path) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
     return K, factor, poses, classes
 
 
-def _image(path: Path, flags: int, what: str) -> np.ndarray:
-    try:
-        return image_codec.read_image(path, flags)
-    except image_codec.CodecError as err:
-        raise InputError(path, f"{what}: {err}") from None
-
-
 def read_frame(frame: FrameFiles, index: int) -> Capture:
     K, factor, poses, classes = _read_meta(frame.meta)
-    color = _image(frame.color, cv2.IMREAD_COLOR, "colour image")
-    raw = _image(frame.depth, cv2.IMREAD_UNCHANGED, "depth image")
+    color = image_codec.load_image(frame.color, cv2.IMREAD_COLOR, "colour image")
+    raw = image_codec.load_image(frame.depth, cv2.IMREAD_UNCHANGED, "depth image")
     if raw.ndim != 2 or raw.dtype != np.uint16:
         raise InputError(frame.depth, f"depth must be single-channel 16-bit, got {raw.dtype} {raw.shape}")
     if color.shape[:2] != raw.shape:
@@ -160,12 +153,12 @@ def read_frame(frame: FrameFiles, index: int) -> Capture:
     depth = image_codec.to_depth_metres(raw, 1.0 / factor)
     workspace = None
     if frame.workspace is not None:
-        workspace = _image(frame.workspace, cv2.IMREAD_GRAYSCALE, "workspace mask") > 0
+        workspace = image_codec.load_image(frame.workspace, cv2.IMREAD_GRAYSCALE, "workspace mask") > 0
         if workspace.shape != raw.shape:
             raise InputError(frame.workspace, "workspace mask does not match the images' size")
     label = None
     if frame.label is not None:
-        label = _image(frame.label, cv2.IMREAD_UNCHANGED, "label image")
+        label = image_codec.load_image(frame.label, cv2.IMREAD_UNCHANGED, "label image")
         if label.shape != raw.shape:
             raise InputError(frame.label, "label image does not match the images' size")
     points = intrinsics.backproject(depth) if label is not None else None

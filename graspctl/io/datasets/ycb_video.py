@@ -72,9 +72,9 @@ class YcbVideoSource(FileFrameSource):
             )
         if poses.shape[2] != len(class_ids):
             raise InputError(meta_path, f"{len(class_ids)} class ids but {poses.shape[2]} poses")
-        color = _imread(self.path / f"{frame}-color.png", cv2.IMREAD_COLOR)
-        depth_raw = _imread(self.path / f"{frame}-depth.png", cv2.IMREAD_UNCHANGED)
-        label = _imread(self.path / f"{frame}-label.png", cv2.IMREAD_UNCHANGED)
+        color = image_codec.load_image(self.path / f"{frame}-color.png", cv2.IMREAD_COLOR)
+        depth_raw = image_codec.load_image(self.path / f"{frame}-depth.png", cv2.IMREAD_UNCHANGED)
+        label = image_codec.load_image(self.path / f"{frame}-label.png", cv2.IMREAD_UNCHANGED)
         height, width = depth_raw.shape
         objects = []
         for i, class_id in enumerate(class_ids):
@@ -102,10 +102,3 @@ class YcbVideoSource(FileFrameSource):
             source_path=str(self.path),
             source_index=index,
         )
-
-
-def _imread(path: Path, flags: int) -> np.ndarray:
-    try:
-        return image_codec.read_image(path, flags)
-    except image_codec.CodecError as err:
-        raise InputError(path, f"image {err}") from None
