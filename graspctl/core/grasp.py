@@ -85,9 +85,23 @@ class GraspPlan:
         timing: dict,
         limit: int = 0,
     ) -> GraspPlan:
-        """A capture's plan with its grasps sorted best first, ranked, and cut to `limit` (0: all)."""
+        """A capture's plan with its grasps sorted best first by score, ranked, and cut to `limit`
+        (0: all)."""
         grasps = sorted(grasps, key=lambda g: -g.score)
-        grasps = grasps[:limit] if limit else grasps
+        return cls.ordered(capture, planner, gripper, grasps[:limit] if limit else grasps, params, timing)
+
+    @classmethod
+    def ordered(
+        cls,
+        capture: Capture,
+        planner: str,
+        gripper: str,
+        grasps: list[Grasp],
+        params: dict,
+        timing: dict,
+        objects: list[dict] | None = None,
+    ) -> GraspPlan:
+        """A capture's plan with its grasps ranked in the order given (the planner's own preference)."""
         for rank, grasp in enumerate(grasps):
             grasp.rank = rank
         return cls(
@@ -102,4 +116,5 @@ class GraspPlan:
             stamp_ns=capture.stamp_ns,
             T_world_camera=capture.T_world_camera,
             timing_s=dict(timing),
+            objects=list(objects or []),
         )

@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -93,54 +93,123 @@ class RegistrationFailed(ValueError):
     """Views that do not overlap or do not align: never merged silently."""
 
 
+class InitialPoses(NamedTuple):
+    """Where refinement starts: `poses` (v, 4, 4) float T_ref_view, and what gave them."""
+
+    poses: np.ndarray
+    source: str  # "given poses" or "global registration"
+
+
+class PairFit(NamedTuple):
+    """One view pair refined by ICP: `transform` (4, 4) float maps view `source` into view `target`,
+    `information` (6, 6) float is its information matrix, and the fit it started from."""
+
+    source: int
+    target: int
+    transform: np.ndarray
+    information: np.ndarray
+    initial_fitness: float
+    initial_rmse_m: float
+
+
+class Reconciliation(NamedTuple):
+    """The poses chosen from the candidate reconciliations, by name, with every pair scored under them."""
+
+    name: str  # "pose graph", "pairwise to the reference" or "initial"
+    poses: np.ndarray  # (v, 4, 4) float T_ref_view
+    edges: list[Edge]
+
+
 def register(
     views: ViewSet, options: RegistrationOptions = RegistrationOptions(), allow_poor: bool = False
 ) -> RegistrationResult:
+    """Register a view set and extract the object and table from the merged views.
+
+    Phases: prepare each view, initial poses (given, or global registration), ICP on every view pair,
+    reconciliation of the pairs into one set of poses, the alignment checks, and extraction.
+    Raises RegistrationFailed when a pair does not align, unless `allow_poor` turns that into a warning.
+    """
     import open3d as o3d
 
     o3d.utility.random.seed(options.seed)
     clock = StageClock()
     # Open3D releases the GIL in its kernels, so views and view pairs run on all cores
-    workers = ThreadPoolExecutor(max_workers=os.cpu_count() or 1)
-    prepared_views = list(workers.map(lambda cloud: _prepare(cloud, options), views.clouds))
-    prepared = [view.fine for view in prepared_views]
-    clock.lap("prepare")
-    if views.T_ref_view is not None:
-        initial, initial_from = np.asarray(views.T_ref_view, dtype=float), "given poses"
-    else:
-        initial, initial_from = (
-            _global_alignment(prepared_views, views.reference, options),
-            "global registration",
-        )
-        clock.lap("global_registration")
-    pairs = [(i, j) for i in range(len(prepared)) for j in range(i + 1, len(prepared))]
-
-    def refine_pair(pair: tuple[int, int]) -> tuple[Edge, tuple[int, int, np.ndarray, np.ndarray]]:
-        i, j = pair
-        start = invert(initial[j]) @ initial[i]  # view i into view j
-        before = o3d.pipelines.registration.evaluate_registration(
-            prepared[i], prepared[j], options.icp_scales_m[-1], start
-        )  # the fitness and RMSE of the alignment given, for the report
-        transform, info, _, _ = _refine(prepared_views[i], prepared_views[j], start, options)
-        return Edge(i, j, 0.0, 0.0, before.fitness, before.inlier_rmse), (i, j, transform, info)
-
-    refined = list(workers.map(refine_pair, pairs))
-    workers.shutdown()
-    edges = [edge for edge, _ in refined]
-    graph_edges = [graph for _, graph in refined]
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as workers:
+        prepared = list(workers.map(lambda cloud: _prepare(cloud, options), views.clouds))
+        clock.lap("prepare")
+        initial = _initial_poses(views, prepared, options)
+        if initial.source == "global registration":
+            clock.lap("global_registration")
+        pairs = [(i, j) for i in range(len(prepared)) for j in range(i + 1, len(prepared))]
+        fits = list(workers.map(lambda pair: _refine_pair(prepared, initial.poses, pair, options), pairs))
     clock.lap("icp")
+    chosen = _reconcile(prepared, initial, fits, views.reference, options)
+    clock.lap("pose_graph")
+    warnings = _alignment_warnings(prepared, initial, chosen.edges, options, allow_poor)
+    merged = [_transformed(view.fine, chosen.poses[k]) for k, view in enumerate(prepared)]
+    plane, object_cloud, table_cloud = _extract(merged, options)
+    clock.lap("extract")
+    return RegistrationResult(
+        name=views.name,
+        reference=views.reference,
+        T_ref_view=chosen.poses,
+        edges=chosen.edges,
+        table_plane=plane,
+        object_cloud=object_cloud,
+        table_cloud=table_cloud,
+        merged_views=[_to_cloud(m) for m in merged],
+        initial_from=initial.source,
+        reconciled_by=chosen.name,
+        timing_s=clock.laps,
+        warnings=warnings,
+    )
+
+
+def _initial_poses(views: ViewSet, prepared: list[_View], options: RegistrationOptions) -> InitialPoses:
+    """The views' given poses when they have them, else a global registration of the prepared views."""
+    if views.T_ref_view is not None:
+        return InitialPoses(np.asarray(views.T_ref_view, dtype=float), "given poses")
+    return InitialPoses(_global_alignment(prepared, views.reference, options), "global registration")
+
+
+def _refine_pair(
+    prepared: list[_View], initial: np.ndarray, pair: tuple[int, int], options: RegistrationOptions
+) -> PairFit:
+    """ICP of view i onto view j from their initial poses (v, 4, 4) float, with the fit it started from."""
+    import open3d as o3d
+
+    i, j = pair
+    start = invert(initial[j]) @ initial[i]  # view i into view j
+    before = o3d.pipelines.registration.evaluate_registration(
+        prepared[i].fine, prepared[j].fine, options.icp_scales_m[-1], start
+    )
+    transform, information, _, _ = _refine(prepared[i], prepared[j], start, options)
+    return PairFit(i, j, transform, information, before.fitness, before.inlier_rmse)
+
+
+def _reconcile(
+    prepared: list[_View],
+    initial: InitialPoses,
+    fits: list[PairFit],
+    reference: int,
+    options: RegistrationOptions,
+) -> Reconciliation:
+    """The first of pose graph, pairwise-to-the-reference and initial poses that leaves no view pair
+    worse off than it started.
+
+    Given poses are a measurement and must never be made worse; a global alignment is already refined
+    view by view, and RMSE changes within `reconcile_tolerance` are noise there. A pair without inliers
+    at the start (views placed apart) cannot be made worse.
+    """
+    fine = [view.fine for view in prepared]
     candidates = {
-        "pose graph": _optimise(initial, graph_edges, views.reference, options),
-        "pairwise to the reference": _spanning(initial, graph_edges, views.reference),
-        "initial": initial,
+        "pose graph": _optimise(initial.poses, fits, reference, options),
+        "pairwise to the reference": _spanning(initial.poses, fits, reference),
+        "initial": initial.poses,
     }
-    # the first reconciliation that leaves no view pair worse off than it started, else the initial;
-    # given poses are a measurement and must never be made worse, while a global alignment
-    # is already refined view by view, and RMSE changes within the tolerance are noise there
-    # (a pair without inliers at the start, views placed apart, cannot be made worse)
-    tolerance = 0.0 if views.T_ref_view is not None else options.reconcile_tolerance
-    limits = [e.initial_rmse_m * (1 + tolerance) if e.initial_fitness > 0 else np.inf for e in edges]
-    scored = {name: _edge_scores(prepared, edges, p, options) for name, p in candidates.items()}
+    tolerance = 0.0 if initial.source == "given poses" else options.reconcile_tolerance
+    limits = [f.initial_rmse_m * (1 + tolerance) if f.initial_fitness > 0 else np.inf for f in fits]
+    scored = {name: _pair_scores(fine, fits, poses, options) for name, poses in candidates.items()}
     chosen = next(
         (
             name
@@ -149,12 +218,24 @@ def register(
         ),
         "initial",
     )
-    poses = candidates[chosen]
-    for edge, (fitness, rmse) in zip(edges, scored[chosen], strict=True):
-        edge.fitness, edge.inlier_rmse_m = fitness, rmse
-    clock.lap("pose_graph")
+    edges = [
+        Edge(f.source, f.target, fitness, rmse, f.initial_fitness, f.initial_rmse_m)
+        for f, (fitness, rmse) in zip(fits, scored[chosen], strict=True)
+    ]
+    return Reconciliation(chosen, candidates[chosen], edges)
+
+
+def _alignment_warnings(
+    prepared: list[_View],
+    initial: InitialPoses,
+    edges: list[Edge],
+    options: RegistrationOptions,
+    allow_poor: bool,
+) -> list[str]:
+    """What the caller should know about the alignment; a pair below `min_fitness` raises
+    RegistrationFailed unless `allow_poor`."""
     warnings = []
-    if initial_from == "global registration" and not all(view.fine.has_colors() for view in prepared_views):
+    if initial.source == "global registration" and not all(view.fine.has_colors() for view in prepared):
         warnings.append(
             "the views have neither poses nor colours: global alignment went by shape alone, and an "
             "object that looks the same turned (a box, a can) can merge wrongly; give poses if they exist"
@@ -168,23 +249,7 @@ def register(
             if not allow_poor:
                 raise RegistrationFailed(message)
             warnings.append(message)
-    merged = [_transformed(p, poses[k]) for k, p in enumerate(prepared)]
-    plane, object_cloud, table_cloud = _extract(merged, options)
-    clock.lap("extract")
-    return RegistrationResult(
-        views.name,
-        views.reference,
-        poses,
-        edges,
-        plane,
-        object_cloud,
-        table_cloud,
-        [_to_cloud(m) for m in merged],
-        initial_from,
-        chosen,
-        clock.laps,
-        warnings,
-    )
+    return warnings
 
 
 @dataclass
@@ -537,21 +602,21 @@ def _icp(
 
 
 def _optimise(
-    initial: np.ndarray,
-    edges: list[tuple[int, int, np.ndarray, np.ndarray]],
-    reference: int,
-    options: RegistrationOptions,
+    initial: np.ndarray, fits: list[PairFit], reference: int, options: RegistrationOptions
 ) -> np.ndarray:
-    """Multiway registration: pose graph over all pairs, optimised with the reference view fixed."""
+    """Multiway registration: the pose graph over all refined pairs, optimised with the reference view
+    fixed; `initial` (v, 4, 4) float in, the optimised (v, 4, 4) float T_ref_view out."""
     import open3d as o3d
 
     reg = o3d.pipelines.registration
     graph = reg.PoseGraph()
     for pose in initial:
         graph.nodes.append(reg.PoseGraphNode(pose))
-    for i, j, transform, info in edges:
+    for fit in fits:
         # an edge maps the source view into the target view: T_j^-1 T_i
-        graph.edges.append(reg.PoseGraphEdge(i, j, transform, info, uncertain=False))
+        graph.edges.append(
+            reg.PoseGraphEdge(fit.source, fit.target, fit.transform, fit.information, uncertain=False)
+        )
     reg.global_optimization(
         graph,
         reg.GlobalOptimizationLevenbergMarquardt(),
@@ -566,31 +631,29 @@ def _optimise(
     return np.einsum("ij,njk->nik", invert(poses[reference]), poses)  # the reference view is the identity
 
 
-def _edge_scores(
-    prepared: list[Any], edges: list[Edge], poses: np.ndarray, options: RegistrationOptions
+def _pair_scores(
+    fine: list[Any], fits: list[PairFit], poses: np.ndarray, options: RegistrationOptions
 ) -> list[tuple[float, float]]:
-    """(fitness, inlier RMSE) of every view pair under `poses`, at the finest ICP scale."""
+    """(fitness, inlier RMSE) of every view pair under `poses` (v, 4, 4) float, at the finest ICP scale."""
     import open3d as o3d
 
     evaluate = o3d.pipelines.registration.evaluate_registration
     scores = []
-    for edge in edges:
-        relative = invert(poses[edge.target]) @ poses[edge.source]
-        result = evaluate(prepared[edge.source], prepared[edge.target], options.icp_scales_m[-1], relative)
+    for fit in fits:
+        relative = invert(poses[fit.target]) @ poses[fit.source]
+        result = evaluate(fine[fit.source], fine[fit.target], options.icp_scales_m[-1], relative)
         scores.append((result.fitness, result.inlier_rmse))
     return scores
 
 
-def _spanning(
-    initial: np.ndarray, edges: list[tuple[int, int, np.ndarray, np.ndarray]], reference: int
-) -> np.ndarray:
-    """Each view placed by its own refined pair with the reference view."""
+def _spanning(initial: np.ndarray, fits: list[PairFit], reference: int) -> np.ndarray:
+    """Each view placed by its own refined pair with the reference view: (v, 4, 4) float T_ref_view."""
     poses = initial.copy()
-    for i, j, transform, _ in edges:
-        if j == reference:
-            poses[i] = transform
-        elif i == reference:
-            poses[j] = invert(transform)
+    for fit in fits:
+        if fit.target == reference:
+            poses[fit.source] = fit.transform
+        elif fit.source == reference:
+            poses[fit.target] = invert(fit.transform)
     return poses
 
 

@@ -96,7 +96,10 @@ def evaluate(results: str | Path, labels: str | Path, options: EvaluateOptions =
     grasp_files = [f for f in grasp_files if f.name.endswith(GRASPS_SUFFIX)]
     grasp_files = _planned_on(grasp_files, Path(labels), results, report)
     if grasp_files:
-        score_grasps(report, grasp_files, truth, options.checks, jobs=options.jobs)
+        scores = score_grasps(grasp_files, truth, options.checks, jobs=options.jobs)
+        report.rows += scores.rows
+        report.tables |= {"grasp_captures": scores.captures, "grasp_objects": scores.objects}
+        report.notes += scores.notes
     if not report.rows:
         raise InputError(results, "holds no result files this graspctl can evaluate")
     if options.figures:

@@ -7,8 +7,9 @@ Panda and Schmalz results count the objects each could pick."""
 from __future__ import annotations
 
 from collections import Counter, defaultdict
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -23,7 +24,6 @@ from graspctl.io.grasp_json import read_grasps
 from graspctl.pipeline.workers import forked_pool
 from graspctl.reports.grasp_checks import CheckOptions, GroundTruthScene, TruthScene, check_grasp
 from graspctl.reports.points_truth import PointsGroundTruthScene
-from graspctl.reports.report import Report
 
 if TYPE_CHECKING:
     from graspctl.reports.evaluate import Truth
@@ -31,27 +31,60 @@ if TYPE_CHECKING:
 MIN_VISIBLE = 0.1  # objects less visible than this are not expected to be picked
 
 
-def _score_file(
-    path: Path, ground: GroundTruth, mesh_root: Path | None, gripper: GripperSpec, options: CheckOptions
-) -> tuple[tuple[str, str, str], dict[str, Any], list[dict[str, Any]]]:
-    """One grasp file against its capture's ground truth: (group key, capture row, object rows)."""
-    plan = read_grasps(path)
+GroupKey = tuple[str, str, str]  # planner, gripper, detections: what one summary row covers
+
+
+class FileToScore(NamedTuple):
+    """One grasp file with what checking it needs."""
+
+    path: Path
+    ground: GroundTruth
+    mesh_root: Path | None
+    gripper: GripperSpec
+    options: CheckOptions
+
+
+class ScoredFile(NamedTuple):
+    """One grasp file's verdicts: the row of its capture (its rank-0 grasp) and one row per object
+    (each object's first grasp in the ranking)."""
+
+    key: GroupKey
+    capture_row: dict[str, Any]
+    object_rows: list[dict[str, Any]]
+
+
+@dataclass
+class GraspScores:
+    """What scoring grasp files gives a report: one summary row per planner x gripper x detections,
+    the per-capture and per-object tables, and notes on files left out or scored as failures."""
+
+    rows: list[dict[str, Any]]
+    captures: pd.DataFrame
+    objects: pd.DataFrame
+    notes: list[str] = field(default_factory=list)
+
+
+def score_file(item: FileToScore) -> ScoredFile:
+    """One grasp file against its capture's ground truth."""
+    plan = read_grasps(item.path)
     try:
-        scene = ground_truth_scene(ground, mesh_root)
+        scene = ground_truth_scene(item.ground, item.mesh_root)
     except ValueError as err:
-        raise InputError(path, f"cannot be scored against capture {plan.capture}'s labels: {err}") from None
+        raise InputError(
+            item.path, f"cannot be scored against capture {plan.capture}'s labels: {err}"
+        ) from None
+    gripper, options = item.gripper, item.options
     detections = str(plan.planner_params.get("detections", "-"))
-    key = (plan.planner, plan.gripper, detections)
     row: dict[str, Any] = {
         "capture": plan.capture,
         "planner": plan.planner,
         "gripper": plan.gripper,
-        "file": str(path),
+        "file": str(item.path),
     }
     row |= {"detections": detections, "time_s": plan.timing_s.get("total")}
     row["ground_truth"] = scene.kind
     row["labelled_objects"] = sum(
-        o.visible_fraction is None or o.visible_fraction >= MIN_VISIBLE for o in ground.labels.objects
+        o.visible_fraction is None or o.visible_fraction >= MIN_VISIBLE for o in item.ground.labels.objects
     )
     if plan.best is None:
         capture_row = row | {
@@ -85,7 +118,7 @@ def _score_file(
             | {"valid": verdict.valid, "reason": verdict.reason, "target": verdict.target}
         )
     capture_row["objects_picked"] = len(picked)
-    return key, capture_row, object_rows
+    return ScoredFile((plan.planner, plan.gripper, detections), capture_row, object_rows)
 
 
 _MESHES: dict = {}  # ground-truth meshes read so far, per process
@@ -122,103 +155,124 @@ def grasp_span_m(gripper: GripperSpec) -> float | None:
 
 
 def score_grasps(
-    report: Report,
     files: list[Path],
     truth: Truth,
     options: CheckOptions | None = None,
     grippers: dict[str, GripperSpec] | None = None,
     jobs: int = 1,
-) -> None:
-    """Add one row per planner x gripper x detections to `report`, and per-capture/per-object tables;
-    with `jobs` > 1 the files are checked in that many processes (the same rows)."""
-    options = options or CheckOptions()
+) -> GraspScores:
+    """Score grasp files against `truth`: one summary row per planner x gripper x detections, with
+    per-capture and per-object tables; with `jobs` > 1 the files are checked in that many processes
+    (the same rows). A capture that failed to plan (its folder's failures file) counts as a failure."""
     grippers = dict(grippers or {})
-    groups: dict[tuple[str, str, str], list[dict]] = defaultdict(list)
-    folders: dict[Path, tuple[str, str, str]] = {}
+    work, notes = files_to_score(files, truth, options or CheckOptions(), grippers)
+    if jobs > 1 and len(work) > 1:
+        with forked_pool(jobs) as pool:
+            scored = list(pool.map(score_file, work))
+    else:
+        scored = [score_file(item) for item in work]
+    groups: dict[GroupKey, list[dict[str, Any]]] = defaultdict(list)
+    folders: dict[Path, GroupKey] = {}
     object_rows = []
-    work = []
+    for item, result in zip(work, scored, strict=True):
+        folders[item.path.parent] = result.key
+        groups[result.key].append(result.capture_row)
+        object_rows += result.object_rows
+    for folder, key in folders.items():
+        failed, failed_notes = failure_rows(folder, key, truth, grippers[key[1]])
+        groups[key] += failed
+        notes += failed_notes
+    objects = pd.DataFrame(object_rows)
+    keys = sorted(groups)
+    rows = [summary_row(key, groups[key], objects, truth.scenario) for key in keys]
+    captures = pd.DataFrame([row for key in keys for row in groups[key]])
+    return GraspScores(rows, captures, objects, notes)
+
+
+def files_to_score(
+    files: list[Path], truth: Truth, options: CheckOptions, grippers: dict[str, GripperSpec]
+) -> tuple[list[FileToScore], list[str]]:
+    """The files whose capture has labels, each with its gripper (loaded into `grippers` once per
+    name), and a note for each file left out."""
+    work, notes = [], []
     for path in files:
         plan = read_grasps(path)
         ground = truth.by_capture.get(plan.capture)
         if ground is None:
-            report.notes.append(f"{path}: capture {plan.capture} has no labels; not scored")
+            notes.append(f"{path}: capture {plan.capture} has no labels; not scored")
             continue
         if plan.gripper not in grippers:
             try:
                 grippers[plan.gripper] = load_gripper(plan.gripper)
             except InputError as err:
                 raise InputError(path, f"gripper {plan.gripper!r} is not known ({err.problem})") from None
-        work.append((path, ground, truth.mesh_root, grippers[plan.gripper], options))
-    if jobs > 1 and len(work) > 1:
-        with forked_pool(jobs) as pool:
-            scored = list(pool.map(_score_file, *zip(*work, strict=True)))
-    else:
-        scored = [_score_file(*item) for item in work]
-    for (path, *_), (key, capture_row, rows) in zip(work, scored, strict=True):
-        folders[path.parent] = key
-        groups[key].append(capture_row)
-        object_rows += rows
-    for folder, key in folders.items():
-        for capture, reason in read_failures(folder).items():
-            labels = truth.by_capture.get(capture)
-            expected = len(labels.labels.objects) if labels is not None else 0
-            volume = (
-                _volume_fields(ground_truth_scene(labels, truth.mesh_root), grippers[key[1]])
-                if labels is not None
-                else {}
-            )
-            groups[key].append(
-                {"capture": capture, "planner": key[0], "gripper": key[1], "detections": key[2], "file": None}
-                | {"time_s": None, "labelled_objects": expected, "objects_picked": 0, "modality": None}
-                | {"valid": False, "reason": f"failed: {reason}"}
-                | volume
-            )
-            report.notes.append(f"{folder}: capture {capture} failed to plan ({reason}); scored as a failure")
-    captures = []
-    objects = pd.DataFrame(object_rows)
-    for (planner, gripper, detections), rows in sorted(groups.items()):
-        times = np.array([r["time_s"] for r in rows if r["time_s"] is not None], dtype=float)
-        chosen = Counter(r["modality"] for r in rows if r["modality"])
-        mine = (
-            objects[
-                (objects.planner == planner)
-                & (objects.gripper == gripper)
-                & (objects.detections == detections)
-            ]
-            if len(objects)
-            else objects
+        work.append(FileToScore(path, ground, truth.mesh_root, grippers[plan.gripper], options))
+    return work, notes
+
+
+def failure_rows(
+    folder: Path, key: GroupKey, truth: Truth, gripper: GripperSpec
+) -> tuple[list[dict[str, Any]], list[str]]:
+    """A failed capture row for each capture the folder's failures file names, and a note for each."""
+    rows, notes = [], []
+    for capture, reason in read_failures(folder).items():
+        labels = truth.by_capture.get(capture)
+        expected = len(labels.labels.objects) if labels is not None else 0
+        volume = (
+            _volume_fields(ground_truth_scene(labels, truth.mesh_root), gripper) if labels is not None else {}
         )
-        per_object = Counter(mine.modality) if len(mine) else Counter()
-        failures = Counter(r["reason"] for r in rows if not r["valid"])
-        record = {
-            "kind": "grasps",
-            "planner": planner,
-            "gripper": gripper,
-            "scenario": truth.scenario,
-            "detections": detections,
-            "n": len(rows),
-            "success_rate": float(np.mean([r["valid"] for r in rows])),
-            "time_median_s": float(np.median(times)) if times.size else float("nan"),
-            "time_p95_s": float(np.percentile(times, 95)) if times.size else float("nan"),
-            "no_grasp": sum(r["modality"] is None for r in rows),
-            "object_success_rate": float(mine.valid.mean()) if len(mine) else float("nan"),
-            "objects_planned": len(mine),
-            # labelled objects (visible) that have a valid grasp: what a gripper can pick at all
-            "object_coverage": sum(r["objects_picked"] for r in rows)
-            / max(sum(r["labelled_objects"] for r in rows), 1),
-            "main_failure": failures.most_common(1)[0][0] if failures else None,
-            "ground_truth": ",".join(sorted({str(r.get("ground_truth", "-")) for r in rows})),
-        }
-        within = [r["valid"] for r in rows if r.get("within_volume")]
-        if any("within_volume" in r for r in rows):  # the paper's robot results count such objects only
-            record["n_within_volume"] = len(within)
-            record["success_rate_within_volume"] = float(np.mean(within)) if within else float("nan")
-        if chosen.get("multi_cup"):  # the multi-cup paper's motivation: cups on objects not picked
-            record["n_multi_cup"] = chosen["multi_cup"]
-            record["off_target_rate"] = float(np.mean([bool(r.get("off_target")) for r in rows]))
-        record |= {f"n_{m}": chosen.get(m, 0) for m in MODALITIES if m not in ("multi_cup", "hand")}
-        record |= {f"objects_{m}": per_object.get(m, 0) for m in MODALITIES if m not in ("multi_cup", "hand")}
-        report.rows.append(record)
-        captures += rows
-    report.tables["grasp_captures"] = pd.DataFrame(captures)
-    report.tables["grasp_objects"] = objects
+        rows.append(
+            {"capture": capture, "planner": key[0], "gripper": key[1], "detections": key[2], "file": None}
+            | {"time_s": None, "labelled_objects": expected, "objects_picked": 0, "modality": None}
+            | {"valid": False, "reason": f"failed: {reason}"}
+            | volume
+        )
+        notes.append(f"{folder}: capture {capture} failed to plan ({reason}); scored as a failure")
+    return rows, notes
+
+
+def summary_row(
+    key: GroupKey, rows: list[dict[str, Any]], objects: pd.DataFrame, scenario: str
+) -> dict[str, Any]:
+    """One report row from one group's capture rows and the per-object table."""
+    planner, gripper, detections = key
+    times = np.array([r["time_s"] for r in rows if r["time_s"] is not None], dtype=float)
+    chosen = Counter(r["modality"] for r in rows if r["modality"])
+    mine = (
+        objects[
+            (objects.planner == planner) & (objects.gripper == gripper) & (objects.detections == detections)
+        ]
+        if len(objects)
+        else objects
+    )
+    per_object = Counter(mine.modality) if len(mine) else Counter()
+    failures = Counter(r["reason"] for r in rows if not r["valid"])
+    record = {
+        "kind": "grasps",
+        "planner": planner,
+        "gripper": gripper,
+        "scenario": scenario,
+        "detections": detections,
+        "n": len(rows),
+        "success_rate": float(np.mean([r["valid"] for r in rows])),
+        "time_median_s": float(np.median(times)) if times.size else float("nan"),
+        "time_p95_s": float(np.percentile(times, 95)) if times.size else float("nan"),
+        "no_grasp": sum(r["modality"] is None for r in rows),
+        "object_success_rate": float(mine.valid.mean()) if len(mine) else float("nan"),
+        "objects_planned": len(mine),
+        # labelled objects (visible) that have a valid grasp: what a gripper can pick at all
+        "object_coverage": sum(r["objects_picked"] for r in rows)
+        / max(sum(r["labelled_objects"] for r in rows), 1),
+        "main_failure": failures.most_common(1)[0][0] if failures else None,
+        "ground_truth": ",".join(sorted({str(r.get("ground_truth", "-")) for r in rows})),
+    }
+    within = [r["valid"] for r in rows if r.get("within_volume")]
+    if any("within_volume" in r for r in rows):  # the paper's robot results count such objects only
+        record["n_within_volume"] = len(within)
+        record["success_rate_within_volume"] = float(np.mean(within)) if within else float("nan")
+    if chosen.get("multi_cup"):  # the multi-cup paper's motivation: cups on objects not picked
+        record["n_multi_cup"] = chosen["multi_cup"]
+        record["off_target_rate"] = float(np.mean([bool(r.get("off_target")) for r in rows]))
+    record |= {f"n_{m}": chosen.get(m, 0) for m in MODALITIES if m not in ("multi_cup", "hand")}
+    record |= {f"objects_{m}": per_object.get(m, 0) for m in MODALITIES if m not in ("multi_cup", "hand")}
+    return record

@@ -22,8 +22,10 @@ Choices where the text is vague, each made so that the grasp succeeds on a real 
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from collections import defaultdict
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -165,15 +167,51 @@ class _Frame:
         return self.capture.intrinsics
 
 
-@dataclass
-class _ObjectResult:
+@dataclass(frozen=True)
+class ScoredObject:
+    """An object after stage 1: its detection, what the camera sees of it, its scores (eqs. 1-4) and
+    whether it is free (nothing rests on it)."""
+
     detection: Detection
     view: ObjectView
     scores: dict[str, float]
     free: bool
-    grasps: list[tuple[int, Grasp]] = field(default_factory=list)  # (tier, grasp): tier 0 preferred
-    counts: dict[str, int] = field(default_factory=dict)
-    best_suction: dict[int, Grasp] = field(default_factory=dict)  # per face index
+
+
+class ModalityGrasps(NamedTuple):
+    """One modality's grasps on one object, best first, the face index each lies on, and the number of
+    candidates that passed each stage."""
+
+    grasps: list[Grasp]
+    faces: list[int]
+    counts: dict[str, int]
+
+
+class OnSurface(NamedTuple):
+    """The candidates on visible pixels, each one's point on the measured surface `surface` (n, 3)
+    float, and the candidate and visible counts."""
+
+    candidates: Candidates
+    surface: np.ndarray
+    counts: dict[str, int]
+
+
+@dataclass(frozen=True)
+class ObjectGrasps:
+    """Every grasp planned on one object with its preference tier (0 preferred), the best suction grasp
+    on each face (double-object suction pairs them), and the per-stage counts."""
+
+    target: ScoredObject
+    tiered: list[tuple[int, Grasp]]
+    best_suction: dict[int, Grasp]
+    counts: dict[str, int]
+
+    def with_magnetic(self, grasps: list[Grasp]) -> ObjectGrasps:
+        """The same object with magnetic grasps (preferred) added, one per metal region it owns."""
+        if not grasps:
+            return self
+        counts = self.counts | {"magnetic_regions": self.counts.get("magnetic_regions", 0) + len(grasps)}
+        return replace(self, tiered=self.tiered + [(0, g) for g in grasps], counts=counts)
 
 
 class MultimodalPlanner:
@@ -194,6 +232,8 @@ class MultimodalPlanner:
     def plan(
         self, capture: Capture, detections: list[Detection], metallic_mask: np.ndarray | None = None
     ) -> GraspPlan:
+        """The capture's grasps, best first: stage 1 scores the objects, stages 2-6 plan each object's
+        two-finger, suction and double-suction grasps, then magnetic and double-object grasps."""
         clock = StageClock()
         options, intrinsics = self.options, capture.intrinsics
         points = intrinsics.backproject(capture.depth)
@@ -206,43 +246,64 @@ class MultimodalPlanner:
         clock.lap("visibility")
         objects = self._score_objects(detections, views, up)
         clock.lap("object_scores")
-        for result in objects:
-            self._object_grasps(result, frame, clock)
+        planned = [self._object_grasps(target, frame, clock) for target in objects]
         if "magnetic" in self.modalities:
             mask = _metallic_mask(detections, metallic_mask, capture)
             if mask is not None:
                 regions = metal_regions(mask, points, intrinsics, up, options.magnet_margin_m)
-                self._magnetic(objects, regions, up)
+                magnetic = self._magnetic(objects, regions, up)
+                planned = [p.with_magnetic(magnetic.get(k, [])) for k, p in enumerate(planned)]
             clock.lap("magnetic")
-        pairs = self._double_object(objects) if "double_object_suction" in self.modalities else []
+        pairs = self._double_object(planned) if "double_object_suction" in self.modalities else []
         clock.lap("double_object")
-        grasps = _ranked(objects, pairs, options)
+        grasps = _ranked(planned, pairs, options)
         clock.lap("selection")
-        return GraspPlan(
-            capture=capture.id,
-            planner=PLANNER_NAME,
-            gripper=self.gripper.name,
-            grasps=grasps,
-            status="ok" if grasps else "no_feasible_grasp",
-            planner_params=options.to_params() | {"modalities_used": self.modalities, "up": up_source},
-            source_path=capture.source_path,
-            source_index=capture.source_index,
-            stamp_ns=capture.stamp_ns,
-            T_world_camera=capture.T_world_camera,
-            timing_s=dict(clock.laps),
-            objects=[
-                {
-                    "object_id": r.detection.object_id,
-                    "score": r.scores["total"],
-                    "scores": r.scores | r.counts,
-                }
-                for r in objects
-            ],
+        params = options.to_params() | {"modalities_used": self.modalities, "up": up_source}
+        summaries = [
+            {"object_id": p.target.detection.object_id, "score": p.target.scores["total"]}
+            | {"scores": p.target.scores | p.counts}
+            for p in planned
+        ]
+        return GraspPlan.ordered(
+            capture, PLANNER_NAME, self.gripper.name, grasps, params, clock.laps, summaries
+        )
+
+    def _grasp(
+        self,
+        targets: list[ScoredObject],
+        modality: str,
+        position: np.ndarray,
+        rotation: np.ndarray,
+        score: float,
+        contacts: np.ndarray,
+        scores: dict[str, float],
+        opening_m: float | None = None,
+        cup_pattern: list[int] | None = None,
+        joints: dict[str, float] | None = None,
+    ) -> Grasp:
+        """The planner's one way of making a grasp on one object, or on two (double-object suction:
+        ids and classes joined by "+"); `object_total` is the targets' mean object score, and the
+        fingers stay at rest unless `joints` places them."""
+        object_total = sum(t.scores["total"] for t in targets) / len(targets)
+        return Grasp(
+            object_id="+".join(t.detection.object_id for t in targets),
+            object_class="+".join(t.detection.class_name for t in targets),
+            modality=modality,
+            position=position,
+            rotation=rotation,
+            score=score,
+            opening_m=opening_m,
+            contacts=contacts,
+            cup_pattern=cup_pattern,
+            joints=joints if joints is not None else self.fingers.neutral_joints(),
+            scores=scores | {"object_total": object_total},
         )
 
     def _score_objects(
         self, detections: list[Detection], views: list[ObjectView], up: np.ndarray
-    ) -> list[_ObjectResult]:
+    ) -> list[ScoredObject]:
+        """Stage 1: depth, visibility and collision scores and their total (eqs. 1-4), and whether
+        another object rests on each."""
         n = len(detections)
         heights = np.array([float((d.cuboid.corners @ up).max()) for d in detections])
         bottoms = np.array([float((d.cuboid.corners @ up).min()) for d in detections])
@@ -270,7 +331,7 @@ class MultimodalPlanner:
                 "height_m": float(heights[i]),
                 "free": float(not covered),
             }
-            results.append(_ObjectResult(detection, view, scores, not covered))
+            results.append(ScoredObject(detection, view, scores, not covered))
         return results
 
     def _rests_on(self, upper: Detection, lower: Detection) -> bool:
@@ -289,17 +350,22 @@ class MultimodalPlanner:
         distance = scene.compute_distance(o3d.core.Tensor(local.astype(np.float32))).numpy()
         return bool(distance.min() < self.options.contact_tolerance_m)
 
-    def _object_grasps(self, result: _ObjectResult, frame: _Frame, clock: StageClock) -> None:
+    def _object_grasps(self, target: ScoredObject, frame: _Frame, clock: StageClock) -> ObjectGrasps:
+        """Stages 2-6 on one object: its upward faces (the cuboid aligned with gravity when none is
+        upward), corrected on the depth image, then each modality's grasps on them."""
         options, spec = self.options, self.gripper
-        detection, view = result.detection, result.view
+        detection = target.detection
         eta = np.radians(options.up_angle_deg)
+        counts: dict[str, int] = {}
         faces = upward_faces(detection.cuboid, frame.up, eta)
         if not faces:
             aligned = gravity_aligned(detection.cuboid, frame.up, self.scenes.model_points(detection))
             faces = upward_faces(aligned, frame.up, eta)
-            result.counts["pose_adjusted"] = 1
-        faces = [corrected_face(f, view) for f in faces]
+            counts["pose_adjusted"] = 1
+        faces = [corrected_face(f, target.view) for f in faces]
         clock.lap("refinement")
+        tiered: list[tuple[int, Grasp]] = []
+        best_suction: dict[int, Grasp] = {}
         for modality in ("two_finger", "suction"):
             if modality not in self.modalities:
                 continue
@@ -318,16 +384,18 @@ class MultimodalPlanner:
             candidates = Candidates.concatenate(modality, parts)
             clock.lap("synthesis")
             if modality == "two_finger":
-                grasps = self._two_finger(result, faces, candidates, frame, clock)
+                planned = self._two_finger(target, faces, candidates, frame, clock)
             else:
-                grasps = self._suction(result, faces, candidates, frame, clock)
-            result.grasps += [(1, g) for g in grasps]
+                planned = self._suction(target, faces, candidates, frame, clock)
+                for face_index, on_face in zip(planned.faces, planned.grasps, strict=True):
+                    best_suction.setdefault(face_index, on_face)
+            tiered += [(1, g) for g in planned.grasps]
+            counts |= planned.counts
         if "double_suction" in self.modalities and self._big_or_heavy(detection):
-            for face in faces:
-                grasp = self._double_suction(result, face, frame)
-                if grasp is not None:
-                    result.grasps.append((0, grasp))
+            doubles = [self._double_suction(target, face, frame) for face in faces]
+            tiered += [(0, grasp) for grasp in doubles if grasp is not None]
             clock.lap("double_suction")
+        return ObjectGrasps(target, tiered, best_suction, counts)
 
     def _big_or_heavy(self, detection: Detection) -> bool:
         options, spec = self.options, self.gripper
@@ -337,35 +405,39 @@ class MultimodalPlanner:
 
     def _visible_on_surface(
         self,
-        result: _ObjectResult,
+        target: ScoredObject,
         faces: list[Face],
         candidates: Candidates,
         frame: _Frame,
         clock: StageClock,
-    ) -> tuple[Candidates, np.ndarray]:
+    ) -> OnSurface:
         """Stage 5 then the first part of stage 4: the candidates on visible pixels, and each one's
-        point on the measured surface (counts kept per modality)."""
-        view = result.view
+        point on the measured surface."""
+        view = target.view
         pixels = pixels_of(frame.intrinsics, candidates.points)
         visible = view.lookup(view.visible, pixels)
-        result.counts[f"{candidates.modality}_candidates"] = len(candidates)
-        result.counts[f"{candidates.modality}_visible"] = int(visible.sum())
+        counts = {
+            f"{candidates.modality}_candidates": len(candidates),
+            f"{candidates.modality}_visible": int(visible.sum()),
+        }
         clock.lap("visibility")
         candidates, pixels = candidates.subset(visible), pixels[visible]
         normals = np.array([_face(faces, i).normal for i in candidates.face]).reshape(-1, 3)
-        return candidates, surface_points(candidates.points, normals, view, pixels)
+        return OnSurface(candidates, surface_points(candidates.points, normals, view, pixels), counts)
 
     def _two_finger(
         self,
-        result: _ObjectResult,
+        target: ScoredObject,
         faces: list[Face],
         candidates: Candidates,
         frame: _Frame,
         clock: StageClock,
-    ) -> list[Grasp]:
+    ) -> ModalityGrasps:
+        """Stages 4-6 for two-finger candidates: widths refined on the depth image, room for the
+        fingertips, closing on the CAD model when there is one, scores (eqs. 5, 6) and finger IK."""
         options, spec, intrinsics = self.options, self.gripper, frame.intrinsics
-        view = result.view
-        candidates, surface = self._visible_on_surface(result, faces, candidates, frame, clock)
+        view, cuboid = target.view, target.detection.cuboid
+        candidates, surface, counts = self._visible_on_surface(target, faces, candidates, frame, clock)
         affordance = np.minimum(spec.affordance_depth_m, 2 / 3 * candidates.face_depth)
         widths, offsets = refined_widths(
             surface, candidates.rotations, candidates.widths, affordance, view, intrinsics
@@ -379,18 +451,16 @@ class MultimodalPlanner:
                 affordance - spec.fingertip_size_m[0] / 2,
                 frame.points,
                 intrinsics,
-                result.detection.cuboid,
+                cuboid,
                 spec.max_opening_m - 2 * options.finger_clearance_m,
                 options.shadow_tolerance_m,
             )
             surface = surface + shifts[:, None] * candidates.rotations[:, :, 1]
         clock.lap("refinement")
-        room = self._finger_room(
-            surface, candidates.rotations, widths, affordance, frame, result.detection.cuboid
-        )
+        room = self._finger_room(surface, candidates.rotations, widths, affordance, frame, cuboid)
         fits = widths + 2 * options.finger_clearance_m <= spec.max_opening_m
         feasible = room & fits
-        result.counts["two_finger_feasible"] = int(feasible.sum())
+        counts["two_finger_feasible"] = int(feasible.sum())
         clock.lap("feasibility")
         grasp_depth = affordance - spec.fingertip_size_m[0] / 2
         centres = surface + grasp_depth[:, None] * candidates.rotations[:, :, 2]
@@ -398,53 +468,52 @@ class MultimodalPlanner:
         contacts = np.stack(
             [centres + binormals * widths[:, None] / 2, centres - binormals * widths[:, None] / 2], axis=1
         )
-        if result.detection.mesh is not None and result.detection.pose is not None and feasible.any():
+        detection = target.detection
+        if detection.mesh is not None and detection.pose is not None and feasible.any():
             feasible, centres, widths, contacts = self._on_model(
-                result.detection, feasible, centres, candidates.rotations, widths, contacts
+                detection, feasible, centres, candidates.rotations, widths, contacts
             )
             # the fingertips now go where the model's contacts put them: room for them there too
             tops = centres - grasp_depth[:, None] * candidates.rotations[:, :, 2]
-            feasible &= self._finger_room(
-                tops, candidates.rotations, widths, affordance, frame, result.detection.cuboid
-            )
-            result.counts["two_finger_on_model"] = int(feasible.sum())
+            feasible &= self._finger_room(tops, candidates.rotations, widths, affordance, frame, cuboid)
+            counts["two_finger_on_model"] = int(feasible.sum())
             clock.lap("cad_refinement")
-        numerosity = feasible.sum() / max(result.counts["two_finger_candidates"], 1)
+        numerosity = feasible.sum() / max(counts["two_finger_candidates"], 1)
         barycenter = barycenter_scores(candidates.offsets, candidates.face_radius)
         totals = grasp_totals(barycenter, numerosity, candidates.smaller_side, options.grasp_weights)
         order = [i for i in np.argsort(-totals, kind="stable") if feasible[i]]
-        grasps = []
+        grasps, on_faces = [], []
         for i in order:
             joints = None
             if self.fingers.has_fingers:
                 joints = self.fingers.pinch(float(widths[i]))
                 if joints is None:
                     continue
+            scores = {
+                "barycenter": float(barycenter[i]),
+                "numerosity": float(numerosity),
+                "smaller_side": float(candidates.smaller_side[i]),
+                "affordance_depth_m": float(affordance[i]),
+            }
             grasps.append(
-                Grasp(
-                    object_id=result.detection.object_id,
-                    object_class=result.detection.class_name,
-                    modality="two_finger",
-                    position=centres[i],
-                    rotation=candidates.rotations[i],
-                    score=float(totals[i]),
+                self._grasp(
+                    [target],
+                    "two_finger",
+                    centres[i],
+                    candidates.rotations[i],
+                    float(totals[i]),
+                    contacts[i],
+                    scores,
                     opening_m=float(widths[i]),
-                    contacts=contacts[i],
                     joints=joints,
-                    scores={
-                        "barycenter": float(barycenter[i]),
-                        "numerosity": float(numerosity),
-                        "smaller_side": float(candidates.smaller_side[i]),
-                        "affordance_depth_m": float(affordance[i]),
-                        "object_total": result.scores["total"],
-                    },
                 )
             )
+            on_faces.append(int(candidates.face[i]))
             if options.max_grasps_per_object and len(grasps) >= options.max_grasps_per_object:
                 break
-        result.counts["two_finger_kinematic"] = len(grasps)
+        counts["two_finger_kinematic"] = len(grasps)
         clock.lap("kinematics")
-        return grasps
+        return ModalityGrasps(grasps, on_faces, counts)
 
     def _finger_room(
         self,
@@ -517,7 +586,7 @@ class MultimodalPlanner:
 
     def _suction_checks(
         self,
-        result: _ObjectResult,
+        target: ScoredObject,
         faces: list[Face],
         face_of: np.ndarray,
         surface: np.ndarray,
@@ -526,7 +595,7 @@ class MultimodalPlanner:
     ) -> np.ndarray:
         """Cup inside the face's visible region, flat on the depth image and, with a CAD model, sealing
         on the model."""
-        options, intrinsics, view = self.options, frame.intrinsics, result.view
+        options, intrinsics, view = self.options, frame.intrinsics, target.view
         radius = self.gripper.cup_diameters_m[0] / 2
         fits = np.zeros(len(surface), bool)
         for face in faces:
@@ -553,7 +622,7 @@ class MultimodalPlanner:
                 np.radians(options.seal_tilt_deg),
                 options.seal_roughness_m,
             )
-        detection = result.detection
+        detection = target.detection
         if detection.mesh is not None and detection.pose is not None and flat.any():
             scene, pose = self.scenes.model(detection)
             flat[flat] = seal_on_model(
@@ -569,47 +638,45 @@ class MultimodalPlanner:
 
     def _suction(
         self,
-        result: _ObjectResult,
+        target: ScoredObject,
         faces: list[Face],
         candidates: Candidates,
         frame: _Frame,
         clock: StageClock,
-    ) -> list[Grasp]:
+    ) -> ModalityGrasps:
+        """Stages 4-6 for suction candidates: the cup fits the face's visible region and seals on the
+        measured surface (and the CAD model when there is one), then scores (eqs. 5, 6)."""
         options = self.options
-        candidates, surface = self._visible_on_surface(result, faces, candidates, frame, clock)
+        candidates, surface, counts = self._visible_on_surface(target, faces, candidates, frame, clock)
         clock.lap("refinement")
-        feasible = self._suction_checks(result, faces, candidates.face, surface, candidates.rotations, frame)
-        result.counts["suction_feasible"] = int(feasible.sum())
+        feasible = self._suction_checks(target, faces, candidates.face, surface, candidates.rotations, frame)
+        counts["suction_feasible"] = int(feasible.sum())
         clock.lap("feasibility")
-        numerosity = feasible.sum() / max(result.counts["suction_candidates"], 1)
+        numerosity = feasible.sum() / max(counts["suction_candidates"], 1)
         barycenter = barycenter_scores(candidates.offsets, candidates.face_radius)
         totals = grasp_totals(barycenter, numerosity, None, options.grasp_weights)
-        grasps = []
+        grasps, on_faces = [], []
         for i in [i for i in np.argsort(-totals, kind="stable") if feasible[i]]:
-            grasp = Grasp(
-                object_id=result.detection.object_id,
-                object_class=result.detection.class_name,
-                modality="suction",
-                position=surface[i],
-                rotation=candidates.rotations[i],
-                score=float(totals[i]),
-                contacts=surface[i][None],
-                joints=self.fingers.neutral_joints(),
-                scores={
-                    "barycenter": float(barycenter[i]),
-                    "numerosity": float(numerosity),
-                    "object_total": result.scores["total"],
-                },
+            scores = {"barycenter": float(barycenter[i]), "numerosity": float(numerosity)}
+            grasps.append(
+                self._grasp(
+                    [target],
+                    "suction",
+                    surface[i],
+                    candidates.rotations[i],
+                    float(totals[i]),
+                    surface[i][None],
+                    scores,
+                )
             )
-            result.best_suction.setdefault(int(candidates.face[i]), grasp)
-            grasps.append(grasp)
+            on_faces.append(int(candidates.face[i]))
             if options.max_grasps_per_object and len(grasps) >= options.max_grasps_per_object:
                 break
-        return grasps
+        return ModalityGrasps(grasps, on_faces, counts)
 
-    def _double_suction(self, result: _ObjectResult, face: Face, frame: _Frame) -> Grasp | None:
+    def _double_suction(self, target: ScoredObject, face: Face, frame: _Frame) -> Grasp | None:
         """Both cups on the face's major axis, dim / 4 either side of the centre (Fig. 7)."""
-        view, intrinsics = result.view, frame.intrinsics
+        view, intrinsics = target.view, frame.intrinsics
         major = face.major_axis
         quarter = max(face.dims) / 4
         planned = np.array([face.center + quarter * major, face.center - quarter * major])
@@ -620,7 +687,7 @@ class MultimodalPlanner:
         approach = -face.normal
         rotation = grasp_frame(np.cross(major, approach), approach)
         rotations = np.repeat(rotation[None], 2, axis=0)
-        if not self._suction_checks(result, [face], np.full(2, face.index), cups, rotations, frame).all():
+        if not self._suction_checks(target, [face], np.full(2, face.index), cups, rotations, frame).all():
             return None
         joints = None
         if self.fingers.has_fingers:
@@ -629,29 +696,34 @@ class MultimodalPlanner:
             )
             if joints is None:
                 return None
-        return Grasp(
-            object_id=result.detection.object_id,
-            object_class=result.detection.class_name,
-            modality="double_suction",
-            position=cups.mean(axis=0),
-            rotation=rotation,
-            score=1.0,
-            contacts=cups,
+        scores = {"barycenter": 1.0, "numerosity": 1.0}
+        return self._grasp(
+            [target],
+            "double_suction",
+            cups.mean(axis=0),
+            rotation,
+            1.0,
+            cups,
+            scores,
             cup_pattern=[1, 1],
             joints=joints,
-            scores={"barycenter": 1.0, "numerosity": 1.0, "object_total": result.scores["total"]},
         )
 
-    def _magnetic(self, objects: list[_ObjectResult], regions: list[MetalRegion], up: np.ndarray) -> None:
+    def _magnetic(
+        self, objects: list[ScoredObject], regions: list[MetalRegion], up: np.ndarray
+    ) -> dict[int, list[Grasp]]:
+        """A magnetic grasp on each thin, small metal region, by the index of the object that owns it
+        (the first whose silhouette holds the region's pixel or whose cuboid holds its point)."""
         options = self.options
         approach = -up
+        found: dict[int, list[Grasp]] = defaultdict(list)
         for region in regions:
             if region.thickness_m > options.magnet_max_height_m or region.size_m > options.magnet_max_size_m:
                 continue
             owner = next(
                 (
-                    r
-                    for r in objects
+                    k
+                    for k, r in enumerate(objects)
                     if r.view.lookup(r.view.silhouette, np.array([region.pixel]))[0]
                     or r.detection.cuboid.contains(region.point[None], tol=MAGNET_OWNER_MARGIN_M)[0]
                 ),
@@ -661,37 +733,23 @@ class MultimodalPlanner:
                 continue
             axis = region.direction - (region.direction @ approach) * approach
             rotation = grasp_frame(axis / np.linalg.norm(axis), approach)
-            owner.grasps.append(
-                (
-                    0,
-                    Grasp(
-                        object_id=owner.detection.object_id,
-                        object_class=owner.detection.class_name,
-                        modality="magnetic",
-                        position=region.point,
-                        rotation=rotation,
-                        score=1.0,
-                        contacts=region.point[None],
-                        joints=self.fingers.neutral_joints(),
-                        scores={
-                            "thickness_m": region.thickness_m,
-                            "size_m": region.size_m,
-                            "object_total": owner.scores["total"],
-                        },
-                    ),
+            scores = {"thickness_m": region.thickness_m, "size_m": region.size_m}
+            found[owner].append(
+                self._grasp(
+                    [objects[owner]], "magnetic", region.point, rotation, 1.0, region.point[None], scores
                 )
             )
-            owner.counts["magnetic_regions"] = owner.counts.get("magnetic_regions", 0) + 1
+        return dict(found)
 
-    def _double_object(self, objects: list[_ObjectResult]) -> list[Grasp]:
+    def _double_object(self, planned: list[ObjectGrasps]) -> list[Grasp]:
         """Two free objects side by side, one cup on each upward face; IK absorbs the height difference."""
         options = self.options
         pairs = []
-        free = [r for r in objects if r.free and r.best_suction]
+        free = [p for p in planned if p.target.free and p.best_suction]
         for a_index, a in enumerate(free):
             for b in free[a_index + 1 :]:
                 if not cuboids_intersect(
-                    a.detection.cuboid, b.detection.cuboid, tolerance=options.pair_gap_m
+                    a.target.detection.cuboid, b.target.detection.cuboid, tolerance=options.pair_gap_m
                 ):
                     continue
                 cup_a = max(a.best_suction.values(), key=lambda g: g.scores["barycenter"])
@@ -713,20 +771,16 @@ class MultimodalPlanner:
                 if joints is None:
                     continue
                 pairs.append(
-                    Grasp(
-                        object_id=f"{a.detection.object_id}+{b.detection.object_id}",
-                        object_class=f"{a.detection.class_name}+{b.detection.class_name}",
-                        modality="double_object_suction",
-                        position=(pa + pb) / 2,
-                        rotation=np.column_stack([axis, binormal, approach]),
-                        score=(cup_a.score + cup_b.score) / 2,
-                        contacts=np.array([pa, pb]),
+                    self._grasp(
+                        [a.target, b.target],
+                        "double_object_suction",
+                        (pa + pb) / 2,
+                        np.column_stack([axis, binormal, approach]),
+                        (cup_a.score + cup_b.score) / 2,
+                        np.array([pa, pb]),
+                        {"height_difference_m": float(abs((pb - pa) @ approach))},
                         cup_pattern=[1, 1],
                         joints=joints,
-                        scores={
-                            "object_total": (a.scores["total"] + b.scores["total"]) / 2,
-                            "height_difference_m": float(abs((pb - pa) @ approach)),
-                        },
                     )
                 )
         return sorted(pairs, key=lambda g: (-g.scores["object_total"], -g.score))
@@ -765,19 +819,21 @@ def _metallic_mask(
     return capture.metallic_mask
 
 
-def _ranked(objects: list[_ObjectResult], pairs: list[Grasp], options: MultimodalOptions) -> list[Grasp]:
+def _ranked(planned: list[ObjectGrasps], pairs: list[Grasp], options: MultimodalOptions) -> list[Grasp]:
     """Best first: a double-object pick when preferred, then objects free-first by total score (those
     cut by the image border after all others), each object's grasps by preference tier and score (the
     target's best grasp is rank 0)."""
     ordered = sorted(
-        objects,
-        key=lambda r: (options.truncated_last and r.detection.truncated, not r.free, -r.scores["total"]),
+        planned,
+        key=lambda p: (
+            options.truncated_last and p.target.detection.truncated,
+            not p.target.free,
+            -p.target.scores["total"],
+        ),
     )
     grasps = list(pairs) if options.prefer_double_object else []
     for result in ordered:
-        grasps += [g for _, g in sorted(result.grasps, key=lambda tg: (tg[0], -tg[1].score))]
+        grasps += [g for _, g in sorted(result.tiered, key=lambda tg: (tg[0], -tg[1].score))]
     if not options.prefer_double_object:
         grasps += pairs
-    for rank, grasp in enumerate(grasps):
-        grasp.rank = rank
     return grasps
