@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from graspctl.core.grasp import Grasp, GraspPlan
+from graspctl.core.labels import ObjectLabel, SceneLabels
 from graspctl.grippers.registry import load_gripper
 from graspctl.io.grasp_json import write_grasps
 from graspctl.io.sources import open_captures
@@ -159,6 +160,68 @@ def test_points_scene_casts_onto_the_published_points():
     across = np.linalg.norm((points - origin) - along[:, None] * direction, axis=1)
     assert not ((across < 0.001) & (along < t[0] - scene.radius[0])).any()
     assert normals[0] @ direction < -0.5  # facing the ray
+
+
+def _unevenly_sampled_box() -> PointsGroundTruthScene:
+    """A 6 x 6 x 3 cm box whose top face lies in the plane z = 0.5 m (the camera looking down +z at
+    it), sampled as a model's vertices are: every 1 mm along its edges, every 10 mm inside its faces
+    (holes 7 mm from the nearest point: wider than a point's ball and the gap retry's)."""
+    half = np.array([0.03, 0.03, 0.015])
+    points = []
+    for axis in range(3):
+        u, v = [k for k in range(3) if k != axis]
+        inner = np.stack(np.meshgrid(*[np.arange(-h + 0.005, h - 0.004, 0.01) for h in half[[u, v]]]), -1)
+        for side in (-1, 1):
+            face = np.zeros((inner.size // 2, 3))
+            face[:, [u, v]] = inner.reshape(-1, 2)
+            face[:, axis] = side * half[axis]
+            points.append(face)
+            for w, other in ((u, v), (v, u)):
+                edge = np.arange(-half[w], half[w] + 1e-9, 0.001)
+                for end in (-1, 1):
+                    line = np.zeros((len(edge), 3))
+                    line[:, w], line[:, other], line[:, axis] = edge, end * half[other], side * half[axis]
+                    points.append(line)
+    box = np.unique(np.vstack(points).round(6), axis=0)
+    pose = np.eye(4)
+    pose[2, 3] = 0.515  # the box's centre: its top (the -z face, towards the camera) at z = 0.5
+    return PointsGroundTruthScene(SceneLabels([ObjectLabel("box", "box", pose, points=box)]))
+
+
+def test_sparse_faces_of_published_points_are_closed_without_thickening():
+    """Rays down the middle of the sparse top face's grid cells (7 mm from any point) land on the top
+    at z = 0.5 m; a ray 5 mm above the top and parallel to it (a fingertip passing over a face) and a
+    ray 5 mm outside the box's side land nowhere."""
+    scene = _unevenly_sampled_box()
+    centres = np.array([[x, y] for x in (-0.02, 0.0, 0.02) for y in (-0.02, 0.0, 0.02)])
+    origins = np.column_stack([centres, np.full(len(centres), 0.45)])
+    t, names, normals = scene.cast(origins, np.array([0.0, 0.0, 1.0]), 0.1)
+    assert names == ["box"] * len(centres)
+    assert t == pytest.approx(np.full(len(centres), 0.05), abs=0.0005)
+    assert np.abs(normals[:, 2]) == pytest.approx(np.ones(len(centres)), abs=1e-3)
+    over, names_over, _ = scene.cast(np.array([[-0.05, 0.0, 0.495]]), np.array([1.0, 0, 0]), 0.1)
+    assert names_over == [None] and not np.isfinite(over[0])
+    outside, names_out, _ = scene.cast(np.array([[0.035, 0.0, 0.45]]), np.array([0, 0, 1.0]), 0.1)
+    assert names_out == [None] and not np.isfinite(outside[0])
+
+
+def test_a_cup_on_the_real_foam_brick_top_lands_on_its_sparse_points():
+    """YCB-Video's foam brick model points leave a 12 mm hole in the middle of its top: the Schmalz
+    30 mm cup straight down on the top's centre still lands on the brick and seals."""
+    capture = _capture("ycb-video")
+    scene = _scene(capture)
+    up, _, _, extents, centre = _box_axes(capture, "2:061_foam_brick", _up(capture))
+    across = np.cross(up, [1.0, 0, 0])
+    across /= np.linalg.norm(across)
+    rotation = np.column_stack([np.cross(across, -up), across, -up])
+    top = centre + up * extents[0] / 2
+    cup = check_grasp(
+        Grasp("2:061_foam_brick", "suction", top, rotation, 1.0),
+        scene,
+        load_gripper("schmalz"),
+        CheckOptions(),
+    )
+    assert cup.valid and cup.target == "2:061_foam_brick", cup.reason
 
 
 def test_dexnet_foreground_components_are_the_labelled_objects():

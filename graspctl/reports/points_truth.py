@@ -6,9 +6,13 @@ scene only as the measured depth.
 the first body hit and its surface normal, whether an object is free, what a gripper cloud is inside),
 so that every grasp check runs unchanged on it. Each body is the union of balls of radius `radius_m`
 around its points (at least 1.5 times the points' median spacing, so that no ray slips between them),
-and normals are estimated from each point's neighbours. The measured depth outside every labelled
-object's pixels, and farther than `exclusion_m` from their points, is one more body (`MEASURED_ID`):
-a finger that hits an unlabelled neighbour, the table or a wall fails though nobody labelled it.
+and normals are estimated from each point's neighbours. Published model points are sampled unevenly
+(YCB-Video's are dense on curves and leave holes up to 14 mm wide on flat faces, where cups go): a ray
+that passes through such a hole meets the points' alpha shape, the surface they span, which closes
+holes and concavities narrower than about `ALPHA_M` and never reaches beyond the points themselves.
+The measured depth outside every labelled object's pixels, and farther than `exclusion_m` from their
+points, is one more body (`MEASURED_ID`): a finger that hits an unlabelled neighbour, the table or a
+wall fails though nobody labelled it.
 
 Where the published points cover only the side the camera saw (6-DoF GraspNet, mask pixels), a finger
 closing from the hidden side first touches that surface from behind: `unobserved` marks such contacts,
@@ -19,7 +23,7 @@ contact alone (the verdict says so). The report names the kind of ground truth o
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -34,6 +38,11 @@ if TYPE_CHECKING:
 MEASURED_ID = "measured"
 POINT_RADIUS_M = 0.002  # the smallest ball around a ground-truth point
 GAP_FACTOR = 2.0  # a ray through a gap in the points is tried again with balls this much larger
+# and meets the surface the points span, their alpha shape: published model points are sampled unevenly
+# (YCB-Video's points.xyz are dense on curves and leave holes of 5-14 mm on flat faces); the shape closes
+# holes and concavities narrower than about ALPHA_M and never reaches beyond the points' convex hull
+ALPHA_M = 0.02
+JOGGLE_M = 1e-6
 SQUARE_COSINE = 0.5  # rays within 60 degrees of a surface's normal get the surface's exact distance
 NORMAL_NEIGHBOURS = 16
 EXCLUSION_M = 0.01  # measured points this close to a labelled object's points belong to it (or its edge)
@@ -96,6 +105,7 @@ class PointsGroundTruthScene:
         # a flat pad on a noisy cloud touches a patch, not the single highest point
         self.contact_band_m = 2 * float(self.radius.max()) if len(self.radius) else 0.0
         self.normals = _normals(self.points, self.tree)
+        self.surfaces, self.surface_ids = _spanned_surfaces(bodies[: len(labels.objects)])
         self.up = (
             np.asarray(labels.table_plane[:3], dtype=float)
             if labels.table_plane is not None
@@ -123,6 +133,7 @@ class PointsGroundTruthScene:
         names = [self.ids[self.body[p]] if h else None for p, h in zip(point, hit, strict=True)]
         normals = np.zeros((len(origins), 3))
         normals[hit] = self.normals[point[hit]]
+        spanned, spanned_names, spanned_normals = self._cast_surfaces(origins, directions, length)
         facing = np.einsum("nk,nk->n", normals, directions) > 0
         normals[facing] *= -1
         # a ball is hit up to its radius before the surface; a ray meeting the surface squarely is
@@ -134,6 +145,31 @@ class PointsGroundTruthScene:
             exact = -offset / cosine[square]
             close = np.abs(exact - t[square]) <= 2 * self.radius.max()
             t[np.flatnonzero(square)[close]] = np.clip(exact[close], 0.0, length)
+        # a ray that went through a hole between the points, on to a farther ball or nothing, meets
+        # the surface the points span first
+        through = np.flatnonzero(spanned < t - 2 * self.radius.max())
+        t[through], normals[through] = spanned[through], spanned_normals[through]
+        for k in through:
+            names[k] = spanned_names[k]
+        return t, names, normals
+
+    def _cast_surfaces(
+        self, origins: np.ndarray, directions: np.ndarray, length: float
+    ) -> tuple[np.ndarray, list[str | None], np.ndarray]:
+        """First hits on the labelled objects' spanned surfaces: distances (N,) (inf for none within
+        `length`), body ids, and unit normals (N, 3) facing the rays."""
+        if self.surfaces is None:
+            return np.full(len(origins), np.inf), [None] * len(origins), np.zeros((len(origins), 3))
+        import open3d as o3d
+
+        rays = np.hstack([origins, directions]).astype(np.float32)
+        hits = self.surfaces.cast_rays(o3d.core.Tensor(rays))
+        t = hits["t_hit"].numpy().astype(float)
+        t[t > length] = np.inf
+        geometry = hits["geometry_ids"].numpy().astype(np.int64)
+        names = [self.surface_ids[g] if np.isfinite(d) else None for g, d in zip(geometry, t, strict=True)]
+        normals = hits["primitive_normals"].numpy().astype(float)
+        normals[np.einsum("nk,nk->n", normals, directions) > 0] *= -1
         return t, names, normals
 
     def _march(
@@ -207,6 +243,33 @@ class PointsGroundTruthScene:
 
     def label(self, object_id: str) -> ObjectLabel:
         return self.labels.by_id(object_id)
+
+
+def _spanned_surfaces(bodies: list[tuple[str, np.ndarray]]) -> tuple[Any, list[str]]:
+    """A ray-casting scene of the surfaces the objects' points (n, 3) span (their alpha shapes, alpha
+    `ALPHA_M`), and the object id of each of its geometries; (None, []) when no object's points span
+    a surface."""
+    import open3d as o3d
+
+    scene, ids = o3d.t.geometry.RaycastingScene(), []
+    for object_id, points in bodies:
+        if len(points) < NORMAL_NEIGHBOURS:
+            continue
+        # a flat set of points (a plate, a sheet seen from one side) has no 3-D Delaunay tetrahedra:
+        # moved by a micrometre, as Qhull's own joggle does
+        joggle = np.random.default_rng(0).uniform(-JOGGLE_M, JOGGLE_M, points.shape)
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points + joggle))
+        try:
+            mesh = o3d.geometry.TriangleMesh.create_from_point_cloud_alpha_shape(cloud, ALPHA_M)
+        except RuntimeError:  # Qhull found the points degenerate even so: the balls alone answer
+            continue
+        if len(mesh.triangles) == 0:
+            continue
+        scene.add_triangles(
+            np.asarray(mesh.vertices, dtype=np.float32), np.asarray(mesh.triangles, dtype=np.uint32)
+        )
+        ids.append(object_id)
+    return (scene if ids else None), ids
 
 
 def _spacing(points: np.ndarray) -> float:
