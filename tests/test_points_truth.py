@@ -259,3 +259,30 @@ def test_evaluate_scores_real_captures_by_their_points(tmp_path):
     assert row["ground_truth"] == "points" and row["success_rate"] == 1.0
     high = _pinch(up, across, centre, extents[0], -0.035, extents[1] + 0.01)
     assert _evaluate(tmp_path / "high", "ycb-video", "000001", high, "panda")["success_rate"] == 0.0
+
+
+def test_a_graspnet_frame_is_scored_by_its_poses_alone(tmp_path):
+    """The GraspNet-1Billion example frame labels nine objects by pose only (meta.mat, no models): a
+    grasp centred on an object's origin is aimed at it; the same grasp slid 20 % of the way towards the
+    camera (the same pixel, inside the workspace, about 9 cm off) is not; one on a pixel outside the
+    workspace mask is not; `evaluate` says `ground_truth: pose`."""
+    from graspctl.reports.evaluate import load_ground_truth
+    from graspctl.reports.pose_truth import check_by_pose
+
+    ground = load_ground_truth(shared_data("graspnet-example")).by_capture["graspnet-example"]
+    assert ground.labels.ground_truth_kind == "pose" and len(ground.labels.objects) == 9
+    target = ground.labels.objects[4]
+    origin = target.pose[:3, 3]
+    down = np.column_stack([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]])
+    on = check_by_pose(Grasp("x", "two_finger", origin, down, 1.0), ground)
+    assert on.valid and on.target == target.object_id, on.reason
+    nearer = check_by_pose(Grasp("x", "two_finger", 0.8 * origin, down, 1.0), ground)
+    assert not nearer.valid and "cm from" in nearer.reason
+    assert ground.workspace_mask is not None and not ground.workspace_mask[0, 0]
+    corner = ground.intrinsics.backproject(np.full((1, 1), 0.45))[0, 0]  # pixel (0, 0) at 0.45 m
+    outside = check_by_pose(Grasp("x", "two_finger", corner, down, 1.0), ground)
+    assert not outside.valid and "outside the workspace mask" in outside.reason
+    row = _evaluate(
+        tmp_path, "graspnet-example", "graspnet-example", Grasp("x", "two_finger", origin, down, 1.0), "panda"
+    )
+    assert row["ground_truth"] == "pose" and row["success_rate"] == 1.0

@@ -111,8 +111,14 @@ class SceneLabels:
 
     @property
     def ground_truth_kind(self) -> str:
-        """ "points" when any object is known by points only, else "mesh" (a mesh, or a cuboid box)."""
-        return "points" if any(o.points is not None for o in self.objects) else "mesh"
+        """ "points" when any object is known by points only; "pose" when every object is known by its
+        pose alone (no mesh, cuboid or points: GraspNet-1Billion frames without their models); else
+        "mesh" (a mesh, or a cuboid box)."""
+        if any(o.points is not None for o in self.objects):
+            return "points"
+        if self.objects and all(o.mesh is None and o.cuboid is None for o in self.objects):
+            return "pose"
+        return "mesh"
 
     def by_id(self, object_id: str) -> ObjectLabel:
         for obj in self.objects:

@@ -13,6 +13,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from graspctl.core.camera import CameraIntrinsics
 from graspctl.core.capture import Capture
 from graspctl.core.labels import SceneLabels
 from graspctl.errors import CaptureFailure
@@ -29,6 +30,8 @@ class GroundTruth:
     labels: SceneLabels
     instance_mask: np.ndarray | None
     rest_points: np.ndarray | None = None  # (m, 3) measured points of no labelled object (points truth)
+    intrinsics: CameraIntrinsics | None = None  # the capture's camera, where grasps are judged in its image
+    workspace_mask: np.ndarray | None = None  # (h, w) bool: where the dataset says objects may be
 
 
 DATASET_FILE = "dataset.json"

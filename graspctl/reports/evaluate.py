@@ -75,7 +75,9 @@ def _ground_truth(capture: Capture) -> GroundTruth:
         if labels.ground_truth_kind == "points"
         else None
     )
-    return GroundTruth(capture.id, labels, capture.instance_mask, rest)
+    return GroundTruth(
+        capture.id, labels, capture.instance_mask, rest, capture.intrinsics, capture.workspace_mask
+    )
 
 
 def evaluate(results: str | Path, labels: str | Path, options: EvaluateOptions = EvaluateOptions()) -> Report:

@@ -7,6 +7,7 @@ Panda and Schmalz results count the objects each could pick."""
 from __future__ import annotations
 
 from collections import Counter, defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
@@ -14,7 +15,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import numpy as np
 import pandas as pd
 
-from graspctl.core.grasp import MODALITIES
+from graspctl.core.grasp import MODALITIES, Grasp
 from graspctl.errors import InputError
 from graspctl.grippers.registry import load_gripper
 from graspctl.grippers.spec import GripperSpec
@@ -22,8 +23,9 @@ from graspctl.io.dataset import GroundTruth
 from graspctl.io.failures import read_failures
 from graspctl.io.grasp_json import read_grasps
 from graspctl.pipeline.workers import forked_pool
-from graspctl.reports.grasp_checks import CheckOptions, GroundTruthScene, TruthScene, check_grasp
+from graspctl.reports.grasp_checks import CheckOptions, GroundTruthScene, TruthScene, Verdict, check_grasp
 from graspctl.reports.points_truth import PointsGroundTruthScene
+from graspctl.reports.pose_truth import check_by_pose
 
 if TYPE_CHECKING:
     from graspctl.reports.evaluate import Truth
@@ -67,13 +69,7 @@ class GraspScores:
 def score_file(item: FileToScore) -> ScoredFile:
     """One grasp file against its capture's ground truth."""
     plan = read_grasps(item.path)
-    try:
-        scene = ground_truth_scene(item.ground, item.mesh_root)
-    except ValueError as err:
-        raise InputError(
-            item.path, f"cannot be scored against capture {plan.capture}'s labels: {err}"
-        ) from None
-    gripper, options = item.gripper, item.options
+    judge, kind, volume = _judge(item, plan.capture)
     detections = str(plan.planner_params.get("detections", "-"))
     row: dict[str, Any] = {
         "capture": plan.capture,
@@ -82,7 +78,7 @@ def score_file(item: FileToScore) -> ScoredFile:
         "file": str(item.path),
     }
     row |= {"detections": detections, "time_s": plan.timing_s.get("total")}
-    row["ground_truth"] = scene.kind
+    row["ground_truth"] = kind
     row["labelled_objects"] = sum(
         o.visible_fraction is None or o.visible_fraction >= MIN_VISIBLE for o in item.ground.labels.objects
     )
@@ -94,14 +90,14 @@ def score_file(item: FileToScore) -> ScoredFile:
             "score": float("nan"),
         }
     else:
-        verdict = check_grasp(plan.best, scene, gripper, options)
+        verdict = judge(plan.best)
         capture_row = (
             row
             | {"modality": plan.best.modality, "valid": verdict.valid, "reason": verdict.reason}
             | {"target": verdict.target, "object_id": plan.best.object_id, "score": plan.best.score}
             | {"off_target": verdict.off_target}
         )
-    capture_row |= _volume_fields(scene, gripper)
+    capture_row |= volume
     picked: set[str] = set()
     seen: set[str] = set()
     object_rows = []
@@ -109,7 +105,7 @@ def score_file(item: FileToScore) -> ScoredFile:
         if grasp.object_id in seen:
             continue
         seen.add(grasp.object_id)
-        verdict = check_grasp(grasp, scene, gripper, options)
+        verdict = judge(grasp)
         if verdict.valid and verdict.target:
             picked |= set(verdict.target.split("+"))
         object_rows.append(
@@ -119,6 +115,22 @@ def score_file(item: FileToScore) -> ScoredFile:
         )
     capture_row["objects_picked"] = len(picked)
     return ScoredFile((plan.planner, plan.gripper, detections), capture_row, object_rows)
+
+
+def _judge(item: FileToScore, capture: str) -> tuple[Callable[[Grasp], Verdict], str, dict[str, Any]]:
+    """How the file's grasps are judged: the check against its capture's ground truth, the kind of
+    that ground truth, and the grasping-volume fields of its capture row."""
+    if item.ground.labels.ground_truth_kind == "pose":
+        return (lambda grasp: check_by_pose(grasp, item.ground)), "pose", {}
+    try:
+        scene = ground_truth_scene(item.ground, item.mesh_root)
+    except ValueError as err:
+        raise InputError(item.path, f"cannot be scored against capture {capture}'s labels: {err}") from None
+    return (
+        lambda grasp: check_grasp(grasp, scene, item.gripper, item.options),
+        scene.kind,
+        _volume_fields(scene, item.gripper),
+    )
 
 
 _MESHES: dict = {}  # ground-truth meshes read so far, per process
@@ -219,7 +231,9 @@ def failure_rows(
         labels = truth.by_capture.get(capture)
         expected = len(labels.labels.objects) if labels is not None else 0
         volume = (
-            _volume_fields(ground_truth_scene(labels, truth.mesh_root), gripper) if labels is not None else {}
+            _volume_fields(ground_truth_scene(labels, truth.mesh_root), gripper)
+            if labels is not None and labels.labels.ground_truth_kind != "pose"
+            else {}
         )
         rows.append(
             {"capture": capture, "planner": key[0], "gripper": key[1], "detections": key[2], "file": None}
