@@ -117,3 +117,22 @@ def test_a_corrupt_capture_is_reported_and_the_others_are_segmented(tmp_path):
     assert "capture 000001" in run.stderr and "000001.depth.png" in run.stderr
     failures = json.loads((tmp_path / "det" / "failures.json").read_text())["failures"]
     assert [f["capture"] for f in failures] == ["000001"] and "000001.depth.png" in failures[0]["reason"]
+
+
+def test_a_box_standing_against_a_robot_base_is_found_on_the_real_graspnet_frame():
+    """GraspNet-1Billion's example frame: the cracker box (object 1, 6 x 16 x 21 cm) stands on the
+    table's edge against the robot's base, whose top is as high as the box's. Segmented alone, the box
+    is one detection holding its labelled origin (meta.mat pose), no longer than the box, with a flat
+    top; the robot's base, beside the table, is no detection."""
+    from graspctl.io.sources import every_capture, open_captures
+    from graspctl.pipeline.segmentation import segment
+
+    (capture,) = every_capture(open_captures(shared_data("graspnet-example")))
+    origin = capture.labels.by_id("0:graspnet_001").pose[:3, 3]
+    u, v = np.floor(capture.intrinsics.project(origin[None])[0]).astype(int)
+    detections = segment(capture).detections
+    (box_detection,) = [d for d in detections if d.mask is not None and d.mask[v, u]]
+    assert box_detection.cuboid.extents.max() < 0.25
+    assert box_detection.cuboid.contains(origin[None], tol=0.01)[0]
+    assert box_detection.top_flat
+    assert all(d.cuboid.extents.max() < 0.25 for d in detections)

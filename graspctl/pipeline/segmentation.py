@@ -22,6 +22,8 @@ from graspctl.core.transforms import plane_basis
 from graspctl.pipeline.timing import StageClock
 
 MIN_TOP_POINTS = 20  # fewer measured points on a top cannot tell flat from curved
+FOOTPRINT_CELL_M = 0.005  # the table's extent is drawn in cells this size, in the table's plane,
+FOOTPRINT_MARGIN_M = 0.01  # less this margin: the side wall of a structure stands on the table's edge
 
 
 @dataclass(frozen=True)
@@ -80,12 +82,17 @@ def segment(capture: Capture, options: SegmentOptions = SegmentOptions()) -> Seg
     smooth = _smoothed(height, valid)
     threshold = max(options.min_height_m, 4.0 * _table_noise(smooth, valid, options))
     above = valid & (smooth > threshold) & (height < options.max_height_m)
+    table = valid & (np.abs(smooth) < options.plane_threshold_m)
+    # structure beside the table (a robot's base, a shelf) that touches an object must not absorb it:
+    # only what stands over the table, or inside the workspace the recording declares, can be an object
+    if options.support_share:
+        above &= over_table(points, plane, table)
+    if capture.workspace_mask is not None:
+        above &= capture.workspace_mask
     labels = instance_labels(points, capture.color, above, options)
     normals = _normals(points)
     steady = ~depth_edges(capture.depth, options.depth_edge_m)
-    support = (
-        table_support(valid & (np.abs(smooth) < options.plane_threshold_m)) if options.support_share else None
-    )
+    support = table_support(table) if options.support_share else None
     clock.lap("instances")
     detections: list[Detection] = []
     for index in range(1, labels.max() + 1):
@@ -345,6 +352,35 @@ def _detection(
         top_flat=_flat_top(points, heights, normals, top, normal, options),
         truncated=_truncated(mask, options.border_px),
     )
+
+
+def over_table(points: np.ndarray, plane: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """Pixels (H, W) bool whose point, dropped straight down onto the table `plane` (a, b, c, d), lands
+    inside the table's extent: the convex hull, in the plane, of the largest connected region of table
+    pixels `table` (H, W) bool. An object standing on the table does; a robot's base or a shelf beside
+    it, however high, does not. points : (H, W, 3) float, NaN unknown."""
+    count, components, stats, _ = cv2.connectedComponentsWithStats(table.astype(np.uint8), connectivity=8)
+    if count < 2:
+        return np.ones(table.shape, bool)
+    largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    u, v = plane_basis(plane[:3])
+    flat = np.stack([points @ u, points @ v], axis=-1)  # (H, W, 2): the position along the table
+    cells = np.floor(flat / FOOTPRINT_CELL_M)
+    hull_cells = cells[components == largest]
+    hull_cells = hull_cells[np.isfinite(hull_cells).all(axis=1)]
+    low = hull_cells.min(axis=0)
+    size = (hull_cells.max(axis=0) - low + 1).astype(int)
+    grid = np.zeros((size[1], size[0]), np.uint8)
+    hull = cv2.convexHull((hull_cells - low).astype(np.int32))
+    cv2.fillConvexPoly(grid, hull, 1)
+    margin = round(FOOTPRINT_MARGIN_M / FOOTPRINT_CELL_M)
+    grid = cv2.erode(grid, np.ones((2 * margin + 1, 2 * margin + 1), np.uint8), borderValue=0)
+    with np.errstate(invalid="ignore"):
+        index = cells - low
+        inside = np.isfinite(index).all(axis=-1) & (index >= 0).all(axis=-1) & (index < size).all(axis=-1)
+    cols = np.where(inside, index[..., 0], 0).astype(int)
+    rows = np.where(inside, index[..., 1], 0).astype(int)
+    return inside & grid[rows, cols].astype(bool)
 
 
 def table_support(table: np.ndarray) -> np.ndarray:
