@@ -2,7 +2,8 @@
 # The CI regression benchmark: plan the bundled demo scenes (fixed seed) with the hybrid gripper from
 # ground-truth detections, the multi-cup bin with msc (ground-truth masks) and msc-net (RGB-D), and the
 # three-view objects with the spheres planner (Panda and Allegro, registered inline), and the real
-# captures of ../shared/data (segment, multimodal with hcg, panda and schmalz, msc-net), and gate each
+# captures of ../shared/data (segment, multimodal with hcg, panda and schmalz, msc-net; the GraspNet-1Billion
+# frame scored by its poses alone), and gate each
 # report against its committed baseline in benchmarks/baselines.
 # Exit 1 when a row lost more than 2 points of success rate or got more than 2x slower.
 # Refresh the baselines (after an intended change): bash scripts/regression.sh --update
@@ -35,7 +36,7 @@ done
 # The real captures of ../shared/data (ground truth given as points): segment, then the multimodal planner
 # with each gripper and msc-net on the RGB-D alone.
 shared=../shared/data
-for real in 6dof-graspnet ycb-video dexnet-clutter; do
+for real in 6dof-graspnet ycb-video dexnet-clutter graspnet-example; do
   [ -d "$shared/$real" ] || { echo "regression: $shared/$real is missing" >&2; status=1; continue; }
   $G segment "$shared/$real" -o "$out/$real/detections" -q
   for gripper in hcg panda schmalz; do

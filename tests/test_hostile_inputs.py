@@ -152,6 +152,8 @@ def test_a_negative_depth_scale_is_refused(tmp_path, captures):
         ("multimodal", "modalities", "teleport", "modalities must be one of"),
         ("multimodal", "max_grasps_per_object", "-1", "max_grasps_per_object must be at least 0"),
         ("multimodal", "descent_m", "-0.2", "descent_m must be at least 0"),
+        ("multimodal", "grasp_weights.smaller_side", "-1", "smaller_side must be at least 0"),
+        ("multimodal", "grasp_weights.width", "1", "not a multimodal option"),
         ("spheres", "positions", "-5", "positions must lie in"),
         ("spheres", "grid_steps", "0", "grid_steps must lie in"),
         ("spheres", "power", "nan", "power must be a finite number"),
@@ -162,6 +164,12 @@ def test_a_negative_depth_scale_is_refused(tmp_path, captures):
 def test_bad_planner_options_name_the_option(planner, key, value, words):
     with pytest.raises(InputError, match=words):
         planner_options(planner, {key: value})
+
+
+def test_a_field_of_nested_options_is_set_by_its_dotted_name():
+    options = planner_options("multimodal", {"grasp_weights.smaller_side": "0", "stride_m": "0.02"})
+    assert options.grasp_weights.smaller_side == 0.0 and options.grasp_weights.barycenter == 1.0
+    assert options.stride_m == 0.02
 
 
 def test_a_bad_option_on_the_command_line_is_one_line_and_exit_2(tmp_path):

@@ -418,6 +418,26 @@ def test_small_box_is_pinched_across_and_the_top_object_goes_first():
     assert scores["1"]["depth"] == 1.0 and scores["0"]["depth"] == 0.0
 
 
+def test_a_wide_gripper_closes_across_the_shorter_side():
+    """The hcg's 26 cm clearance spans both sides of a 12 x 6 cm top, and both centre grasps are at
+    the barycenter: without a preference the tie goes to the 12 cm side, sampled first; the paper's
+    optional smaller-side preference (weight 0.25: a grasp across the shorter side wins unless it lies
+    a quarter of the face's half diagonal farther from the centre) closes across the 6 cm side."""
+    capture, detections = _scene_capture([((0.12, 0.06, 0.05), (0.0, 0.0, 0.975))])
+
+    def best(weights: GraspWeights):
+        options = MultimodalOptions(modalities=("two_finger",), grasp_weights=weights)
+        return MultimodalPlanner(load_gripper("hcg"), options).plan(capture, detections).best
+
+    preferred = best(GraspWeights())
+    assert abs(preferred.binormal @ [0, 1, 0]) == pytest.approx(1)  # across the 6 cm side
+    assert preferred.opening_m == pytest.approx(0.06, abs=0.003)
+    assert np.allclose(preferred.position[:2], [0, 0], atol=1e-6)
+    indifferent = best(GraspWeights(smaller_side=0.0))
+    assert indifferent.opening_m == pytest.approx(0.12, abs=0.003)
+    assert indifferent.scores["barycenter"] == preferred.scores["barycenter"] == 1.0
+
+
 def test_blocked_fingers_fall_back_to_another_modality():
     # two boxes 8 mm apart: no room for a fingertip between them, but the top is fine for a cup
     capture, detections = _scene_capture(

@@ -9,7 +9,7 @@ value by the field's own type (bool, int, float, str, `X | None`, `tuple[X, ...]
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, is_dataclass
 from pathlib import Path
 from types import UnionType
 from typing import Any, Union, get_args, get_origin, get_type_hints
@@ -136,20 +136,48 @@ def _parser(hint: object) -> Callable[[str], object] | None:
 
 def planner_options(planner: str, params: dict[str, str]) -> Any:
     """The options of `planner` from `key=value` settings, naming an unknown key, or a value that is not
-    of the field's type or out of its range, in one line."""
+    of the field's type or out of its range, in one line. A field that is itself options (the
+    multimodal planner's `grasp_weights`) is set field by field: `grasp_weights.smaller_side=0`."""
     kind = planner_entry(planner).options
-    types = get_type_hints(kind)
-    settable = sorted(f.name for f in fields(kind) if _parser(types[f.name]) is not None)
-    values = {}
+    parsers = _settable(kind)
+    values: dict[str, Any] = {}
+    nested: dict[str, dict[str, Any]] = {}
     for key, text in params.items():
-        parse = _parser(types[key]) if key in types else None
+        parse = parsers.get(key)
         if parse is None:
-            raise InputError(Path(f"--param {key}"), f"not a {planner} option ({', '.join(settable)})")
+            raise InputError(Path(f"--param {key}"), f"not a {planner} option ({', '.join(sorted(parsers))})")
         try:
-            values[key] = parse(str(text))
+            value = parse(str(text))
         except ValueError as err:
             raise InputError(Path(f"--param {key}"), f"{text!r} is not {err}") from None
+        head, _, field_name = key.partition(".")
+        if field_name:
+            nested.setdefault(head, {})[field_name] = value
+        else:
+            values[key] = value
+    types = get_type_hints(kind)
     try:
+        for head, settings in nested.items():
+            values[head] = types[head](**settings)
         return kind(**values)
     except ValueError as err:
         raise InputError(Path("--param"), str(err)) from None
+
+
+def _settable(kind: type) -> dict[str, Callable[[str], object]]:
+    """The `--param` keys of an options dataclass and how each value is read: its scalar, optional and
+    tuple fields by name, and the fields of a dataclass-typed field as `field.name`."""
+    types = get_type_hints(kind)
+    parsers: dict[str, Callable[[str], object]] = {}
+    for f in fields(kind):
+        hint = types[f.name]
+        parse = _parser(hint)
+        if parse is not None:
+            parsers[f.name] = parse
+        elif isinstance(hint, type) and is_dataclass(hint):
+            inner = get_type_hints(hint)
+            for g in fields(hint):
+                inner_parse = _parser(inner[g.name])
+                if inner_parse is not None:
+                    parsers[f"{f.name}.{g.name}"] = inner_parse
+    return parsers

@@ -143,6 +143,12 @@ def _detections(
         if ground is None:
             report.notes.append(f"{path}: capture {result.capture} has no labels; not scored")
             continue
+        if ground.labels.ground_truth_kind == "pose":
+            report.notes.append(
+                f"{path}: capture {result.capture}'s labels give poses only (no mask, cuboid or points); "
+                "detections not scored"
+            )
+            continue
         scored = evaluate_capture(
             result.capture, result.detections, ground.labels, ground.instance_mask, match
         )

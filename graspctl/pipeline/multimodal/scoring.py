@@ -10,6 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from graspctl.core.option_checks import all_non_negative
+
 
 @dataclass(frozen=True)
 class ObjectWeights:
@@ -17,12 +19,19 @@ class ObjectWeights:
     visibility: float = 1.0  # w2
     collisions: float = 1.0  # w3
 
+    def __post_init__(self) -> None:
+        all_non_negative(self, ("depth", "visibility", "collisions"))
+
 
 @dataclass(frozen=True)
 class GraspWeights:
     barycenter: float = 1.0  # w4 (two-finger) and w6 (suction)
     numerosity: float = 1.0  # w5 and w7
-    smaller_side: float = 0.0  # optional preference for closing across the shorter side
+    smaller_side: float = 0.25  # the paper's optional preference for closing across the shorter side, as a
+    # share of the face's half diagonal a grasp across it may lie farther from the centre and still win
+
+    def __post_init__(self) -> None:
+        all_non_negative(self, ("barycenter", "numerosity", "smaller_side"))
 
 
 def depth_scores(heights: np.ndarray) -> np.ndarray:
