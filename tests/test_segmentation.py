@@ -136,3 +136,30 @@ def test_a_box_standing_against_a_robot_base_is_found_on_the_real_graspnet_frame
     assert box_detection.cuboid.contains(origin[None], tol=0.01)[0]
     assert box_detection.top_flat
     assert all(d.cuboid.extents.max() < 0.25 for d in detections)
+
+
+def test_the_cuboid_turns_with_the_objects_upper_part():
+    """A 20 x 2 cm bar 5 cm high lying along x on a low 16 cm square plate turned 45 degrees (a tool on
+    its base, as a drill's body stands above its battery): the footprint's minimum-area rectangle is
+    the plate's diamond, turned 45 degrees, but fingers close on the bar. The cuboid follows the bar,
+    along x, and still spans the whole footprint (the diamond's 22.6 cm diagonals)."""
+    from graspctl.pipeline import segmentation
+
+    rng = np.random.default_rng(0)
+    square = rng.uniform(-0.08, 0.08, (4000, 2))
+    turn = np.array([[np.cos(np.pi / 4), -np.sin(np.pi / 4)], [np.sin(np.pi / 4), np.cos(np.pi / 4)]])
+    plate = np.column_stack([square @ turn.T, np.full(len(square), 0.01)])
+    bar = np.column_stack([rng.uniform(-0.1, 0.1, 1500), rng.uniform(-0.01, 0.01, 1500), np.full(1500, 0.05)])
+    world = np.vstack([plate, bar])
+    camera_height = 1.0  # camera 1 m above the table, looking straight down: camera = (x, -y, 1 - z)
+    points = np.column_stack([world[:, 0], -world[:, 1], camera_height - world[:, 2]])
+    plane = np.array([0.0, 0.0, -1.0, camera_height])  # normal towards the camera
+    size = (D435_COLOR.height, D435_COLOR.width)
+    capture = Capture("0", 0, np.zeros((*size, 3), np.uint8), np.ones(size, np.float32), D435_COLOR)
+    mask = np.ones(size, bool)
+    found = segmentation._detection(
+        "0", points, world[:, 2], np.zeros_like(points), mask, plane, capture, segmentation.SegmentOptions()
+    )
+    long_axis = found.cuboid.axes[:, int(np.argmax(np.abs(found.cuboid.axes[0, :2])))]
+    assert abs(long_axis[0]) == pytest.approx(1.0, abs=0.01)  # along x, the bar
+    assert sorted(found.cuboid.extents[:2]) == pytest.approx([0.226, 0.226], abs=0.01)

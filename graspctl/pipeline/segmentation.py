@@ -2,7 +2,8 @@
 
 Table plane by RANSAC; object pixels are those standing above it; instances are the connected regions
 left once depth discontinuities and chroma edges are cut; each instance gets a gravity-aligned cuboid
-(its footprint's minimum-area rectangle on the table, from the table up to its top), a flat/curved top,
+(turned as the minimum-area rectangle of its upper half's footprint on the table, spanning its whole
+footprint, from the table up to its top), a flat/curved top,
 and a metallic flag from the capture's metallic mask checked against the instance's depth contour.
 """
 
@@ -22,6 +23,7 @@ from graspctl.core.transforms import plane_basis
 from graspctl.pipeline.timing import StageClock
 
 MIN_TOP_POINTS = 20  # fewer measured points on a top cannot tell flat from curved
+YAW_SHARE = 0.5  # the cuboid turns with the object's upper part, above this share of its height
 FOOTPRINT_CELL_M = 0.005  # the table's extent is drawn in cells this size, in the table's plane,
 FOOTPRINT_MARGIN_M = 0.01  # less this margin: the side wall of a structure stands on the table's edge
 
@@ -328,12 +330,20 @@ def _detection(
     normal = plane[:3]
     u, v = plane_basis(normal)
     flat = np.column_stack([points @ u, points @ v]).astype(np.float32)
-    flat = _without_strays(flat)
-    (cu, cv_), (width, depth), angle = cv2.minAreaRect(flat)
+    keep = _without_strays(flat)
+    flat = flat[keep]
     top = float(np.percentile(heights, 98))
+    upper = flat[heights[keep] > YAW_SHARE * top]
+    (_, _), (_, _), angle = cv2.minAreaRect(upper if len(upper) >= MIN_TOP_POINTS else flat)
+    theta = np.radians(angle)
+    along = flat @ np.array([np.cos(theta), np.sin(theta)])
+    across = flat @ np.array([-np.sin(theta), np.cos(theta)])
+    width, depth = float(np.ptp(along)), float(np.ptp(across))
     if max(width, depth) > options.max_extent_m or top < options.min_height_m:
         return None
-    theta = np.radians(angle)
+    mid_a, mid_b = (along.max() + along.min()) / 2, (across.max() + across.min()) / 2
+    cu = mid_a * np.cos(theta) - mid_b * np.sin(theta)
+    cv_ = mid_a * np.sin(theta) + mid_b * np.cos(theta)
     axis_a = np.cos(theta) * u + np.sin(theta) * v
     axis_b = np.cross(normal, axis_a)
     origin = -plane[3] * normal  # the point of the table plane nearest the camera origin
@@ -409,11 +419,11 @@ def _truncated(mask: np.ndarray, border_px: int) -> bool:
 
 
 def _without_strays(flat: np.ndarray) -> np.ndarray:
-    """Drop footprint points (n, 2) far outside the bulk (flying pixels at depth edges stretch the
-    rectangle)."""
+    """Which footprint points (n, 2) lie inside the bulk, (n,) bool (flying pixels at depth edges
+    stretch the rectangle)."""
     distance = np.linalg.norm(flat - np.median(flat, axis=0), axis=1)
     spread = np.median(np.abs(distance - np.median(distance)))
-    return flat[distance <= np.median(distance) + 4.0 * 1.4826 * spread + 1e-3]
+    return distance <= np.median(distance) + 4.0 * 1.4826 * spread + 1e-3
 
 
 def _flat_top(
