@@ -163,3 +163,23 @@ def test_the_cuboid_turns_with_the_objects_upper_part():
     long_axis = found.cuboid.axes[:, int(np.argmax(np.abs(found.cuboid.axes[0, :2])))]
     assert abs(long_axis[0]) == pytest.approx(1.0, abs=0.01)  # along x, the bar
     assert sorted(found.cuboid.extents[:2]) == pytest.approx([0.226, 0.226], abs=0.01)
+
+
+def test_only_points_over_the_tables_extent_can_be_objects():
+    """A camera 1 m above a 40 cm table (plane z = 0 in the world, the camera looking straight down):
+    points 10 cm up over the table's middle are over it; points as high just beyond its edge (a robot's
+    base beside the table) are not; a table seen as a 2 cm sliver keeps its whole extent."""
+    from graspctl.pipeline.segmentation import over_table
+
+    rows, cols = np.mgrid[0:200, 0:200]
+    x, y = (cols - 100) * 0.004, (rows - 100) * 0.004  # 4 mm a pixel, 80 cm across
+    height = np.where((np.abs(x) > 0.2) | (np.abs(y) > 0.2), 0.1, 0.0)  # structure around the table
+    height[90:110, 90:110] = 0.1  # an object on the table's middle
+    points = np.stack([x, -y, 1.0 - height], axis=-1)
+    plane = np.array([0.0, 0.0, -1.0, 1.0])
+    table = height == 0.0
+    inside = over_table(points, plane, table)
+    assert inside[100, 100] and not inside[100, 195] and not inside[5, 5]
+    sliver = np.zeros_like(table)
+    sliver[100, 95:100] = True  # 2 cm of table: less than the 1 cm margin on each side leaves nothing
+    assert over_table(points, plane, sliver)[100, 97]

@@ -384,7 +384,8 @@ def over_table(points: np.ndarray, plane: np.ndarray, table: np.ndarray) -> np.n
     hull = cv2.convexHull((hull_cells - low).astype(np.int32))
     cv2.fillConvexPoly(grid, hull, 1)
     margin = round(FOOTPRINT_MARGIN_M / FOOTPRINT_CELL_M)
-    grid = cv2.erode(grid, np.ones((2 * margin + 1, 2 * margin + 1), np.uint8), borderValue=0)
+    eroded = cv2.erode(grid, np.ones((2 * margin + 1, 2 * margin + 1), np.uint8), borderValue=0)
+    grid = eroded if eroded.any() else grid  # a table seen as a sliver keeps its whole extent
     with np.errstate(invalid="ignore"):
         index = cells - low
         inside = np.isfinite(index).all(axis=-1) & (index >= 0).all(axis=-1) & (index < size).all(axis=-1)
