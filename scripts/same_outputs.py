@@ -48,11 +48,12 @@ def _stable(value: object) -> object:
     return value
 
 
-def _same(a: object, b: object) -> bool:
+def same_values(a: object, b: object) -> bool:
+    """Equal JSON-like structures whose numbers agree within a relative 1e-9 (absolute 1e-12)."""
     if isinstance(a, dict) and isinstance(b, dict):
-        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+        return a.keys() == b.keys() and all(same_values(a[k], b[k]) for k in a)
     if isinstance(a, list) and isinstance(b, list):
-        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+        return len(a) == len(b) and all(same_values(x, y) for x, y in zip(a, b, strict=True))
     if isinstance(a, float) or isinstance(b, float):
         return (
             isinstance(a, int | float)
@@ -65,11 +66,11 @@ def _same(a: object, b: object) -> bool:
 def _first_difference(a: object, b: object, where: str = "") -> str:
     if isinstance(a, dict) and isinstance(b, dict):
         for key in sorted(set(a) | set(b)):
-            if not _same(a.get(key), b.get(key)):
+            if not same_values(a.get(key), b.get(key)):
                 return _first_difference(a.get(key), b.get(key), f"{where}.{key}")
     if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
         for i, (x, y) in enumerate(zip(a, b, strict=True)):
-            if not _same(x, y):
+            if not same_values(x, y):
                 return _first_difference(x, y, f"{where}[{i}]")
     return f"{where or '.'}: {str(a)[:80]} != {str(b)[:80]}"
 
@@ -107,7 +108,7 @@ def main() -> int:
                     continue
                 a = _stable(json.loads((before / name).read_text()))
                 b = _stable(json.loads((after / name).read_text()))
-                if not _same(a, b):
+                if not same_values(a, b):
                     differences.append(f"{name}: {_first_difference(a, b)}")
             print(f"{len(names)} files compared against {commit}: {len(differences)} differ")
             for line in differences:

@@ -13,6 +13,7 @@ import pytest
 from graspctl import __version__
 from graspctl.io.bag_writer import write_mcap, write_rosbag1, write_rosbag2
 from graspctl.io.folder import write_folder
+from scripts.same_outputs import same_values
 from tests.conftest import shared_data
 
 
@@ -193,7 +194,7 @@ def test_bundled_demo_data_is_what_synth_makes(tmp_path):
     ):
         # OpenBLAS picks its kernels by CPU, so poses agree to the last bits only and a ray that grazes
         # an edge may land on either side of it: a handful of pixels, one depth step, may differ
-        assert _same_numbers(shipped.labels.to_dict(), made.labels.to_dict())
+        assert same_values(shipped.labels.to_dict(), made.labels.to_dict())
         assert (shipped.color != made.color).any(axis=-1).sum() <= GRAZING_PIXELS
         assert np.array_equal(np.isnan(shipped.depth), np.isnan(made.depth))
         changed = np.abs(np.nan_to_num(shipped.depth) - np.nan_to_num(made.depth))
@@ -201,14 +202,3 @@ def test_bundled_demo_data_is_what_synth_makes(tmp_path):
 
 
 GRAZING_PIXELS = 10
-
-
-def _same_numbers(a: object, b: object) -> bool:
-    """Equal structures whose numbers agree within 1e-9."""
-    if isinstance(a, dict) and isinstance(b, dict):
-        return a.keys() == b.keys() and all(_same_numbers(a[k], b[k]) for k in a)
-    if isinstance(a, list) and isinstance(b, list):
-        return len(a) == len(b) and all(_same_numbers(x, y) for x, y in zip(a, b, strict=True))
-    if isinstance(a, float) or isinstance(b, float):
-        return abs(float(a) - float(b)) <= 1e-9  # type: ignore[arg-type]
-    return a == b

@@ -87,14 +87,15 @@ def segment(capture: Capture, options: SegmentOptions = SegmentOptions()) -> Seg
     table = valid & (np.abs(smooth) < options.plane_threshold_m)
     # structure beside the table (a robot's base, a shelf) that touches an object must not absorb it:
     # only what stands over the table, or inside the workspace the recording declares, can be an object
-    if options.support_share:
-        above &= over_table(points, plane, table)
+    region = largest_region(table) if options.support_share else None
+    if region is not None:
+        above &= over_table(points, plane, region)
     if capture.workspace_mask is not None:
         above &= capture.workspace_mask
     labels = instance_labels(points, capture.color, above, options)
     normals = _normals(points)
     steady = ~depth_edges(capture.depth, options.depth_edge_m)
-    support = table_support(table) if options.support_share else None
+    support = table_support(region)
     clock.lap("instances")
     detections: list[Detection] = []
     for index in range(1, labels.max() + 1):
@@ -364,19 +365,26 @@ def _detection(
     )
 
 
-def over_table(points: np.ndarray, plane: np.ndarray, table: np.ndarray) -> np.ndarray:
-    """Pixels (H, W) bool whose point, dropped straight down onto the table `plane` (a, b, c, d), lands
-    inside the table's extent: the convex hull, in the plane, of the largest connected region of table
-    pixels `table` (H, W) bool. An object standing on the table does; a robot's base or a shelf beside
-    it, however high, does not. points : (H, W, 3) float, NaN unknown."""
+def largest_region(table: np.ndarray) -> np.ndarray | None:
+    """The largest connected (8-neighbour) region (H, W) bool of table-plane pixels `table` (H, W)
+    bool; None when there are none."""
     count, components, stats, _ = cv2.connectedComponentsWithStats(table.astype(np.uint8), connectivity=8)
     if count < 2:
-        return np.ones(table.shape, bool)
-    largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        return None
+    return components == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+
+
+def over_table(points: np.ndarray, plane: np.ndarray, region: np.ndarray | None) -> np.ndarray:
+    """Pixels (H, W) bool whose point, dropped straight down onto the table `plane` (a, b, c, d), lands
+    inside the table's extent: the convex hull, in the plane, of the table's pixels `region` (H, W)
+    bool (`largest_region`; None: everywhere). An object standing on the table does; a robot's base
+    or a shelf beside it, however high, does not. points : (H, W, 3) float, NaN unknown."""
+    if region is None:
+        return np.ones(points.shape[:2], bool)
     u, v = plane_basis(plane[:3])
     flat = np.stack([points @ u, points @ v], axis=-1)  # (H, W, 2): the position along the table
     cells = np.floor(flat / FOOTPRINT_CELL_M)
-    hull_cells = cells[components == largest]
+    hull_cells = cells[region]
     hull_cells = hull_cells[np.isfinite(hull_cells).all(axis=1)]
     low = hull_cells.min(axis=0)
     size = (hull_cells.max(axis=0) - low + 1).astype(int)
@@ -394,16 +402,14 @@ def over_table(points: np.ndarray, plane: np.ndarray, table: np.ndarray) -> np.n
     return inside & grid[rows, cols].astype(bool)
 
 
-def table_support(table: np.ndarray) -> np.ndarray:
-    """The table's support region (H, W) bool: the convex hull, in the image, of the largest connected
-    region of table-plane pixels `table` (H, W) bool. Objects standing on the table lie inside it; the
-    robot's own parts, shelves and the floor beside the table do not."""
-    count, components, stats, _ = cv2.connectedComponentsWithStats(table.astype(np.uint8), connectivity=8)
-    support = np.zeros(table.shape, np.uint8)
-    if count < 2:
-        return np.ones(table.shape, bool)
-    largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    rows, cols = np.nonzero(components == largest)
+def table_support(region: np.ndarray | None) -> np.ndarray | None:
+    """The table's support region (H, W) bool: the convex hull, in the image, of the table's pixels
+    `region` (H, W) bool (`largest_region`; None: no table seen, no support region). Objects standing
+    on the table lie inside it; the robot's own parts, shelves and the floor beside the table do not."""
+    if region is None:
+        return None
+    support = np.zeros(region.shape, np.uint8)
+    rows, cols = np.nonzero(region)
     hull = cv2.convexHull(np.column_stack([cols, rows]).astype(np.int32))
     cv2.fillConvexPoly(support, hull, 1)
     return support.astype(bool)

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import numpy as np
 import pandas as pd
 
-from graspctl.core.grasp import MODALITIES, Grasp
+from graspctl.core.grasp import MODALITIES, Grasp, GraspPlan
 from graspctl.errors import InputError
 from graspctl.grippers.registry import load_gripper
 from graspctl.grippers.spec import GripperSpec
@@ -37,9 +37,10 @@ GroupKey = tuple[str, str, str]  # planner, gripper, detections: what one summar
 
 
 class FileToScore(NamedTuple):
-    """One grasp file with what checking it needs."""
+    """One grasp file, read, with what checking it needs."""
 
     path: Path
+    plan: GraspPlan
     ground: GroundTruth
     mesh_root: Path | None
     gripper: GripperSpec
@@ -68,7 +69,7 @@ class GraspScores:
 
 def score_file(item: FileToScore) -> ScoredFile:
     """One grasp file against its capture's ground truth."""
-    plan = read_grasps(item.path)
+    plan = item.plan
     judge, kind, volume = _judge(item, plan.capture)
     detections = str(plan.planner_params.get("detections", "-"))
     row: dict[str, Any] = {
@@ -136,12 +137,22 @@ def _judge(item: FileToScore, capture: str) -> tuple[Callable[[Grasp], Verdict],
 _MESHES: dict = {}  # ground-truth meshes read so far, per process
 
 
+_LAST_SCENE: list[tuple[GroundTruth, Path | None, TruthScene]] = []  # the scene built last, per process
+
+
 def ground_truth_scene(ground: GroundTruth, mesh_root: Path | None) -> TruthScene:
     """The scene grasps are checked in: meshes at their poses, or, when the dataset publishes points,
-    the objects' points and the measured rest of the scene."""
+    the objects' points and the measured rest of the scene. The scene built last is kept, so the
+    grasp files of one capture (one per planner and gripper) share it."""
+    if _LAST_SCENE and _LAST_SCENE[0][0] is ground and _LAST_SCENE[0][1] == mesh_root:
+        return _LAST_SCENE[0][2]
+    scene: TruthScene
     if ground.labels.ground_truth_kind == "points":
-        return PointsGroundTruthScene(ground.labels, ground.rest_points)
-    return GroundTruthScene(ground.labels, mesh_root, _MESHES)
+        scene = PointsGroundTruthScene(ground.labels, ground.rest_points)
+    else:
+        scene = GroundTruthScene(ground.labels, mesh_root, _MESHES)
+    _LAST_SCENE[:] = [(ground, mesh_root, scene)]
+    return scene
 
 
 def _volume_fields(scene: TruthScene, gripper: GripperSpec) -> dict:
@@ -178,11 +189,14 @@ def score_grasps(
     (the same rows). A capture that failed to plan (its folder's failures file) counts as a failure."""
     grippers = dict(grippers or {})
     work, notes = files_to_score(files, truth, options or CheckOptions(), grippers)
+    # checked capture by capture, so that the files of one capture share its ground-truth scene
+    by_capture = sorted(range(len(work)), key=lambda k: work[k].plan.capture)
     if jobs > 1 and len(work) > 1:
         with forked_pool(jobs) as pool:
-            scored = list(pool.map(score_file, work))
+            results = list(pool.map(score_file, [work[k] for k in by_capture]))
     else:
-        scored = [score_file(item) for item in work]
+        results = [score_file(work[k]) for k in by_capture]
+    scored = [result for _, result in sorted(zip(by_capture, results, strict=True))]
     groups: dict[GroupKey, list[dict[str, Any]]] = defaultdict(list)
     folders: dict[Path, GroupKey] = {}
     object_rows = []
@@ -218,7 +232,7 @@ def files_to_score(
                 grippers[plan.gripper] = load_gripper(plan.gripper)
             except InputError as err:
                 raise InputError(path, f"gripper {plan.gripper!r} is not known ({err.problem})") from None
-        work.append(FileToScore(path, ground, truth.mesh_root, grippers[plan.gripper], options))
+        work.append(FileToScore(path, plan, ground, truth.mesh_root, grippers[plan.gripper], options))
     return work, notes
 
 
