@@ -324,3 +324,45 @@ def test_training_can_start_from_a_trained_network_and_pool_datasets(tmp_path):
         [DEMO / "msc-bin", DEMO / "msc-bin"], tmp_path / "two.pt", gripper, NetConfig(), Progress()
     )
     assert len(two) == 2 * len(one)
+
+
+def test_msc_net_puts_no_cup_on_the_table_edge_or_the_robot_in_real_frames():
+    """The real YCB-Video frame: the table's front edge, a level band below the table top, looks like a
+    box's side to the network; it lies under the supporting plane, so no surface there is kept. Dex-Net's
+    frames: the robot's hardware along the image's bottom edge is cut by the border, so no cup lands on
+    it (the clutter's round objects take no 4-cup hand: no grasp is the right answer). Every kept
+    surface's centre stands at least 1 cm above the fitted table."""
+    from graspctl.pipeline.msc.net.options import NetOptions
+    from graspctl.pipeline.msc.net.planner import GRID_STRIDE, NetPlanner
+    from graspctl.pipeline.msc.surfaces import strided_points
+    from graspctl.pipeline.segmentation import SegmentOptions, fit_table_plane
+
+    gripper = load_gripper("msc4")
+    planner = NetPlanner(gripper, NetOptions(device="cpu"))
+    unfiltered = NetPlanner(gripper, NetOptions(device="cpu", above_support_m=None, border_px=0))
+    capture = next(iter(open_captures(shared_data("ycb-video")).captures()))
+    grid = strided_points(capture.depth, capture.intrinsics, GRID_STRIDE)
+    plane = fit_table_plane(grid, np.isfinite(grid[..., 2]), capture.T_world_camera, SegmentOptions())
+
+    def surfaces(net: NetPlanner, capture) -> list:
+        import torch
+
+        from graspctl.pipeline.msc.net.samples import network_input
+
+        with torch.no_grad():
+            (prototypes, outputs), _ = net.model(network_input(capture, net.model.config)[None])
+        grid = strided_points(capture.depth, capture.intrinsics, GRID_STRIDE)
+        return net.detect_surfaces(prototypes[0], [o[0] for o in outputs], capture, grid)
+
+    heights = [float(f.surface.view.centre @ plane[:3] + plane[3]) for f in surfaces(unfiltered, capture)]
+    assert min(heights) < 0  # the network proposes something beneath the table top
+    kept = [float(f.surface.view.centre @ plane[:3] + plane[3]) for f in surfaces(planner, capture)]
+    assert all(h >= 0.01 for h in kept) and len(kept) < len(heights)
+    for capture in open_captures(shared_data("dexnet-clutter")).captures():
+        for found in surfaces(planner, capture):
+            mask = found.mask
+            assert not (mask[:2].any() or mask[-2:].any() or mask[:, :2].any() or mask[:, -2:].any())
+        foreground = capture.instance_mask > 0
+        for grasp in planner.plan(capture).grasps:
+            pixels = np.rint(capture.intrinsics.project(grasp.contacts)).astype(int)
+            assert foreground[pixels[:, 1], pixels[:, 0]].any()

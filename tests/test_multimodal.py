@@ -273,7 +273,7 @@ def _seal(depth_of) -> bool:
             0.0015,
             np.radians(15),
             0.004,
-        )[0]
+        ).ok[0]
     )
 
 
@@ -466,3 +466,112 @@ def test_closing_holes_at_the_image_border_invents_no_depth():
     assert np.isnan(closed[:, :20]).all()
     assert np.allclose(closed[20:23, 50:53], 0.9)
     assert np.nanmax(closed) == pytest.approx(0.9)
+
+
+def _standing_board(side_suction: bool = True, gripper: str = "schmalz"):
+    """A 2.5 x 9 x 10 cm board standing on its edge, seen from 0.55 m at 55 degrees from straight down
+    (35 degrees above the table), its 9 x 10 cm face towards the camera: the top (2.5 cm wide) is
+    narrower than the 30 mm cup. Returns the plan, the capture and the board's outward face normal."""
+    from graspctl.core.meshes import box
+    from graspctl.synth.generate import D435_COLOR
+    from graspctl.synth.presets import look_at, table
+    from graspctl.synth.render import Body, render
+
+    size = (0.09, 0.025, 0.10)
+    centre = np.array([0.0, 0.0, 0.05])
+    tilt = np.radians(55)
+    eye = np.array([0.0, -0.55 * np.sin(tilt), 0.55 * np.cos(tilt)])
+    T_world_camera = look_at(eye, np.array([0.0, 0.0, 0.05]), -np.pi / 2)
+    pose = make_transform(np.eye(3), centre)
+    bodies = [Body(table().mesh, (150, 115, 80), 0), Body(box(size).transformed(pose), (200, 60, 40), 1)]
+    view = render(bodies, D435_COLOR, T_world_camera)
+    to_camera = np.linalg.inv(T_world_camera)
+    camera_pose = to_camera @ pose
+    cuboid = Cuboid.from_pose_extents(camera_pose[:3, :3], camera_pose[:3, 3], size)
+    label = ObjectLabel("0", "board", camera_pose, cuboid=cuboid)
+    capture = Capture(
+        "board", 0, view.color, view.depth, D435_COLOR, T_world_camera, labels=SceneLabels([label])
+    )
+    options = MultimodalOptions(side_suction=side_suction)
+    plan = MultimodalPlanner(load_gripper(gripper), options).plan(capture, [Detection("0", "board", cuboid)])
+    face_normal = to_camera[:3, :3] @ np.array([0.0, -1.0, 0.0])  # the face looking at the camera
+    return plan, capture, face_normal
+
+
+def test_a_suction_tool_comes_in_sideways_where_the_top_takes_no_cup():
+    """The board's top is 2.5 cm wide: no 30 mm cup fits (the paper's planner has no grasp); the
+    camera-facing 9 x 10 cm side takes it, the tool moving in level, against the face's normal, its
+    40 mm body clear of the table (centre at least the body's reach, 2.8 cm, plus 5 mm up). The mesh
+    ground truth says the cup seals."""
+    plan, capture, normal = _standing_board()
+    assert plan.status == "ok"
+    best = plan.best
+    assert best.modality == "suction" and "flatness" in best.scores
+    assert best.approach @ -normal == pytest.approx(1.0, abs=0.01)
+    world = capture.T_world_camera[:3, :3] @ best.position + capture.T_world_camera[:3, 3]
+    assert world[1] == pytest.approx(-0.0125, abs=0.003)  # on the face, 1.25 cm in front of the centre
+    assert abs(world[0]) <= 0.045 - 0.015 and 0.028 + 0.005 <= world[2] <= 0.1 - 0.015
+    scene = GroundTruthScene(capture.labels, None)
+    assert check_grasp(best, scene, load_gripper("schmalz"), CheckOptions()).valid
+    paper_only, _, _ = _standing_board(side_suction=False)
+    assert paper_only.status == "no_feasible_grasp"
+    assert load_gripper("schmalz").tool_radius_m() == pytest.approx(np.hypot(0.02, 0.02))
+
+
+def test_sideways_suction_is_for_suction_only_tools():
+    """A hybrid gripper's cups sit on its fingers, whose other parts would hang below a sideways cup:
+    it pinches the board instead, and never gets a sideways grasp."""
+    plan, _, _ = _standing_board(gripper="hcg")
+    assert all("flatness" not in g.scores for g in plan.grasps)
+
+
+def test_the_rim_lifts_off_a_saddle_by_both_bendings():
+    """h = k (x^2 - y^2) bends by k either way: a plane through a 1 cm cup's rim misses it by
+    r^2 * 2k = 2 r^2 k, twice the lift of either bending alone. With r^2 k = 1 mm the rim lifts 2 mm:
+    no seal at the 1.5 mm limit, though a cylinder of the same bending (1 mm) seals."""
+    k = 0.001 / 0.01**2
+    rows, cols = np.indices((CAMERA.height, CAMERA.width))
+    depth = np.full((CAMERA.height, CAMERA.width), 0.9, np.float32)
+    for _ in range(3):  # fixed point: the surface's x, y depend on the depth along each ray
+        x = (cols - CAMERA.cx) / CAMERA.fx * depth
+        y = (rows - CAMERA.cy) / CAMERA.fy * depth
+        saddle = (0.9 - k * (x**2 - y**2)).astype(np.float32)
+        depth = saddle
+    points = CAMERA.backproject(saddle)
+    rotation = np.column_stack([[1.0, 0, 0], [0, 1.0, 0], DOWN])[None]
+    seal = seal_surface(
+        np.array([[0, 0, 0.9]]), rotation, 0.01, points, CAMERA, 0.0015, np.radians(15), 0.004
+    )
+    assert not seal.ok[0] and seal.rim_lift_m[0] == pytest.approx(0.002, rel=0.1)
+    cylinder = (0.9 - k * x**2).astype(np.float32)
+    seal = seal_surface(
+        np.array([[0, 0, 0.9]]),
+        rotation,
+        0.01,
+        CAMERA.backproject(cylinder),
+        CAMERA,
+        0.0015,
+        np.radians(15),
+        0.004,
+    )
+    assert seal.ok[0] and seal.rim_lift_m[0] == pytest.approx(0.001, rel=0.1)
+
+
+def test_objects_cut_by_the_image_border_get_no_grasp_unless_asked():
+    """Two equal boxes, the one marked truncated (the border cuts it) scored higher (taller): by
+    default it gets no grasp; `truncated="last"` ranks it after the other, `"rank"` first."""
+    capture, detections = _scene_capture(
+        [((0.05, 0.08, 0.04), (-0.12, 0.0, 0.98)), ((0.05, 0.08, 0.1), (0.12, 0.0, 0.95))]
+    )
+    detections[1].truncated = True
+    panda = load_gripper("panda")
+
+    def order(policy: str) -> list[str]:
+        plan = MultimodalPlanner(panda, MultimodalOptions(truncated=policy)).plan(capture, detections)
+        return list(dict.fromkeys(g.object_id for g in plan.grasps))
+
+    assert order("skip") == ["0"]
+    assert order("last") == ["0", "1"]
+    assert order("rank") == ["1", "0"]
+    with pytest.raises(ValueError, match="truncated"):
+        MultimodalOptions(truncated="never")

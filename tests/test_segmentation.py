@@ -183,3 +183,21 @@ def test_only_points_over_the_tables_extent_can_be_objects():
     sliver = np.zeros_like(table)
     sliver[100, 95:100] = True  # 2 cm of table: less than the 1 cm margin on each side leaves nothing
     assert over_table(points, plane, largest_region(sliver))[100, 97]
+
+
+def test_the_robot_coming_into_view_is_no_object_on_the_real_dexnet_frame():
+    """Dex-Net's clutter frame 0: the robot's hardware stands along the bottom edge, 15 cm above the
+    board, entering the view from beyond it. The right-hand part reaches past the board's extent and
+    is no detection at all; the left-hand part, over the board, is cut by the image border, and the
+    multimodal planner gives such objects no grasp, so no suction cup lands on the robot."""
+    from graspctl.grippers.registry import load_gripper
+    from graspctl.io.sources import every_capture
+    from graspctl.pipeline.multimodal import MultimodalPlanner
+
+    capture = next(c for c in every_capture(open_captures(shared_data("dexnet-clutter"))) if c.id == "0")
+    detections = segment(capture).detections
+    assert not any(d.mask is not None and d.mask[455, 500] for d in detections)  # the right-hand part
+    (left,) = [d for d in detections if d.mask is not None and d.mask[455, 150]]
+    assert left.truncated
+    plan = MultimodalPlanner(load_gripper("schmalz")).plan(capture, detections)
+    assert all(not next(d for d in detections if d.object_id == g.object_id).truncated for g in plan.grasps)

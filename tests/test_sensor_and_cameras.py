@@ -104,6 +104,28 @@ def test_an_oblique_stereo_scene_is_labelled_and_has_shadow_holes():
         SynthOptions("single-3view", camera="oblique")
 
 
+def test_the_tabletop_presets_cameras_are_half_overhead_half_oblique():
+    """`--camera preset` for tabletop: each scene's camera from the overhead rig (75-85 cm up, at most
+    15 degrees from straight down) or, as often, from real datasets' oblique rig; 40 scenes hold both
+    kinds, and every overhead one matches `--camera overhead`'s rig."""
+    from graspctl.synth.presets import OBLIQUE_RIG, build_layout, scene_rig
+
+    kinds = []
+    for index in range(40):
+        rng = np.random.default_rng([3, index])
+        _, overhead = build_layout("tabletop", rng, {}, None)
+        kinds.append(scene_rig("tabletop", "preset", overhead, rng) is OBLIQUE_RIG)
+        assert scene_rig("tabletop", "overhead", overhead, rng) is overhead
+        assert scene_rig("double", "preset", overhead, rng) is overhead  # not a mixed preset
+    assert 10 <= sum(kinds) <= 30
+    tilts = []
+    for index in range(6):
+        options = SynthOptions("tabletop", count=1, seed=3, objects="parametric", camera="overhead")
+        (capture,) = render_scene(options, index)
+        tilts.append(np.degrees(np.arccos(-capture.T_world_camera[2, 2])))
+    assert max(tilts) <= 15 + 0.5
+
+
 def test_varied_appearance_keeps_the_scene_and_changes_its_colours():
     """The same seed with `--appearance varied`: the same objects at the same poses seen from the same
     camera (identical labels and instance masks), in other colours."""

@@ -30,7 +30,9 @@ def synth(
     camera: Annotated[
         str,
         typer.Option(
-            help="'preset' (the preset's cameras) or 'oblique' (25-90 deg above the table, 0.4-1.2 m)."
+            help="'preset' (the preset's distribution: tabletop, dense and bin half overhead, half"
+            " oblique), 'overhead' (the preset's own overhead cameras) or 'oblique' (25-90 deg above"
+            " the table, 0.4-1.2 m)."
         ),
     ] = "preset",
     sensor: Annotated[

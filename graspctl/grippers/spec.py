@@ -77,6 +77,21 @@ class GripperSpec:
         if not isinstance(self.magnet, bool):
             raise ValueError(f"magnet must be true or false, not {self.magnet!r}")
 
+    def tool_radius_m(self) -> float:
+        """How far the collision shapes reach from the approach axis (the gripper frame's z): the room a
+        tool needs around its axis when it moves in sideways. The largest cup's radius without shapes."""
+        reach = max(self.cup_diameters_m, default=0.0) / 2
+        for shape in self.collision:
+            if shape.shape == "sphere":
+                centre = np.asarray(shape.pose, float)[:2, 3]
+                reach = max(reach, float(np.hypot(*centre)) + shape.size[0])
+                continue
+            half = np.asarray(shape.size, float) / 2
+            signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).T.reshape(-1, 3)
+            corners = (signs * half) @ np.asarray(shape.pose, float)[:3, :3].T + np.asarray(shape.pose)[:3, 3]
+            reach = max(reach, float(np.hypot(corners[:, 0], corners[:, 1]).max()))
+        return reach
+
     @classmethod
     def from_dict(cls, data: dict) -> GripperSpec:
         """Build from a mapping, naming any field this version does not know."""

@@ -88,8 +88,11 @@ def segment(capture: Capture, options: SegmentOptions = SegmentOptions()) -> Seg
     # structure beside the table (a robot's base, a shelf) that touches an object must not absorb it:
     # only what stands over the table, or inside the workspace the recording declares, can be an object
     region = largest_region(table) if options.support_share else None
+    beyond = None  # standing above the table's plane, but not over the table
     if region is not None:
-        above &= over_table(points, plane, region)
+        standing = over_table(points, plane, region)
+        beyond = above & ~standing
+        above &= standing
     if capture.workspace_mask is not None:
         above &= capture.workspace_mask
     labels = instance_labels(points, capture.color, above, options)
@@ -111,6 +114,8 @@ def segment(capture: Capture, options: SegmentOptions = SegmentOptions()) -> Seg
             continue
         if support is not None and (mask & support).sum() < options.support_share * mask.sum():
             continue  # beside the table, not on it: the robot, shelves, the floor
+        if beyond is not None and _truncated(mask, options.border_px) and _reaches(mask, beyond, options):
+            continue  # comes into view from beyond the table's edge and over it: the robot's own arm
         if capture.workspace_mask is not None and (mask & capture.workspace_mask).sum() < 0.5 * mask.sum():
             continue  # outside the workspace the recording declares
         top = np.percentile(height[measured], 98)
@@ -413,6 +418,15 @@ def table_support(region: np.ndarray | None) -> np.ndarray | None:
     hull = cv2.convexHull(np.column_stack([cols, rows]).astype(np.int32))
     cv2.fillConvexPoly(support, hull, 1)
     return support.astype(bool)
+
+
+def _reaches(mask: np.ndarray, beyond: np.ndarray, options: SegmentOptions) -> bool:
+    """Whether the region (H, W) bool goes on, across a gap of at most `merge_gap_px`, into at least
+    `min_region_pixels` of `beyond` (H, W) bool: what stands above the table's plane outside the
+    table's extent. An object on the table lies within the table's extent however the frame cuts it."""
+    size = 2 * options.merge_gap_px + 1
+    grown = cv2.dilate(mask.astype(np.uint8), np.ones((size, size), np.uint8)).astype(bool)
+    return int((grown & beyond).sum()) >= options.min_region_pixels
 
 
 def _truncated(mask: np.ndarray, border_px: int) -> bool:

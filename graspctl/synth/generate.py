@@ -30,10 +30,10 @@ from graspctl.synth.labelling import scene_labels
 from graspctl.synth.presets import (
     CAMERAS,
     OBLIQUE_PRESETS,
-    OBLIQUE_RIG,
     PRESETS,
     build_layout,
     sample_cameras,
+    scene_rig,
 )
 from graspctl.synth.render import Body, DepthNoise, Lighting, render
 
@@ -54,7 +54,9 @@ class SynthOptions:
     noise: DepthNoise = field(default_factory=DepthNoise)
     ycb_root: str | None = None
     per_scene: int | None = None  # objects per scene (tabletop, dense, bin, msc-bin); None: the preset's
-    camera: str = "preset"  # "preset": the preset's own rig; "oblique": cameras as real datasets place them
+    # "preset": the preset's distribution (tabletop, dense and bin: half overhead, half oblique);
+    # "overhead": the preset's own overhead rig; "oblique": cameras as real datasets place them
+    camera: str = "preset"
     appearance: str = "fixed"  # "fixed": each class's own colour; "varied": random colours, light, texture
 
     def __post_init__(self) -> None:
@@ -87,7 +89,7 @@ def render_scene(options: SynthOptions, index: int, first_capture: int = 0) -> l
     """All captures of scene `index` (three for single-3view, one otherwise), labelled; deterministic."""
     rng = np.random.default_rng([options.seed, index])
     layout, rig = build_layout(options.preset, rng, options.ycb(), options.per_scene)
-    cameras = sample_cameras(OBLIQUE_RIG if options.camera == "oblique" else rig, rng)
+    cameras = sample_cameras(scene_rig(options.preset, options.camera, rig, rng), rng)
     bodies = [Body(s.mesh, s.color, 0) for s in layout.static] + [
         Body(
             o.world_mesh,

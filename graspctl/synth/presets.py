@@ -50,8 +50,23 @@ class CameraRig:
 # Cameras as real datasets place them: 25-90 degrees above the table (tilt 0-65 degrees from straight
 # down), 0.4-1.2 m from the scene's centre, a few degrees of roll, from any side.
 OBLIQUE_RIG = CameraRig(distance=(0.4, 1.2), tilt_deg=(0.0, 65.0), roll_deg=5.0, any_azimuth=True)
-CAMERAS = ("preset", "oblique")
+CAMERAS = ("preset", "overhead", "oblique")
 OBLIQUE_PRESETS = ("tabletop", "dense", "bin", "msc-bin")
+# the presets whose own camera distribution holds real datasets' oblique views: a scene is seen from
+# the oblique rig with this probability, else from the preset's overhead rig
+MIXED_PRESETS = ("tabletop", "dense", "bin")
+OBLIQUE_SHARE = 0.5
+
+
+def scene_rig(preset: str, camera: str, overhead: CameraRig, rng: np.random.Generator) -> CameraRig:
+    """The rig a scene's cameras are drawn from: `camera` "overhead" (the preset's own `overhead`
+    rig), "oblique" (`OBLIQUE_RIG`), or "preset", the preset's distribution: for `MIXED_PRESETS`
+    oblique with probability `OBLIQUE_SHARE` (one draw from `rng`), else overhead."""
+    if camera == "oblique":
+        return OBLIQUE_RIG
+    if camera == "preset" and preset in MIXED_PRESETS and rng.random() < OBLIQUE_SHARE:
+        return OBLIQUE_RIG
+    return overhead
 
 
 @dataclass

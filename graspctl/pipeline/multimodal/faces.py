@@ -67,6 +67,18 @@ def upward_faces(cuboid: Cuboid, up: np.ndarray, max_angle_rad: float) -> list[F
     return sorted(faces, key=lambda f: -(f.normal @ up))
 
 
+def side_faces(cuboid: Cuboid, up: np.ndarray, max_tilt_rad: float) -> list[Face]:
+    """Faces whose normal is within `max_tilt_rad` of horizontal and that face the camera (the origin):
+    where a suction tool can come in sideways. Those facing the camera most squarely first."""
+    up = np.asarray(up, dtype=float) / np.linalg.norm(up)
+    faces = []
+    for face in cuboid_faces(cuboid):
+        towards = -face.center / np.linalg.norm(face.center)
+        if abs(face.normal @ up) < np.sin(max_tilt_rad) and face.normal @ towards > 0:
+            faces.append(face)
+    return sorted(faces, key=lambda f: -(f.normal @ (-f.center / np.linalg.norm(f.center))))
+
+
 def camera_up(T_world_camera: np.ndarray | None) -> np.ndarray:
     """World +z in the camera frame when the extrinsics are known, else the camera's -z (towards it)."""
     if T_world_camera is None:

@@ -4,6 +4,7 @@ a suction cup that fits inside the visible silhouette, and a surface flat enough
 from __future__ import annotations
 
 from functools import lru_cache
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -15,7 +16,16 @@ from graspctl.pipeline.multimodal.visibility import ObjectView
 RECTANGLE_GRID = 6  # samples per rectangle side: the rectangle's pixels, sampled evenly
 MIN_KNOWN_SHARE = 0.5  # below this share of valid depth the test cannot tell, and fails
 EDGE_PX = 2  # pixels at a face's edge in the image that may belong to what lies behind it
+SIDE_RING_POINTS = 8  # samples around a sideways tool's outline
+SIDE_PATH_STEPS = 10  # steps along its way in
 CUP_FIT_RINGS = 4  # rings of the disc sampled for the cup-inside-the-face test (12, 24, 36, 48 points)
+
+
+class Seal(NamedTuple):
+    """The seal test's verdicts `ok` (n,) bool and each rim's lift off the fitted surface (n,) float."""
+
+    ok: np.ndarray
+    rim_lift_m: np.ndarray
 
 
 def measured_at(points: np.ndarray, intrinsics: CameraIntrinsics, where: np.ndarray) -> np.ndarray:
@@ -131,6 +141,108 @@ def fingertip_space(
     return ok
 
 
+def squared_to_surface(
+    surface: np.ndarray,
+    rotations: np.ndarray,
+    cup_radius_m: float,
+    points: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    max_turn_rad: float,
+) -> np.ndarray:
+    """Each cup frame turned so that its approach meets the measured surface under the cup's disc
+    squarely (against the normal of the plane fitted to it), where that takes at most `max_turn_rad`
+    and the disc is half measured; the others unchanged. A tool that comes in sideways meets a curved
+    side (a bottle's) where the cuboid's face only touches it.
+
+    surface : (n, 3) float, rotations : (n, 3, 3) float, points : (H, W, 3) float;
+    returns (n, 3, 3) float.
+    """
+    out = np.array(rotations, dtype=float, copy=True)
+    if len(surface) == 0:
+        return out
+    axis, binormal, approach = out[:, :, 0], out[:, :, 1], out[:, :, 2]
+    disc = _disc_pattern() * cup_radius_m
+    samples = surface[:, None] + disc[None, :, :1] * axis[:, None] + disc[None, :, 1:] * binormal[:, None]
+    measured = measured_at(points, intrinsics, samples)
+    for k in range(len(surface)):
+        known = measured[k][np.isfinite(measured[k]).all(axis=1)]
+        if len(known) < MIN_KNOWN_SHARE * len(disc):
+            continue
+        normal = np.linalg.svd(known - known.mean(axis=0), full_matrices=False)[2][2]
+        new_approach = -normal if normal @ approach[k] < 0 else normal
+        if np.arccos(np.clip(new_approach @ approach[k], -1, 1)) > max_turn_rad:
+            continue
+        new_axis = axis[k] - (axis[k] @ new_approach) * new_approach
+        new_axis /= np.linalg.norm(new_axis)
+        out[k] = np.column_stack([new_axis, np.cross(new_approach, new_axis), new_approach])
+    return out
+
+
+def side_path_free(
+    surface: np.ndarray,
+    rotations: np.ndarray,
+    tool_radius_m: float,
+    floor: np.ndarray,
+    up: np.ndarray,
+    points: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    clearance_m: float,
+    length_m: float,
+    free_share: float = 0.95,
+) -> np.ndarray:
+    """Whether a suction tool coming in sideways has room: the tool's outline (its axis and a ring of
+    `tool_radius_m` around it), from `clearance_m` to `length_m` back along the approach, stays
+    `clearance_m` above the object's support (`floor`, a point on the plane it stands on) and the camera
+    sees past at least `free_share` of it at every step (the measured depth on a sample's pixel lies
+    `clearance_m` behind it). Inside the image, a sample without depth is not free: the tool comes
+    in from the side the camera looks at, so what the camera cannot see there is in a shadow. Steps
+    mostly out of the image are not held against the way in (as for the fingertips' way down), but
+    the first step, where the cup meets the surface, must be seen.
+
+    surface : (n, 3) float, rotations : (n, 3, 3) float, floor, up : (3,) float,
+    points : (H, W, 3) float camera-frame points; returns (n,) bool.
+    """
+    n = len(surface)
+    if n == 0:
+        return np.zeros(0, bool)
+    axis, binormal, approach = rotations[:, :, 0], rotations[:, :, 1], rotations[:, :, 2]
+    angles = np.arange(SIDE_RING_POINTS) * 2 * np.pi / SIDE_RING_POINTS
+    ring = np.concatenate([[0.0], np.full(SIDE_RING_POINTS, tool_radius_m)])
+    cos, sin = np.concatenate([[0.0], np.cos(angles)]), np.concatenate([[0.0], np.sin(angles)])
+    outline = (
+        surface[:, None]
+        + (ring * cos)[None, :, None] * axis[:, None]
+        + (ring * sin)[None, :, None] * binormal[:, None]
+    )
+    steps = np.linspace(clearance_m, length_m, SIDE_PATH_STEPS)
+    samples = outline[None] - steps[:, None, None, None] * approach[None, :, None]  # (steps, n, s, 3)
+    above = ((samples - floor) @ up >= clearance_m).all(axis=(0, 2))
+    measured = measured_at(points, intrinsics, samples)[..., 2]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        pixels = intrinsics.project(samples.reshape(-1, 3)).reshape((*samples.shape[:-1], 2))
+        inside = (
+            (samples[..., 2] > 0)
+            & (pixels[..., 0] >= 0)
+            & (pixels[..., 0] <= intrinsics.width - 1)
+            & (pixels[..., 1] >= 0)
+            & (pixels[..., 1] <= intrinsics.height - 1)
+        )
+        free = inside & np.isfinite(measured) & (measured >= samples[..., 2] + clearance_m)
+    count = inside.sum(axis=2)
+    seen = count >= MIN_KNOWN_SHARE * samples.shape[2]
+    clear = (~seen | (free.sum(axis=2) >= free_share * count)).all(axis=0) & seen[0]
+    return np.asarray(above & clear)
+
+
+def _rim_spread(a: np.ndarray, b: np.ndarray, c: np.ndarray, radius_m: float) -> np.ndarray:
+    """The spread (max - min) around a circle of `radius_m` of the quadratic a x^2 + b x y + c y^2 about
+    the circle's best plane (n,): r^2 * sqrt((a - c)^2 + b^2). On the circle the quadratic is
+    r^2 / 2 * ((a + c) + (a - c) cos 2t + b sin 2t); the plane takes the constant, and the rest swings
+    by twice its amplitude. (It is r^2 times the difference of the two principal bendings: zero on a
+    dome, whose rim is a level circle.)"""
+    return np.asarray(radius_m**2 * np.hypot(a - c, b))
+
+
 def _in_own_shadow(
     body: Cuboid, samples: np.ndarray, occluders: np.ndarray, hidden: np.ndarray, tolerance_m: float
 ) -> np.ndarray:
@@ -218,17 +330,20 @@ def seal_surface(
     max_gap_m: float,
     max_tilt_rad: float,
     max_roughness_m: float,
-) -> np.ndarray:
-    """Whether the measured surface under the cup is flat enough to seal.
+) -> Seal:
+    """Whether the measured surface under the cup is flat enough to seal, and the rim's lift.
 
     A quadratic height field is fitted (least squares over the cup's disc) in the cup's frame; the cup
     seals when its bending lifts the rim by at most `max_gap_m`, its slope is within `max_tilt_rad` of
     the approach, and the residual (noise, edges) stays below `max_roughness_m`. Curved tops (cans on
-    their side, bottles) fail the first test; fitting the whole disc averages the sensor noise.
+    their side, bottles) fail the first test; fitting the whole disc averages the sensor noise. The
+    rim's lift is the larger of the steepest bending over the radius and the spread of the fitted
+    surface around the rim from the rim's own plane (what the rim meets: a saddle, as on a bottle's
+    shoulder, lifts it by more than either bending alone).
     """
     n = len(surface)
     if n == 0:
-        return np.zeros(0, bool)
+        return Seal(np.zeros(0, bool), np.zeros(0))
     axis, binormal, approach = rotations[:, :, 0], rotations[:, :, 1], rotations[:, :, 2]
     disc = _disc_pattern() * cup_radius_m
     samples = surface[:, None] + disc[None, :, :1] * axis[:, None] + disc[None, :, 1:] * binormal[:, None]
@@ -246,11 +361,12 @@ def seal_surface(
     count = known.sum(axis=1)
     roughness = np.sqrt((residual**2 * known).sum(axis=1) / np.maximum(count, 1))
     curvature = np.linalg.eigvalsh(np.stack([np.stack([a, b / 2], -1), np.stack([b / 2, c], -1)], -2))
-    rim_gap = np.abs(curvature).max(axis=1) * cup_radius_m**2
+    rim_gap = np.maximum(np.abs(curvature).max(axis=1) * cup_radius_m**2, _rim_spread(a, b, c, cup_radius_m))
     tilt = np.arctan(np.hypot(d, e))
-    return (
+    ok = (
         (count >= MIN_KNOWN_SHARE * disc.shape[0])
         & (rim_gap <= max_gap_m)
         & (tilt <= max_tilt_rad)
         & (roughness <= max_roughness_m)
     )
+    return Seal(ok, rim_gap)

@@ -17,7 +17,9 @@ Choices where the text is vague, each made so that the grasp succeeds on a real 
   `seal_gap_m`), which is how curved tops are found; a detection marked `top_flat: false` gets none;
 - double suction is offered for big or heavy objects only (then preferred over single suction, as the
   paper says), magnetic grasps for thin metallic objects only (then preferred);
-- an object with another resting on it is tried after the free ones, whatever its score.
+- an object with another resting on it is tried after the free ones, whatever its score;
+- an object the image border cuts gets no grasp (`truncated`);
+- a suction-only tool may also come in sideways, on an object whose top takes no cup (`side_suction`).
 """
 
 from __future__ import annotations
@@ -39,13 +41,15 @@ from graspctl.core.physics import GRAVITY_M_S2
 from graspctl.core.sat import cuboids_intersect
 from graspctl.grippers.spec import GripperSpec
 from graspctl.pipeline.multimodal.cad_checks import close_on_model, seal_on_model
-from graspctl.pipeline.multimodal.faces import Face, camera_up, gravity_aligned, upward_faces
+from graspctl.pipeline.multimodal.faces import Face, camera_up, gravity_aligned, side_faces, upward_faces
 from graspctl.pipeline.multimodal.feasibility import (
     cup_fits,
     face_region,
     fingertip_space,
     holes_closed,
     seal_surface,
+    side_path_free,
+    squared_to_surface,
 )
 from graspctl.pipeline.multimodal.finger_ik import FingerPlacement
 from graspctl.pipeline.multimodal.magnetic import MetalRegion, metal_regions
@@ -79,6 +83,8 @@ PLANNER_NAME = "multimodal"
 STACKED_HEIGHT_M = 0.005  # an object whose bottom is this much above another's, touching it, rests on it
 MIN_SAMPLE_STEP_M = 0.001  # lambda and delta below this would sample a face finer than depth resolves
 PLANNED_MODALITIES = ("two_finger", "suction", "double_suction", "double_object_suction", "magnetic")
+TRUNCATED_POLICIES = ("skip", "last", "rank")
+SIDE_TIER = 2  # the preference tier of sideways suction: after every object's grasps from above
 
 
 MAGNET_OWNER_MARGIN_M = 0.01  # a metal region belongs to the object whose cuboid it lies within this far
@@ -110,8 +116,18 @@ class MultimodalOptions:
     magnet_max_size_m: float = 0.25
     magnet_margin_m: float = 0.003
     own_shadow_free: bool = True  # space the target itself hides from the camera is taken as free
-    truncated_last: bool = True  # objects the image border cuts (only partly seen) are planned last
+    # objects the image border cuts, seen only in part (their cuboid, centre and free space are
+    # guesses; on real frames mostly the robot's own arm, a monitor, a bin wall): "skip" gives them no
+    # grasp, "last" ranks them after all others, "rank" like any other
+    truncated: str = "skip"
     shadow_tolerance_m: float = 0.01  # an occluding point this close to the target's cuboid is the target
+    # an addition to the paper, whose approach is always from above: a suction-only tool also tries the
+    # side faces that look at the camera of an object whose top takes no cup (a capped bottle, a box on
+    # its edge), ranked after every top grasp in the scene; false gives the paper's planner alone
+    side_suction: bool = True
+    side_tilt_deg: float = 20.0  # a side face's normal within this of horizontal
+    side_clearance_m: float = 0.005  # the sideways tool passes this far from the support and the scene
+    side_flatness_weight: float = 1.0  # sideways, the score also counts the seal's flatness
     modalities: tuple[str, ...] | None = None  # restrict the gripper's modalities
     max_grasps_per_object: int = 10  # per modality; 0 keeps every feasible candidate
     object_weights: ObjectWeights = field(default_factory=ObjectWeights)
@@ -122,15 +138,20 @@ class MultimodalOptions:
         at_least("ring_step_m", self.ring_step_m, MIN_SAMPLE_STEP_M)
         within("up_angle_deg", self.up_angle_deg, 0, 90)
         within("seal_tilt_deg", self.seal_tilt_deg, 0, 90)
+        within("side_tilt_deg", self.side_tilt_deg, 0, 90)
+        if not isinstance(self.side_suction, bool):
+            raise ValueError(f"side_suction must be true or false, not {self.side_suction!r}")
         within("free_share", self.free_share, 0, 1)
         within("friction_margin", self.friction_margin, 0, 1)
         all_non_negative(self, [f.name for f in fields(self) if f.name.endswith(("_m", "_kg_m3"))])
         non_negative("friction", self.friction)
+        non_negative("side_flatness_weight", self.side_flatness_weight)
         if isinstance(self.max_grasps_per_object, bool) or not isinstance(self.max_grasps_per_object, int):
             raise ValueError(f"max_grasps_per_object must be an integer, not {self.max_grasps_per_object!r}")
         non_negative("max_grasps_per_object", self.max_grasps_per_object)
         for modality in self.modalities or ():
             one_of("modalities", modality, PLANNED_MODALITIES)
+        one_of("truncated", self.truncated, TRUNCATED_POLICIES)
 
     def to_params(self) -> dict:
         params = asdict(self)
@@ -185,6 +206,14 @@ class ModalityGrasps(NamedTuple):
     grasps: list[Grasp]
     faces: list[int]
     counts: dict[str, int]
+
+
+class SuctionChecks(NamedTuple):
+    """Which suction candidates are feasible (n,) bool, and each one's rim lift on the measured surface
+    (n,) float, NaN where the cup did not fit the face."""
+
+    feasible: np.ndarray
+    rim_lift_m: np.ndarray
 
 
 class OnSurface(NamedTuple):
@@ -254,9 +283,10 @@ class MultimodalPlanner:
                 magnetic = self._magnetic(objects, regions, up)
                 planned = [p.with_magnetic(magnetic.get(k, [])) for k, p in enumerate(planned)]
             clock.lap("magnetic")
-        pairs = self._double_object(planned) if "double_object_suction" in self.modalities else []
+        graspable = [p for p in planned if not (options.truncated == "skip" and p.target.detection.truncated)]
+        pairs = self._double_object(graspable) if "double_object_suction" in self.modalities else []
         clock.lap("double_object")
-        grasps = _ranked(planned, pairs, options)
+        grasps = _ranked(graspable, pairs, options)
         clock.lap("selection")
         params = options.to_params() | {"modalities_used": self.modalities, "up": up_source}
         summaries = [
@@ -395,7 +425,27 @@ class MultimodalPlanner:
             doubles = [self._double_suction(target, face, frame) for face in faces]
             tiered += [(0, grasp) for grasp in doubles if grasp is not None]
             clock.lap("double_suction")
+        if self._sideways(target, tiered):
+            sides = [
+                corrected_face(f, target.view)
+                for f in side_faces(detection.cuboid, frame.up, np.radians(options.side_tilt_deg))
+            ]
+            candidates = Candidates.concatenate(
+                "suction", [suction_candidates(face, options.ring_step_m) for face in sides]
+            )
+            planned = self._suction(target, sides, candidates, frame, clock, sideways=True)
+            tiered += [(SIDE_TIER, g) for g in planned.grasps]
+            counts |= {f"side_{key}": value for key, value in planned.counts.items()}
         return ObjectGrasps(target, tiered, best_suction, counts)
+
+    def _sideways(self, target: ScoredObject, tiered: list[tuple[int, Grasp]]) -> bool:
+        """Whether the object's side faces are tried: a suction-only tool that found no cup on top."""
+        return (
+            self.options.side_suction
+            and self.gripper.kind == "suction"
+            and "suction" in self.modalities
+            and not any(g.modality == "suction" for _, g in tiered)
+        )
 
     def _big_or_heavy(self, detection: Detection) -> bool:
         options, spec = self.options, self.gripper
@@ -592,9 +642,10 @@ class MultimodalPlanner:
         surface: np.ndarray,
         rotations: np.ndarray,
         frame: _Frame,
-    ) -> np.ndarray:
+        sideways: bool = False,
+    ) -> SuctionChecks:
         """Cup inside the face's visible region, flat on the depth image and, with a CAD model, sealing
-        on the model."""
+        on the model; `sideways`, also room for the tool on its way in from the side."""
         options, intrinsics, view = self.options, frame.intrinsics, target.view
         radius = self.gripper.cup_diameters_m[0] / 2
         fits = np.zeros(len(surface), bool)
@@ -611,8 +662,9 @@ class MultimodalPlanner:
                     intrinsics,
                 )
         flat = np.zeros(len(surface), bool)
+        lift = np.full(len(surface), np.nan)
         if fits.any():
-            flat[fits] = seal_surface(
+            seal = seal_surface(
                 surface[fits],
                 rotations[fits],
                 radius,
@@ -622,7 +674,21 @@ class MultimodalPlanner:
                 np.radians(options.seal_tilt_deg),
                 options.seal_roughness_m,
             )
+            flat[fits], lift[fits] = seal.ok, seal.rim_lift_m
         detection = target.detection
+        if sideways and flat.any():
+            corners = detection.cuboid.corners
+            flat[flat] = side_path_free(
+                surface[flat],
+                rotations[flat],
+                self.gripper.tool_radius_m(),
+                corners[np.argmin(corners @ frame.up)],
+                frame.up,
+                frame.free_space,
+                intrinsics,
+                options.side_clearance_m,
+                options.descent_m,
+            )
         if detection.mesh is not None and detection.pose is not None and flat.any():
             scene, pose = self.scenes.model(detection)
             flat[flat] = seal_on_model(
@@ -634,7 +700,7 @@ class MultimodalPlanner:
                 options.seal_gap_m,
                 np.radians(options.seal_tilt_deg),
             )
-        return fits & flat
+        return SuctionChecks(fits & flat, lift)
 
     def _suction(
         self,
@@ -643,21 +709,45 @@ class MultimodalPlanner:
         candidates: Candidates,
         frame: _Frame,
         clock: StageClock,
+        sideways: bool = False,
     ) -> ModalityGrasps:
         """Stages 4-6 for suction candidates: the cup fits the face's visible region and seals on the
-        measured surface (and the CAD model when there is one), then scores (eqs. 5, 6)."""
+        measured surface (and the CAD model when there is one), then scores (eqs. 5, 6); `sideways`
+        (side faces), the tool also has room on its way in."""
         options = self.options
         candidates, surface, counts = self._visible_on_surface(target, faces, candidates, frame, clock)
+        if sideways:
+            turned = squared_to_surface(
+                surface,
+                candidates.rotations,
+                self.gripper.cup_diameters_m[0] / 2,
+                frame.points,
+                frame.intrinsics,
+                np.radians(options.seal_tilt_deg),
+            )
+            candidates = replace(candidates, rotations=turned)
         clock.lap("refinement")
-        feasible = self._suction_checks(target, faces, candidates.face, surface, candidates.rotations, frame)
+        checks = self._suction_checks(
+            target, faces, candidates.face, surface, candidates.rotations, frame, sideways
+        )
+        feasible = checks.feasible
         counts["suction_feasible"] = int(feasible.sum())
         clock.lap("feasibility")
         numerosity = feasible.sum() / max(counts["suction_candidates"], 1)
         barycenter = barycenter_scores(candidates.offsets, candidates.face_radius)
         totals = grasp_totals(barycenter, numerosity, None, options.grasp_weights)
+        # sideways the seal carries the object's weight in shear: the flatter the surface under the
+        # cup (its rim's lift against the seal limit), the better
+        flatness = np.clip(
+            1 - np.nan_to_num(checks.rim_lift_m, nan=np.inf) / max(options.seal_gap_m, 1e-9), 0, 1
+        )
+        if sideways:
+            totals = totals + options.side_flatness_weight * flatness
         grasps, on_faces = [], []
         for i in [i for i in np.argsort(-totals, kind="stable") if feasible[i]]:
             scores = {"barycenter": float(barycenter[i]), "numerosity": float(numerosity)}
+            if sideways:
+                scores["flatness"] = float(flatness[i])
             grasps.append(
                 self._grasp(
                     [target],
@@ -687,7 +777,9 @@ class MultimodalPlanner:
         approach = -face.normal
         rotation = grasp_frame(np.cross(major, approach), approach)
         rotations = np.repeat(rotation[None], 2, axis=0)
-        if not self._suction_checks(target, [face], np.full(2, face.index), cups, rotations, frame).all():
+        if not self._suction_checks(
+            target, [face], np.full(2, face.index), cups, rotations, frame
+        ).feasible.all():
             return None
         joints = None
         if self.fingers.has_fingers:
@@ -821,19 +913,23 @@ def _metallic_mask(
 
 def _ranked(planned: list[ObjectGrasps], pairs: list[Grasp], options: MultimodalOptions) -> list[Grasp]:
     """Best first: a double-object pick when preferred, then objects free-first by total score (those
-    cut by the image border after all others), each object's grasps by preference tier and score (the
-    target's best grasp is rank 0)."""
+    cut by the image border after all others, with `truncated="last"`), each object's grasps by
+    preference tier and score (the target's best grasp is rank 0); sideways suction after every grasp
+    from above."""
     ordered = sorted(
         planned,
         key=lambda p: (
-            options.truncated_last and p.target.detection.truncated,
+            options.truncated == "last" and p.target.detection.truncated,
             not p.target.free,
             -p.target.scores["total"],
         ),
     )
     grasps = list(pairs) if options.prefer_double_object else []
+    sideways: list[Grasp] = []
     for result in ordered:
-        grasps += [g for _, g in sorted(result.tiered, key=lambda tg: (tg[0], -tg[1].score))]
+        tiered = sorted(result.tiered, key=lambda tg: (tg[0], -tg[1].score))
+        grasps += [g for tier, g in tiered if tier < SIDE_TIER]
+        sideways += [g for tier, g in tiered if tier >= SIDE_TIER]
     if not options.prefer_double_object:
         grasps += pairs
-    return grasps
+    return grasps + sideways

@@ -28,6 +28,13 @@ class NetOptions:
     max_grasps: int = 20
     device: str = "auto"  # cpu, cuda, or auto (a GPU when there is one)
     use_instance_mask: bool = False  # only surfaces mostly on the capture's instance mask (a workspace)
+    # a surface whose centre lies lower than this above the supporting plane (the dominant plane of the
+    # depth: the table or bin floor) is that plane or something beneath it (the table's front edge, the
+    # floor), no object's; None keeps every surface
+    above_support_m: float | None = 0.01
+    # a surface reaching this close to the image border is one the frame cuts: seen only in part, and on
+    # real frames mostly the robot's own arm or a bin's rim (0 keeps them)
+    border_px: int = 2
 
     def __post_init__(self) -> None:
         for name in ("surface_threshold", "nms_iou", "mask_threshold", "grasp_threshold", "threshold"):
@@ -35,7 +42,10 @@ class NetOptions:
         for name in ("max_surfaces", "candidates", "disk_samples", "max_grasps"):
             within(name, getattr(self, name), 1, 10_000)
         within("mask_margin_px", self.mask_margin_px, 0, 100)
+        within("border_px", self.border_px, 0, 100)
         non_negative("clearance_m", self.clearance_m)
+        if self.above_support_m is not None:
+            non_negative("above_support_m", self.above_support_m)
         non_negative("height_weight", self.height_weight)
         if not DEVICE_PATTERN.fullmatch(str(self.device)):
             raise ValueError(f"device must be auto, cpu, cuda or cuda:N, not {self.device!r}")
