@@ -7,8 +7,6 @@ from typing import Annotated
 
 import typer
 
-from graspctl.reports.demo import run_demo
-
 
 def demo_command(
     out: Annotated[
@@ -20,6 +18,8 @@ def demo_command(
 
     Example: graspctl demo -o out/demo
     """
+    from graspctl.reports.demo import run_demo  # the whole stack, imported only for this command
+
     result = run_demo(out, on_step=None if quiet else lambda step: typer.echo(step))
     typer.echo("")
     for scene, summary in result.summaries.items():

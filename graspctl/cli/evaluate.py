@@ -4,18 +4,16 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
 from rich.table import Table
 
 from graspctl.cli.outcome import options_named
-from graspctl.reports.detection_metrics import MatchOptions
-from graspctl.reports.evaluate import EvaluateOptions, evaluate
-from graspctl.reports.gate import GateOptions, read_baseline, regressions
-from graspctl.reports.html import row_title as _title
-from graspctl.reports.report import Report, write_report
+
+if TYPE_CHECKING:
+    from graspctl.reports.report import Report
 
 
 def evaluate_command(
@@ -40,6 +38,12 @@ def evaluate_command(
 
     Example: graspctl evaluate out/grasps --labels data/tabletop -o out/report --baseline base/report.json
     """
+    # the reports stack (pandas, matplotlib) is imported here, so that other commands start without it
+    from graspctl.reports.detection_metrics import MatchOptions
+    from graspctl.reports.evaluate import EvaluateOptions, evaluate
+    from graspctl.reports.gate import GateOptions, read_baseline, regressions
+    from graspctl.reports.report import write_report
+
     previous = read_baseline(baseline) if baseline is not None else None
     with options_named("evaluate"):
         gate, match = GateOptions(max_drop, max_slowdown), MatchOptions(min_iou, min_visible)
@@ -59,6 +63,8 @@ def evaluate_command(
 
 
 def _print(report: Report, folder: Path) -> None:
+    from graspctl.reports.html import row_title as _title
+
     console = Console()
     for kind in dict.fromkeys(r["kind"] for r in report.rows):
         rows = [r for r in report.rows if r["kind"] == kind]
