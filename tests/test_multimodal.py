@@ -575,3 +575,10 @@ def test_objects_cut_by_the_image_border_get_no_grasp_unless_asked():
     assert order("rank") == ["1", "0"]
     with pytest.raises(ValueError, match="truncated"):
         MultimodalOptions(truncated="never")
+
+
+def test_flatness_falls_from_one_to_zero_at_the_lift_limit():
+    from graspctl.pipeline.multimodal.scoring import flatness_scores
+
+    scores = flatness_scores(np.array([0.0, 0.00075, 0.0015, 0.003, np.nan]), 0.0015)
+    assert scores == pytest.approx([1.0, 0.5, 0.0, 0.0, 0.0])

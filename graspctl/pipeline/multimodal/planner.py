@@ -72,6 +72,7 @@ from graspctl.pipeline.multimodal.scoring import (
     barycenter_scores,
     collision_scores,
     depth_scores,
+    flatness_scores,
     grasp_totals,
     object_totals,
 )
@@ -736,11 +737,7 @@ class MultimodalPlanner:
         numerosity = feasible.sum() / max(counts["suction_candidates"], 1)
         barycenter = barycenter_scores(candidates.offsets, candidates.face_radius)
         totals = grasp_totals(barycenter, numerosity, None, options.grasp_weights)
-        # sideways the seal carries the object's weight in shear: the flatter the surface under the
-        # cup (its rim's lift against the seal limit), the better
-        flatness = np.clip(
-            1 - np.nan_to_num(checks.rim_lift_m, nan=np.inf) / max(options.seal_gap_m, 1e-9), 0, 1
-        )
+        flatness = flatness_scores(checks.rim_lift_m, options.seal_gap_m)
         if sideways:
             totals = totals + options.side_flatness_weight * flatness
         grasps, on_faces = [], []

@@ -70,6 +70,16 @@ def barycenter_scores(offsets: np.ndarray, face_radius: np.ndarray) -> np.ndarra
     return np.clip(1.0 - offsets / np.maximum(face_radius, 1e-9), 0.0, 1.0)
 
 
+def flatness_scores(rim_lift_m: np.ndarray, limit_m: float) -> np.ndarray:
+    """Sideways suction's seal score (n,): 1 where the rim meets the surface all round, falling
+    linearly to 0 at the seal's lift limit `limit_m`; 0 where the lift was not measured (NaN).
+    Sideways the seal carries the object's weight in shear, so the flatter surface is the better one.
+
+    rim_lift_m : (n,) float."""
+    lift = np.nan_to_num(np.asarray(rim_lift_m, dtype=float), nan=np.inf)
+    return np.clip(1.0 - lift / max(limit_m, 1e-9), 0.0, 1.0)
+
+
 def grasp_totals(
     barycenter: np.ndarray, numerosity: float, smaller_side: np.ndarray | None, weights: GraspWeights
 ) -> np.ndarray:
