@@ -114,7 +114,11 @@ def segment(capture: Capture, options: SegmentOptions = SegmentOptions()) -> Seg
             continue
         if support is not None and (mask & support).sum() < options.support_share * mask.sum():
             continue  # beside the table, not on it: the robot, shelves, the floor
-        if beyond is not None and _truncated(mask, options.border_px) and _reaches(mask, beyond, options):
+        if (
+            beyond is not None
+            and at_image_border(mask, options.border_px)
+            and _reaches(mask, beyond, options)
+        ):
             continue  # comes into view from beyond the table's edge and over it: the robot's own arm
         if capture.workspace_mask is not None and (mask & capture.workspace_mask).sum() < 0.5 * mask.sum():
             continue  # outside the workspace the recording declares
@@ -366,7 +370,7 @@ def _detection(
         metallic=metallic,
         mask=mask,
         top_flat=_flat_top(points, heights, normals, top, normal, options),
-        truncated=_truncated(mask, options.border_px),
+        truncated=at_image_border(mask, options.border_px),
     )
 
 
@@ -429,7 +433,7 @@ def _reaches(mask: np.ndarray, beyond: np.ndarray, options: SegmentOptions) -> b
     return int((grown & beyond).sum()) >= options.min_region_pixels
 
 
-def _truncated(mask: np.ndarray, border_px: int) -> bool:
+def at_image_border(mask: np.ndarray, border_px: int) -> bool:
     """Whether the region reaches within `border_px` of the image border, so that the camera sees only
     part of it: structure running out of view (a monitor, a keyboard, the table's edge) or an object
     the frame cuts, whose cuboid is only the part seen."""

@@ -71,12 +71,10 @@ def side_faces(cuboid: Cuboid, up: np.ndarray, max_tilt_rad: float) -> list[Face
     """Faces whose normal is within `max_tilt_rad` of horizontal and that face the camera (the origin):
     where a suction tool can come in sideways. Those facing the camera most squarely first."""
     up = np.asarray(up, dtype=float) / np.linalg.norm(up)
-    faces = []
-    for face in cuboid_faces(cuboid):
-        towards = -face.center / np.linalg.norm(face.center)
-        if abs(face.normal @ up) < np.sin(max_tilt_rad) and face.normal @ towards > 0:
-            faces.append(face)
-    return sorted(faces, key=lambda f: -(f.normal @ (-f.center / np.linalg.norm(f.center))))
+    every = cuboid_faces(cuboid)
+    facing = {f.index: float(f.normal @ -f.center) / np.linalg.norm(f.center) for f in every}
+    faces = [f for f in every if abs(f.normal @ up) < np.sin(max_tilt_rad) and facing[f.index] > 0]
+    return sorted(faces, key=lambda f: -facing[f.index])
 
 
 def camera_up(T_world_camera: np.ndarray | None) -> np.ndarray:

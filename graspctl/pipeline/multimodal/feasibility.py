@@ -218,15 +218,10 @@ def side_path_free(
     samples = outline[None] - steps[:, None, None, None] * approach[None, :, None]  # (steps, n, s, 3)
     above = ((samples - floor) @ up >= clearance_m).all(axis=(0, 2))
     measured = measured_at(points, intrinsics, samples)[..., 2]
+    flat = samples.reshape(-1, 3)
     with np.errstate(invalid="ignore", divide="ignore"):
-        pixels = intrinsics.project(samples.reshape(-1, 3)).reshape((*samples.shape[:-1], 2))
-        inside = (
-            (samples[..., 2] > 0)
-            & (pixels[..., 0] >= 0)
-            & (pixels[..., 0] <= intrinsics.width - 1)
-            & (pixels[..., 1] >= 0)
-            & (pixels[..., 1] <= intrinsics.height - 1)
-        )
+        pixels = np.nan_to_num(np.rint(intrinsics.project(flat)), nan=-1, posinf=-1, neginf=-1).astype(int)
+        inside = ((flat[:, 2] > 0) & intrinsics.in_image(pixels)).reshape(samples.shape[:-1])
         free = inside & np.isfinite(measured) & (measured >= samples[..., 2] + clearance_m)
     count = inside.sum(axis=2)
     seen = count >= MIN_KNOWN_SHARE * samples.shape[2]

@@ -737,13 +737,13 @@ class MultimodalPlanner:
         numerosity = feasible.sum() / max(counts["suction_candidates"], 1)
         barycenter = barycenter_scores(candidates.offsets, candidates.face_radius)
         totals = grasp_totals(barycenter, numerosity, None, options.grasp_weights)
-        flatness = flatness_scores(checks.rim_lift_m, options.seal_gap_m)
-        if sideways:
+        flatness = flatness_scores(checks.rim_lift_m, options.seal_gap_m) if sideways else None
+        if flatness is not None:
             totals = totals + options.side_flatness_weight * flatness
         grasps, on_faces = [], []
         for i in [i for i in np.argsort(-totals, kind="stable") if feasible[i]]:
             scores = {"barycenter": float(barycenter[i]), "numerosity": float(numerosity)}
-            if sideways:
+            if flatness is not None:
                 scores["flatness"] = float(flatness[i])
             grasps.append(
                 self._grasp(

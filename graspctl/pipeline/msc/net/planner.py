@@ -32,7 +32,7 @@ from graspctl.pipeline.msc.net.samples import MASK_STRIDE, network_input
 from graspctl.pipeline.msc.net.targets import decode_boxes, decode_grasps
 from graspctl.pipeline.msc.scoring import hand_clear
 from graspctl.pipeline.msc.surfaces import Surface, strided_points, surface_from_mask, up_in_camera
-from graspctl.pipeline.segmentation import SegmentOptions, fit_table_plane
+from graspctl.pipeline.segmentation import SegmentOptions, at_image_border, fit_table_plane
 from graspctl.pipeline.timing import StageClock
 
 PLANNER_NAME = "msc-net"
@@ -98,7 +98,7 @@ class NetPlanner:
         for mask, score in detect_masks(self.model, prototypes, outputs, capture.depth.shape, self.options):
             if region is not None and region[mask].mean() < 0.5:
                 continue
-            if _at_border(mask, self.options.border_px):
+            if at_image_border(mask, self.options.border_px):
                 continue
             surface = surface_from_mask("", mask, grid, capture.intrinsics, GRID_STRIDE)
             if surface is None or surface.normal @ -surface.view.centre <= 0:
@@ -203,14 +203,6 @@ class NetPlanner:
         scores, poses = np.concatenate(all_scores, axis=1), np.concatenate(all_poses, axis=1)
         order = np.argsort(-scores, axis=1)[:, : self.options.candidates]
         return np.take_along_axis(scores, order, axis=1), np.take_along_axis(poses, order[..., None], axis=1)
-
-
-def _at_border(mask: np.ndarray, border_px: int) -> bool:
-    """Whether the mask (H, W) bool reaches within `border_px` of the image border (never for 0)."""
-    if border_px <= 0:
-        return False
-    b = border_px
-    return bool(mask[:b].any() or mask[-b:].any() or mask[:, :b].any() or mask[:, -b:].any())
 
 
 def _shrunk(mask: np.ndarray, margin_px: int) -> np.ndarray:
