@@ -1,6 +1,7 @@
 """Spheres planner time per object on the six real three-view objects (registered once, outside the
 timing): Panda with the paper's 64 orientation samples (24 distinct) and Allegro with its 5832 (2916
-distinct), each times 1000 position samples, every candidate evaluated.
+distinct), each times 1000 position samples, every candidate evaluated, then the closing stage (the
+best candidates closed on the full cloud until one holds; `--no-close` leaves it out).
 
 Usage: .venv/bin/python benchmarks/spheres.py [--objects banana,mug]
 Target: Panda at most 0.1 s and Allegro at most 10 s per object on the 2-core reference machine.
@@ -16,6 +17,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from graspctl.grippers.registry import load_gripper
 from graspctl.pipeline.spheres.planner import SpheresPlanner, object_clouds
+from graspctl.pipeline.spheres.search import SpheresOptions
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "sorour-3view"
 
@@ -24,12 +26,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--objects", default="")
     parser.add_argument("--grippers", default="panda,allegro")
+    parser.add_argument("--no-close", action="store_true", help="the paper's search alone")
     args = parser.parse_args()
     wanted = {o for o in args.objects.split(",") if o}
     clouds = [c for c in object_clouds(DATA) if not wanted or c.name in wanted]
-    planners = {g: SpheresPlanner(load_gripper(g)) for g in args.grippers.split(",")}
-    header = f"{'object':18s} {'gripper':8s} {'candidates':>10s} {'free':>8s} {'time s':>7s}"
-    print(f"{header}  (collision s, metrics s)")
+    options = SpheresOptions(close_check=not args.no_close)
+    planners = {g: SpheresPlanner(load_gripper(g), options) for g in args.grippers.split(",")}
+    header = f"{'object':18s} {'gripper':8s} {'candidates':>10s} {'free':>8s} {'closed':>6s} {'time s':>7s}"
+    print(f"{header}  (collision s, metrics s, closing s)")
     for cloud in clouds:
         for name, planner in planners.items():
             plan = planner.plan(cloud)
@@ -37,7 +41,8 @@ def main() -> None:
             scores = plan.objects[0]["scores"]
             print(
                 f"{cloud.name:18s} {name:8s} {scores['candidates']:10d} {scores['collision_free']:8d} "
-                f"{t['total']:7.3f}  ({t['collision']:.3f}, {t['metrics']:.3f})"
+                f"{scores.get('closed', 0):6d} {t['total']:7.3f}  "
+                f"({t['collision']:.3f}, {t['metrics']:.3f}, {t.get('closing', 0.0):.3f})"
             )
 
 

@@ -145,9 +145,11 @@ def test_hand_grasps_need_a_free_pose_and_antipodal_jaws():
     assert verdict.valid and verdict.target == "box", verdict.reason
     sunk = Grasp("box", "hand", position + np.array([0, 0, 0.05]), rotation, 1.0, pose_frame="panda_hand")
     verdict = _check(sunk, _scene(BOX), panda)
-    assert not verdict.valid and "inside box" in verdict.reason  # the palm would be in the box
+    assert not verdict.valid and "of box inside the open gripper" in verdict.reason  # the palm in the box
     turned = Grasp("box", "hand", target - np.eye(3) @ model.workspace_centroid, np.eye(3), 1.0)
-    assert not _check(turned, _scene(BOX), panda).valid  # across the 8 cm side: the jaws land on the box
+    wide = _label("box", (0.05, 0.09, 0.1), (0, 0, 0.95))  # 9 cm across the jaws' 8 cm opening
+    verdict = _check(turned, _scene(wide), panda)
+    assert not verdict.valid and "inside the open gripper" in verdict.reason  # the jaws land on the box
 
 
 def test_narrowest_width_is_the_smaller_side_seen_from_above_at_any_yaw():

@@ -9,6 +9,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import open3d as o3d
+import pandas as pd
 import pytest
 
 from graspctl.core.labels import SceneLabels
@@ -181,7 +182,7 @@ def test_spheres_plans_every_real_object_collision_free_with_both_grippers(tmp_p
     clouds = {c.name: c for c in object_clouds(registered)}
     assert len(clouds) == 6
     # the Panda plans on the raw view sets (registered inline), the Allegro on register-views' output
-    for gripper, source, extra in (("panda", data, []), ("allegro", registered, ["--param", "grid_steps=4"])):
+    for gripper, source, extra in (("panda", data, []), ("allegro", registered, ["--param", "grid_steps=8"])):
         out = tmp_path / gripper
         result = run(
             "plan", source, "--planner", "spheres", "--gripper", gripper, "-o", out, "-q", "--png", *extra
@@ -203,6 +204,23 @@ def test_spheres_plans_every_real_object_collision_free_with_both_grippers(tmp_p
             gaps = np.linalg.norm(local[:, None, None] - model.sphere_centres[None], axis=3)
             assert (gaps < model.sphere_radii[None]).any(), (gripper, name)
             assert cv2.imread(str(out / f"{name}.png")) is not None
+            # the closing stage's record: one finger per contact, every joint where it stopped
+            assert (
+                grasp.contact_fingers is not None and len(grasp.contact_fingers) == len(grasp.contacts) >= 2
+            )
+            assert grasp.contact_fingers[0] == load_gripper(gripper).fingertip_frames[0]
+            assert set(grasp.closed_joints or {}) == set(model.joint_names)
+    # evaluate on the real clouds as ground truth (the raw sets registered by evaluate, and register-views'
+    # output, where each gripper planned): every grasp closes on its object
+    for gripper, source in (("panda", data), ("allegro", registered)):
+        report = tmp_path / f"report-{gripper}"
+        result = run("evaluate", tmp_path / gripper, "--labels", source, "-o", report)
+        assert result.returncode == 0, result.stderr
+        captures = pd.read_csv(report / "grasp_captures.csv")
+        assert len(captures) == 6 and set(captures.gripper) == {gripper}
+        assert captures.valid.all(), captures[~captures.valid][["capture", "reason"]]
+        assert captures.reason.str.contains("close on the target").all()
+        assert "reach_valid" in captures  # the paper's own reach test, beside
 
 
 def test_a_batch_of_view_sets_with_broken_ones_plans_all_the_others(tmp_path):

@@ -39,6 +39,8 @@ class Grasp:
     contacts: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     cup_pattern: list[int] | None = None
     joints: dict[str, float] | None = None
+    closed_joints: dict[str, float] | None = None  # where the fingers stopped when closed on the object
+    contact_fingers: list[str] | None = None  # with closed_joints: the finger that made each contact
     scores: dict[str, float] = field(default_factory=dict)
     rank: int = 0
 

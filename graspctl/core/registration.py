@@ -36,3 +36,4 @@ class RegistrationResult:
     reconciled_by: str  # "pose graph", "pairwise to the reference" or "initial"
     timing_s: dict[str, float]
     warnings: list[str] = field(default_factory=list)
+    object_dense: PointCloud | None = None  # the object at full resolution (for checks at a pose)

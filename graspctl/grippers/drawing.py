@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from graspctl.grippers.kinematics import GripperKinematics, package_dirs
+from graspctl.grippers.kinematics import GripperKinematics, frames_below, package_dirs
 from graspctl.grippers.spec import GripperSpec
 from graspctl.io.atomic import save_figure_atomic
 
@@ -35,7 +35,7 @@ def collision_bodies(spec: GripperSpec, q: np.ndarray | None = None) -> list[tup
     pin.updateFramePlacements(model, data)
     pin.updateGeometryPlacements(model, data, geometry, geometry_data)
     base_inv = data.oMf[model.getFrameId(spec.base_frame)].inverse()
-    keep = _below(model, model.getFrameId(spec.base_frame))
+    keep = frames_below(model, model.getFrameId(spec.base_frame))
     bodies = []
     for index, obj in enumerate(geometry.geometryObjects):
         if obj.parentFrame not in keep:
@@ -43,22 +43,6 @@ def collision_bodies(spec: GripperSpec, q: np.ndarray | None = None) -> list[tup
         pose = (base_inv * geometry_data.oMg[index]).homogeneous
         bodies.append((model.frames[obj.parentFrame].name, _geometry_triangles(obj, pose)))
     return [(name, b) for name, b in bodies if b is not None]
-
-
-def _below(model: Any, base: int) -> set[int]:
-    """Frames at or below `base` in the kinematic tree (the hand, not the arm it is mounted on)."""
-    keep = set()
-    for frame in range(len(model.frames)):
-        current, seen = frame, 0
-        while seen < len(model.frames):
-            if current == base:
-                keep.add(frame)
-                break
-            parent = model.frames[current].parentFrame
-            if parent == current:
-                break
-            current, seen = parent, seen + 1
-    return keep
 
 
 def _geometry_triangles(obj: Any, pose: np.ndarray) -> np.ndarray | None:

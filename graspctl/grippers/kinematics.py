@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -120,6 +121,39 @@ class GripperKinematics:
             if free_approach:
                 offset += float(dq[-1])
         return IkResult(q, False, error, iterations, offset)
+
+
+def finger_frames(kinematics: GripperKinematics, tips: list[str]) -> list[set[str]]:
+    """For each fingertip, the frames from it up to (not including) the frames every finger shares."""
+    model = kinematics.model
+    chains = []
+    for tip in tips:
+        frame, chain = model.getFrameId(tip), []
+        while True:
+            chain.append(model.frames[frame].name)
+            parent = model.frames[frame].parentFrame
+            if parent == frame:
+                break
+            frame = parent
+        chains.append(chain)
+    shared = set.intersection(*(set(c) for c in chains)) if len(chains) > 1 else set()
+    return [set(c) - shared for c in chains]
+
+
+def frames_below(model: Any, base: int) -> set[int]:
+    """Frames at or below `base` in the kinematic tree (the hand, not the arm it is mounted on)."""
+    keep = set()
+    for frame in range(len(model.frames)):
+        current, seen = frame, 0
+        while seen < len(model.frames):
+            if current == base:
+                keep.add(frame)
+                break
+            parent = model.frames[current].parentFrame
+            if parent == current:
+                break
+            current, seen = parent, seen + 1
+    return keep
 
 
 def package_dirs() -> list[str]:

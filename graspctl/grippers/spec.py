@@ -55,6 +55,9 @@ class GripperSpec:
     fingertip_frames: list[str] = field(default_factory=list)
     tip_frame_inset_m: float = 0.0  # from a fingertip frame to the finger's inner (contact) surface
     joints: list[str] | None = None  # the gripper's joints in a larger URDF; the others are locked
+    # where each closing joint goes when the fingers close: a value, or "upper"/"lower" for its limit;
+    # joints not named (an Allegro finger's spread) keep their open value
+    closed_joints: dict[str, float | str] | None = None
     collision: list[CollisionPrimitive] = field(default_factory=list)
     source: str | None = None  # the YAML file it came from
 
@@ -74,6 +77,13 @@ class GripperSpec:
             positive("cup_diameters_m", diameter)
         if self.cup_layout is not None and not np.isfinite(self.cup_layout).all():
             raise ValueError("cup_layout must hold finite cup centres")
+        for joint, value in (self.closed_joints or {}).items():
+            if value not in ("upper", "lower") and (
+                isinstance(value, bool) or not isinstance(value, int | float)
+            ):
+                raise ValueError(
+                    f"closed_joints[{joint!r}] must be a joint value or upper/lower, not {value!r}"
+                )
         if not isinstance(self.magnet, bool):
             raise ValueError(f"magnet must be true or false, not {self.magnet!r}")
 

@@ -39,6 +39,8 @@ def grasp_to_dict(grasp: Grasp) -> dict[str, Any]:
         "contacts": np.asarray(grasp.contacts, dtype=float).reshape(-1, 3).tolist(),
         "cup_pattern": grasp.cup_pattern,
         "joints": grasp.joints,
+        "closed_joints": grasp.closed_joints,
+        "contact_fingers": grasp.contact_fingers,
         "score": float(grasp.score),
         "scores": {k: float(v) for k, v in grasp.scores.items()},
     }
@@ -104,6 +106,8 @@ def _grasp_from_dict(data: dict) -> Grasp:
         contacts=np.asarray(data["contacts"], dtype=float).reshape(-1, 3),
         cup_pattern=data["cup_pattern"],
         joints=data["joints"],
+        closed_joints=data.get("closed_joints"),
+        contact_fingers=data.get("contact_fingers"),
         score=data["score"],
         scores=data["scores"],
     )
@@ -184,6 +188,25 @@ def validate(data: Any, path: Path) -> None:
         contacts = np.asarray(grasp["contacts"], dtype=float)
         if contacts.size and (contacts.ndim != 2 or contacts.shape[1] != 3):
             fail(f"{where}.contacts must be a list of 3-D points")
+        _check_optional(grasp, where, fail, len(contacts))
+
+
+def _check_optional(grasp: dict, where: str, fail: Callable[[str], NoReturn], contacts: int) -> None:
+    """The fields a closing adds (older files lack them): closed joint values, and one finger name
+    per contact."""
+    closed = grasp.get("closed_joints")
+    if closed is not None and (
+        not isinstance(closed, dict)
+        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in closed.values())
+    ):
+        fail(f"{where}.closed_joints must map joint names to numbers")
+    fingers = grasp.get("contact_fingers")
+    if fingers is not None and (
+        not isinstance(fingers, list)
+        or not all(isinstance(f, str) for f in fingers)
+        or len(fingers) != contacts
+    ):
+        fail(f"{where}.contact_fingers must name one finger per contact")
 
 
 def _check_keys(data: dict, spec: dict, prefix: str, fail: Callable[[str], NoReturn]) -> None:

@@ -25,6 +25,10 @@ def write_registration(
     for name, cloud in (("object", result.object_cloud), ("table", result.table_cloud)):
         write_ply(folder / f"{name}.ply", cloud)
         write_pcd(folder / f"{name}.pcd", cloud)
+    clouds = {"object": ["object.ply", "object.pcd"], "table": ["table.ply", "table.pcd"]}
+    if result.object_dense is not None:
+        write_ply(folder / "object_dense.ply", result.object_dense)
+        clouds["object_dense"] = ["object_dense.ply"]
     data = {
         "schema": SCHEMA,
         "name": result.name,
@@ -49,7 +53,7 @@ def write_registration(
         ],
         "table_plane": np.asarray(result.table_plane).tolist(),
         "points": {"object": len(result.object_cloud), "table": len(result.table_cloud)},
-        "clouds": {"object": ["object.ply", "object.pcd"], "table": ["table.ply", "table.pcd"]},
+        "clouds": clouds,
         "timing_s": result.timing_s,
         "warnings": result.warnings,
     }

@@ -43,6 +43,7 @@ class RegistrationOptions:
     cluster_min_points: int = 15
     object_points: int = 500
     table_points: int = 500
+    dense_voxel_m: float = 0.002  # the object's dense cloud: every view's points near it, one per voxel
     table_radius_m: float = 0.25  # table points kept around the object
     roi_radius_m: float = 0.3  # each view is cropped to this radius around its median point
     crop_margin_m: float = 0.1  # table kept around the object for global registration
@@ -148,6 +149,7 @@ def register(
     warnings = _alignment_warnings(prepared, initial, chosen.edges, options, allow_poor)
     merged = [_transformed(view.fine, chosen.poses[k]) for k, view in enumerate(prepared)]
     plane, object_cloud, table_cloud = _extract(merged, options)
+    dense = _dense_object(prepared, chosen.poses, object_cloud, options)
     clock.lap("extract")
     return RegistrationResult(
         name=views.name,
@@ -157,6 +159,7 @@ def register(
         table_plane=plane,
         object_cloud=object_cloud,
         table_cloud=table_cloud,
+        object_dense=dense,
         merged_views=[_to_cloud(m) for m in merged],
         initial_from=initial.source,
         reconciled_by=chosen.name,
@@ -259,6 +262,7 @@ class _View:
     coarse: list[Any]  # open3d clouds, one per coarse scale
     fine: Any  # open3d cloud
     objects: Any  # open3d cloud: the fine points standing above the view's table plane
+    full: np.ndarray  # (n, 3) float: the view's points in its region of interest, at full resolution
 
 
 def fit_plane(cloud: Any, threshold_m: float, iterations: int) -> tuple[np.ndarray, list[int]]:
@@ -287,7 +291,8 @@ def _prepare(cloud: PointCloud, options: RegistrationOptions) -> _View:
     plane, _ = fit_plane(fine, options.table_threshold_m, options.plane_iterations)
     height = np.abs(np.asarray(fine.points) @ plane[:3] + plane[3])
     objects = fine.select_by_index(np.flatnonzero(height > 2 * options.min_object_height_m))
-    return _View(coarse, fine, objects if len(objects.points) >= options.cluster_min_points else fine)
+    chosen = objects if len(objects.points) >= options.cluster_min_points else fine
+    return _View(coarse, fine, chosen, np.asarray(points[keep], dtype=float))
 
 
 def _level(cloud: Any, voxel: float, options: RegistrationOptions) -> Any:
@@ -692,6 +697,30 @@ def _extract(merged: list[Any], options: RegistrationOptions) -> tuple[np.ndarra
     obj = _at_most(obj, options.object_points)
     table = _at_most(table, options.table_points)
     return plane, _to_cloud(obj), _to_cloud(table)
+
+
+def _dense_object(
+    views: list[_View], poses: np.ndarray, object_cloud: PointCloud, options: RegistrationOptions
+) -> PointCloud:
+    """The object at full resolution: every view's points (in the reference frame, `poses` (v, 4, 4))
+    within `voxel_m` of the extracted object's points, one per `dense_voxel_m` voxel. The extracted
+    object has `object_points` points for the planners' searches; checks at a chosen pose want the
+    surface between them."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(object_cloud.points)
+    merged = np.vstack(
+        [view.full @ pose[:3, :3].T + pose[:3, 3] for view, pose in zip(views, poses, strict=True)]
+    )
+    low, high = (
+        object_cloud.points.min(axis=0) - options.voxel_m,
+        object_cloud.points.max(axis=0) + options.voxel_m,
+    )
+    merged = merged[((merged >= low) & (merged <= high)).all(axis=1)]
+    distance, _ = tree.query(merged, distance_upper_bound=options.voxel_m)
+    near = merged[np.isfinite(distance)]
+    _, first = np.unique(np.floor(near / options.dense_voxel_m).astype(np.int64), axis=0, return_index=True)
+    return PointCloud(near[np.sort(first)].astype(np.float32))
 
 
 def _at_most(cloud: Any, count: int) -> Any:

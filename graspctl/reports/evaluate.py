@@ -32,6 +32,8 @@ from graspctl.reports.plots import summary_figures
 from graspctl.reports.points_truth import measured_rest
 from graspctl.reports.registration_metrics import score_registration
 from graspctl.reports.report import Report
+from graspctl.reports.views_truth import SCENARIO as VIEWS_SCENARIO
+from graspctl.reports.views_truth import holds_view_sets, view_set_truth
 
 
 @dataclass(frozen=True)
@@ -47,10 +49,17 @@ class Truth:
     scenario: str
     by_capture: dict[str, GroundTruth]
     mesh_root: Path | None  # where the labels' mesh references resolve
+    notes: list[str] = field(default_factory=list)  # what could not be made ground truth
 
 
 def load_ground_truth(path: str | Path) -> Truth:
-    """Ground truth by capture id from a labelled dataset or any labelled source."""
+    """Ground truth by capture id from a labelled dataset, any labelled source, or a folder of three-view
+    sets (their registered measured surface, `views_truth`)."""
+    if holds_view_sets(path):
+        by_capture, notes = view_set_truth(path)
+        if not by_capture:
+            raise InputError(path, "holds no three-view set that registers")
+        return Truth(VIEWS_SCENARIO, by_capture, None, notes)
     source = open_captures(path)
     try:
         if isinstance(source, DatasetSource):
@@ -87,6 +96,7 @@ def evaluate(results: str | Path, labels: str | Path, options: EvaluateOptions =
     truth = load_ground_truth(labels)
     report = Report(rows=[], inputs={"results": str(results), "labels": str(labels)})
     report.calibration_s = calibration_seconds()
+    report.notes += truth.notes
     detection_files = sorted(results.rglob(f"*{DETECTIONS_SUFFIX}")) if results.is_dir() else [results]
     detection_files = [f for f in detection_files if f.name.endswith(DETECTIONS_SUFFIX)]
     if detection_files:
@@ -106,7 +116,11 @@ def evaluate(results: str | Path, labels: str | Path, options: EvaluateOptions =
         raise InputError(results, "holds no result files this graspctl can evaluate")
     if options.figures:
         report.figures |= summary_figures(report)
-        if "grasp_captures" in report.tables and len(report.tables["grasp_captures"]):
+        if (
+            "grasp_captures" in report.tables
+            and len(report.tables["grasp_captures"])
+            and truth.scenario != VIEWS_SCENARIO  # unorganised clouds: no image to draw grasps on
+        ):
             report.figures |= best_and_worst(report.tables["grasp_captures"], Path(labels))
     return report
 

@@ -11,6 +11,12 @@ poses, the table plane, bin walls), never on the planner's own inputs.
 - double suction: both cups valid on the target; double-object suction: each cup valid on its own object;
 - magnetic: the magnet point lies on a metallic target;
 - and the target must be free: no other object rests on it.
+- hand and jaw poses (the spheres planner): the open gripper's collision bodies hold no surface point
+  (deeper than 0.5 mm in a mesh, 2 mm in measured points) and stay above the table, and its fingers,
+  closed joint by joint on the target's surface points (`grippers.closing`), hold it: no finger on
+  another body first, the thumb and another finger on the target, contacts that oppose. The spheres
+  paper's own reach test (three fingertip workspaces on the target, the thumb opposing) is reported
+  beside it (`reach_valid`);
 - multi-cup (the multi-cup paper's planning accuracy): at least one active cup seals on the target, the
   object the grasp names or, for planners that name none, the one under the hand's centre; an active
   cup landing on another object is reported (`off_target`); whether the target is free is not part of
@@ -19,7 +25,7 @@ poses, the table plane, bin walls), never on the planner's own inputs.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -28,8 +34,9 @@ import numpy as np
 from graspctl.core.cuboid import Cuboid
 from graspctl.core.grasp import Grasp
 from graspctl.core.labels import ObjectLabel, SceneLabels
-from graspctl.core.meshes import box
+from graspctl.core.meshes import Mesh, box
 from graspctl.core.transforms import plane_basis
+from graspctl.grippers.closing import ClosingOptions, ClosingScene, closing_model
 from graspctl.grippers.spec import GripperSpec
 from graspctl.io.mesh_files import read_mesh
 from graspctl.reports.points_truth import MEASURED_ID
@@ -56,12 +63,20 @@ class CheckOptions:
     ring_points: int = 16
 
 
+SURFACE_SPACING_M = 0.002  # a mesh's surface points for closing fingers on: about one per this square
+# how deep a surface point may lie inside the open gripper: meshes are exact, measured points are not
+MESH_INSIDE_M = 0.0005
+POINTS_INSIDE_M = 0.002
+MAX_SURFACE_POINTS = 60_000
+
+
 @dataclass
 class Verdict:
     valid: bool
     reason: str
     target: str | None = None  # ground-truth object id the grasp acts on
     off_target: bool = False  # an active cup lands on another object
+    details: dict[str, Any] = field(default_factory=dict)  # further per-capture fields of the check
 
 
 class TruthScene(Protocol):
@@ -90,6 +105,10 @@ class TruthScene(Protocol):
 
     def narrowest_width(self, object_id: str) -> float: ...
 
+    def surface_points(self, body: str) -> np.ndarray: ...
+
+    def bodies(self) -> list[str]: ...
+
     def label(self, object_id: str) -> ObjectLabel: ...
 
 
@@ -117,10 +136,13 @@ class GroundTruthScene:
             self.meshes[obj.object_id] = (moved, triangles)
         if labels.table_plane is not None:
             self._add(TABLE_ID, *_table_slab(np.asarray(labels.table_plane, dtype=float)))
+        self._statics: list[tuple[np.ndarray, np.ndarray]] = []
+        self._surfaces: dict[str, np.ndarray] = {}
         for static in labels.extras.get("static", []):
             cuboid = Cuboid.from_dict(static["cuboid"])
             mesh = box(tuple(cuboid.extents), spacing=1.0)
             self._add(STATIC_ID, mesh.vertices @ cuboid.axes.T + cuboid.centroid, mesh.triangles)
+            self._statics.append((mesh.vertices @ cuboid.axes.T + cuboid.centroid, mesh.triangles))
         self.up = (
             np.asarray(labels.table_plane[:3], dtype=float)
             if labels.table_plane is not None
@@ -205,8 +227,28 @@ class GroundTruthScene:
         extents = np.ptp(flat @ np.stack([np.cos(angles), np.sin(angles)]), axis=0)
         return float(extents.min())
 
+    def bodies(self) -> list[str]:
+        """Every body with surface points: the labelled objects and the static structure (bin walls)."""
+        return [*self.meshes, *([STATIC_ID] if self._statics else [])]
+
+    def surface_points(self, body: str) -> np.ndarray:
+        """(n, 3) points spread over a body's surface, about one per `SURFACE_SPACING_M` square (at
+        most `MAX_SURFACE_POINTS`), the same for every call."""
+        if body not in self._surfaces:
+            mesh = _joined(self._statics) if body == STATIC_ID else Mesh(*self.meshes[body])
+            count = int(min(MAX_SURFACE_POINTS, max(100, mesh.triangle_areas.sum() / SURFACE_SPACING_M**2)))
+            self._surfaces[body] = mesh.sample_surface(count, np.random.default_rng(0))[0]
+        return self._surfaces[body]
+
     def label(self, object_id: str) -> ObjectLabel:
         return self.labels.by_id(object_id)
+
+
+def _joined(parts: list[tuple[np.ndarray, np.ndarray]]) -> Mesh:
+    """Several meshes (vertices, triangles) as one."""
+    offsets = np.cumsum([0] + [len(v) for v, _ in parts[:-1]])
+    triangles = np.vstack([t + o for (_, t), o in zip(parts, offsets, strict=True)])
+    return Mesh(np.vstack([v for v, _ in parts]), triangles)
 
 
 def _object_mesh(obj: ObjectLabel, mesh_root: Path | None, cache: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -408,13 +450,59 @@ def _multi_cup(grasp: Grasp, scene: TruthScene, gripper: GripperSpec, options: C
 
 
 def _hand(grasp: Grasp, scene: TruthScene, gripper: GripperSpec, options: CheckOptions) -> Verdict:
-    """A gripper-frame pose with open fingers (the spheres planner): the gripper's links at the pose
-    must be free of the true meshes and the table; a jaw gripper then closes onto the target with
-    antipodal contacts; a hand needs three fingertip workspaces on the target's surface with the thumb
-    opposing the others."""
+    """A gripper-frame pose with open fingers (the spheres planner): the gripper's collision bodies at
+    the pose must hold no point of the true bodies and stay above the table, and the fingers, closed on
+    the target, must hold it (`grippers.closing`); the paper's reach test goes with it in `details`."""
     from graspctl.pipeline.spheres.hand_model import hand_model_for
 
     model = hand_model_for(gripper)
+    reach = _reach(grasp, scene, gripper, model, options)
+    details = {"reach_valid": reach.valid, "reach_reason": reach.reason}
+    target = _nearest_object(scene, grasp.rotation @ model.workspace_centroid + grasp.position)
+    if target is None:
+        return Verdict(False, "no labelled object", None, details=details)
+    closing_options = ClosingOptions(inside_m=MESH_INSIDE_M if scene.kind == "mesh" else POINTS_INSIDE_M)
+    closing = closing_model(gripper).close(_pose(grasp), _closing_scene(scene, target), closing_options)
+    details["closing_contacts"] = len(closing.contacts)
+    return Verdict(closing.holds, closing.reason, target, details=details)
+
+
+def _pose(grasp: Grasp) -> np.ndarray:
+    pose = np.eye(4)
+    pose[:3, :3], pose[:3, 3] = grasp.rotation, grasp.position
+    return pose
+
+
+_CLOSING_SCENES: list[tuple[TruthScene, str, ClosingScene]] = []  # the last one built, per process
+
+
+def _closing_scene(scene: TruthScene, target: str) -> ClosingScene:
+    """The target's surface points, every other body's and the table, for closing fingers on (the
+    last one is kept: the grasp files of one capture share it)."""
+    if _CLOSING_SCENES and _CLOSING_SCENES[0][0] is scene and _CLOSING_SCENES[0][1] == target:
+        return _CLOSING_SCENES[0][2]
+    others = {body: scene.surface_points(body) for body in scene.bodies() if body != target}
+    plane = None if scene.labels.table_plane is None else np.asarray(scene.labels.table_plane, dtype=float)
+    built = ClosingScene(scene.surface_points(target), plane, others, target_name=target)
+    _CLOSING_SCENES[:] = [(scene, target, built)]
+    return built
+
+
+def _nearest_object(scene: TruthScene, point: np.ndarray) -> str | None:
+    """The labelled object whose surface comes nearest the point (the hand's workspace centre)."""
+    distances = {
+        obj.object_id: float(np.linalg.norm(scene.surface_points(obj.object_id) - point, axis=1).min())
+        for obj in scene.labels.objects
+    }
+    return min(distances, key=lambda k: distances[k]) if distances else None
+
+
+def _reach(
+    grasp: Grasp, scene: TruthScene, gripper: GripperSpec, model: Any, options: CheckOptions
+) -> Verdict:
+    """The spheres paper's success test: the gripper's point model at the pose is above the table and
+    outside every body; then a jaw gripper closes onto the target with antipodal contacts, and a hand
+    needs three fingertip workspaces on the target's surface with the thumb opposing the others."""
     pose_points = model.cloud @ grasp.rotation.T + grasp.position
     if scene.labels.table_plane is not None:
         plane = np.asarray(scene.labels.table_plane, dtype=float)

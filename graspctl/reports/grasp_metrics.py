@@ -97,6 +97,7 @@ def score_file(item: FileToScore) -> ScoredFile:
             | {"modality": plan.best.modality, "valid": verdict.valid, "reason": verdict.reason}
             | {"target": verdict.target, "object_id": plan.best.object_id, "score": plan.best.score}
             | {"off_target": verdict.off_target}
+            | verdict.details
         )
     capture_row |= volume
     picked: set[str] = set()
@@ -298,6 +299,12 @@ def summary_row(
     if any("within_volume" in r for r in rows):  # the paper's robot results count such objects only
         record["n_within_volume"] = len(within)
         record["success_rate_within_volume"] = float(np.mean(within)) if within else float("nan")
+    if any("reach_valid" in r for r in rows):  # hand poses: the spheres paper's reach test, beside closing
+        reach = [bool(r.get("reach_valid", False)) for r in rows]
+        record["reach_success_rate"] = float(np.mean(reach))
+        inside = [bool(r.get("reach_valid", False)) for r in rows if r.get("within_volume")]
+        if inside:
+            record["reach_success_rate_within_volume"] = float(np.mean(inside))
     if chosen.get("multi_cup"):  # the multi-cup paper's motivation: cups on objects not picked
         record["n_multi_cup"] = chosen["multi_cup"]
         record["off_target_rate"] = float(np.mean([bool(r.get("off_target")) for r in rows]))

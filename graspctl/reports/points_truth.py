@@ -220,6 +220,14 @@ class PointsGroundTruthScene:
                 return False
         return True
 
+    def bodies(self) -> list[str]:
+        """Every body: the labelled objects and the measured rest of the scene."""
+        return list(self.ids)
+
+    def surface_points(self, body: str) -> np.ndarray:
+        """(n, 3) the body's points (a labelled object's, or the measured rest's)."""
+        return self.points[self.body == self.ids.index(body)]
+
     def occupied(self, points: np.ndarray) -> str | None:
         """The first body any of the points lies within a ball of (the surface, thickened), or None."""
         distance, index = self.tree.query(np.asarray(points, dtype=float))

@@ -10,3 +10,5 @@ urdf: example-robot-data:panda_description/urdf/panda.urdf
 base_frame: panda_hand
 fingertip_frames: [panda_leftfinger, panda_rightfinger]
 joints: [panda_finger_joint1, panda_finger_joint2]
+# closing: both jaws to their lower limit (fingers together)
+closed_joints: {panda_finger_joint1: lower, panda_finger_joint2: lower}

@@ -16,7 +16,7 @@ import numpy as np
 from scipy.cluster.vq import kmeans2
 
 from graspctl.grippers.drawing import collision_bodies
-from graspctl.grippers.kinematics import GripperKinematics
+from graspctl.grippers.kinematics import GripperKinematics, finger_frames
 from graspctl.grippers.registry import load_gripper
 from graspctl.grippers.spec import GripperSpec
 from graspctl.pipeline.spheres.special_ellipsoid import SpecialEllipsoids, enclosing
@@ -65,23 +65,6 @@ class HandModel:
         return float(np.linalg.norm(thumb[:, None] - others[None], axis=2).max())
 
 
-def _chains(kinematics: GripperKinematics, tips: list[str]) -> list[set[str]]:
-    """For each fingertip, the frames from it up to (not including) the frames every finger shares."""
-    model = kinematics.model
-    chains = []
-    for tip in tips:
-        frame, chain = model.getFrameId(tip), []
-        while True:
-            chain.append(model.frames[frame].name)
-            parent = model.frames[frame].parentFrame
-            if parent == frame:
-                break
-            frame = parent
-        chains.append(chain)
-    shared = set.intersection(*(set(c) for c in chains)) if len(chains) > 1 else set()
-    return [set(c) - shared for c in chains]
-
-
 def _surface_samples(triangles: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
     """Points spread over triangles (T, 3, 3) by area."""
     areas = (
@@ -113,7 +96,7 @@ def build_hand_model(spec: GripperSpec, seed: int = 0) -> HandModel:
     rng = np.random.default_rng(seed)
     q_open = kinematics.upper.copy() if spec.kind == "parallel" else kinematics.neutral
     tips = spec.fingertip_frames
-    chains = _chains(kinematics, tips)
+    chains = finger_frames(kinematics, tips)
     bodies = collision_bodies(spec, q_open)
     cloud = _surface_samples(np.concatenate([t for _, t in bodies]), CLOUD_POINTS, rng)
     # dense samples for fitting: the ellipsoids must hold every point of the surface, not only vertices

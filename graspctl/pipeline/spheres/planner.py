@@ -3,6 +3,8 @@ folder, or the views of a `single-3view` dataset scene) the best gripper pose, a
 
 from __future__ import annotations
 
+import time
+from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -11,13 +13,14 @@ import numpy as np
 
 from graspctl.core.grasp import Grasp, GraspPlan
 from graspctl.errors import CaptureFailure, InputError
+from graspctl.grippers.closing import ClosingModel, ClosingResult, ClosingScene, closing_model
 from graspctl.grippers.spec import GripperSpec
 from graspctl.io.jsonfile import read_json_object
 from graspctl.io.pointcloud_files import read_ply
 from graspctl.io.registration_json import FILE as REGISTRATION_FILE
 from graspctl.io.registration_json import SCHEMA as REGISTRATION_SCHEMA
 from graspctl.pipeline.spheres.hand_model import hand_model_for
-from graspctl.pipeline.spheres.search import SpheresOptions, metric_grid, search
+from graspctl.pipeline.spheres.search import RankedPose, SpheresOptions, metric_grid, search
 
 PLANNER_NAME = "spheres"
 KINDS = ("parallel", "hand")
@@ -31,6 +34,7 @@ class ObjectCloud:
     source: str
     table_points: np.ndarray | None = None
     reference_id: str | None = None  # the capture whose camera frame the clouds are in, when known
+    dense_points: np.ndarray | None = None  # the object at full resolution, for the closing check
 
 
 def object_clouds(source: str | Path) -> Iterator[ObjectCloud | CaptureFailure]:
@@ -66,8 +70,15 @@ def object_clouds(source: str | Path) -> Iterator[ObjectCloud | CaptureFailure]:
             continue
         plane = np.asarray(result.table_plane)
         reference = views.view_ids[views.reference] if views.view_ids else None
+        dense = result.object_dense.points if result.object_dense is not None else None
         yield ObjectCloud(
-            views.name, result.object_cloud.points, plane, str(source), result.table_cloud.points, reference
+            views.name,
+            result.object_cloud.points,
+            plane,
+            str(source),
+            result.table_cloud.points,
+            reference,
+            dense,
         )
 
 
@@ -81,9 +92,23 @@ def _registered_cloud(folder: Path) -> ObjectCloud:
         plane = np.asarray(data["table_plane"], dtype=float)
         reference = str(data["views"][int(data["reference_view"])]["id"])
         name = str(data["name"])
+        dense_files = data["clouds"].get("object_dense")
+        dense = read_ply(folder / dense_files[0]).points if dense_files else None
     except (KeyError, IndexError, TypeError, ValueError) as err:
         raise InputError(path, f"not a complete registration ({type(err).__name__}: {err})") from None
-    return ObjectCloud(name, cloud.points, plane, str(folder), table.points, reference)
+    return ObjectCloud(name, cloud.points, plane, str(folder), table.points, reference, dense)
+
+
+@dataclass
+class ClosingStage:
+    """The planner's closing stage on one object: the pose chosen (None when no candidate held), its
+    closing, how many candidates were closed, and why the others failed (counted by kind)."""
+
+    pose: RankedPose | None
+    result: ClosingResult | None
+    tried: int
+    failures: dict[str, int]
+    time_s: float
 
 
 class SpheresPlanner:
@@ -97,6 +122,7 @@ class SpheresPlanner:
         self.base_frame: str = gripper.base_frame
         self.options = options or SpheresOptions()
         self.model = hand_model_for(gripper)  # built once, then read from the cache
+        self.closing = closing_model(gripper) if self.options.close_check else None
         metric_grid(self.model, self.options.power)  # built here, not inside the first search's timing
 
     def gripper_points(self, plan: GraspPlan) -> np.ndarray | None:
@@ -105,33 +131,64 @@ class SpheresPlanner:
             return None
         return self.model.cloud @ plan.best.rotation.T + plan.best.position
 
-    def plan(self, cloud: ObjectCloud) -> GraspPlan:
-        result = search(cloud.points, cloud.table_plane, self.model, self.gripper.kind, self.options)
-        grasps = []
-        if result.pose is not None:
-            pose = result.pose
+    def _closing_stage(
+        self, closing_model: ClosingModel, cloud: ObjectCloud, ranked: list[RankedPose]
+    ) -> ClosingStage:
+        """Close the ranked poses in turn on the object's full cloud (its search cloud when it has none)
+        and the table; the first that holds is chosen."""
+        clock = time.perf_counter()
+        points = cloud.dense_points if cloud.dense_points is not None else cloud.points
+        scene = ClosingScene(points, cloud.table_plane)
+        failures: Counter[str] = Counter()
+        for tried, candidate in enumerate(ranked, start=1):
+            closing = closing_model.close(candidate.pose, scene)
+            if closing.holds:
+                return ClosingStage(candidate, closing, tried, dict(failures), time.perf_counter() - clock)
+            failures[str(closing.failure)] += 1
+        return ClosingStage(None, None, len(ranked), dict(failures), time.perf_counter() - clock)
+
+    def _grasp(self, cloud: ObjectCloud, chosen: RankedPose, closing: ClosingResult | None) -> Grasp:
+        """The grasp at the chosen pose: with a closing, its contacts on the object and the joints where
+        the fingers stopped; else the fingertips of the open hand."""
+        pose = chosen.pose
+        joints = dict(zip(self.model.joint_names, map(float, self.model.q_open), strict=True))
+        if closing is not None:
+            contacts = closing.contacts
+        else:
             from graspctl.grippers.kinematics import GripperKinematics
 
-            kinematics = GripperKinematics(self.gripper)
-            tips = kinematics.forward(self.model.q_open)
+            tips = GripperKinematics(self.gripper).forward(self.model.q_open)
             contacts = np.array(
                 [pose[:3, :3] @ tips[f][:3, 3] + pose[:3, 3] for f in self.gripper.fingertip_frames]
             )
-            grasps.append(
-                Grasp(
-                    object_id=cloud.name,
-                    object_class=cloud.name,
-                    modality="hand",
-                    position=pose[:3, 3],
-                    rotation=pose[:3, :3],
-                    score=result.scores["total"],
-                    pose_frame=self.base_frame,
-                    opening_m=self.gripper.max_opening_m if self.gripper.kind == "parallel" else None,
-                    contacts=contacts,
-                    joints=dict(zip(self.model.joint_names, map(float, self.model.q_open), strict=True)),
-                    scores=result.scores,
-                )
-            )
+        return Grasp(
+            object_id=cloud.name,
+            object_class=cloud.name,
+            modality="hand",
+            position=pose[:3, 3],
+            rotation=pose[:3, :3],
+            score=chosen.scores["total"],
+            pose_frame=self.base_frame,
+            opening_m=self.gripper.max_opening_m if self.gripper.kind == "parallel" else None,
+            contacts=contacts,
+            joints=joints,
+            closed_joints=closing.closed_joints if closing is not None else None,
+            contact_fingers=[f.finger for f in closing.on_target] if closing is not None else None,
+            scores=chosen.scores,
+        )
+
+    def plan(self, cloud: ObjectCloud) -> GraspPlan:
+        result = search(cloud.points, cloud.table_plane, self.model, self.gripper.kind, self.options)
+        timing = dict(result.timing_s)
+        stage = self._closing_stage(self.closing, cloud, result.ranked) if self.closing is not None else None
+        if stage is not None:
+            timing["closing"] = stage.time_s
+            timing["total"] += stage.time_s
+        chosen = result.ranked[0] if stage is None and result.ranked else (stage.pose if stage else None)
+        grasps = [] if chosen is None else [self._grasp(cloud, chosen, stage.result if stage else None)]
+        summary: dict = {"candidates": result.candidates, "collision_free": result.collision_free}
+        if stage is not None:
+            summary |= {"closed": stage.tried, "closing_failures": stage.failures}
         return GraspPlan(
             capture=cloud.reference_id or cloud.name,
             planner=PLANNER_NAME,
@@ -145,15 +202,17 @@ class SpheresPlanner:
                 "power": self.options.power,
                 "lambdas": list(self.options.weights.lambdas),
                 "delta1": self.options.weights.delta1,
+                "close_check": self.options.close_check,
+                "close_top_k": self.options.close_top_k,
             },
             source_path=cloud.source,
             frame_id="reference_camera",
-            timing_s=result.timing_s,
+            timing_s=timing,
             objects=[
                 {
                     "object_id": cloud.name,
-                    "score": result.scores.get("total"),
-                    "scores": {"candidates": result.candidates, "collision_free": result.collision_free},
+                    "score": chosen.scores.get("total") if chosen is not None else None,
+                    "scores": summary,
                 }
             ],
         )

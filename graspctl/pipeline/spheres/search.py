@@ -28,6 +28,8 @@ from graspctl.pipeline.workers import forked_pool
 MAX_POSITIONS = 100_000  # position samples; with the Allegro's 2916 rotations a search is then ~3e8 poses
 MAX_GRID_STEPS = 36  # orientation grid steps per axis (10-degree steps)
 SAMPLINGS = ("grid", "uniform")
+MAX_CLOSE_TOP_K = 500
+PER_ROTATION = 2  # ranked poses kept per rotation: the runners-up differ in orientation, not by a step
 
 
 @dataclass(frozen=True)
@@ -39,6 +41,11 @@ class SpheresOptions:
     table_clearance_m: float = 0.0
     workers: int = 2  # processes for large searches (the Allegro's full grid)
     weights: MetricWeights = field(default_factory=MetricWeights)
+    # the planner's closing stage (an addition to the paper): the best `close_top_k` poses are closed
+    # on the object's full cloud in turn (grippers.closing) and the first that holds is the grasp;
+    # close_check=false gives the paper's search alone
+    close_check: bool = True
+    close_top_k: int = 50
 
     def __post_init__(self) -> None:
         within("positions", self.positions, 1, MAX_POSITIONS)
@@ -48,15 +55,33 @@ class SpheresOptions:
         at_least("power", self.power, 2)
         non_negative("table_clearance_m", self.table_clearance_m)
         within("workers", self.workers, 1, 64)
+        within("close_top_k", self.close_top_k, 1, MAX_CLOSE_TOP_K)
+
+
+SCORE_NAMES = ("psi1_centroid", "psi2_spheres", "psi3_support", "psi4_encapsulation", "total")
+
+
+@dataclass
+class RankedPose:
+    pose: np.ndarray  # 4x4 gripper base frame in the cloud's frame
+    scores: dict[str, float]  # SCORE_NAMES
 
 
 @dataclass
 class SpheresResult:
-    pose: np.ndarray | None  # 4x4 gripper base frame in the cloud's frame, or None
-    scores: dict[str, float]
+    ranked: list[RankedPose]  # the best poses, best first (at most `top` of them)
     candidates: int
     collision_free: int
     timing_s: dict[str, float]
+
+    @property
+    def pose(self) -> np.ndarray | None:
+        """The best pose (4x4), or None when no candidate was free and reached the object."""
+        return self.ranked[0].pose if self.ranked else None
+
+    @property
+    def scores(self) -> dict[str, float]:
+        return self.ranked[0].scores if self.ranked else {}
 
 
 _GRIDS: dict[tuple[int, float], MetricGrid] = {}
@@ -130,7 +155,8 @@ def search(
     positions = position_samples(centroid, axes, box, options.positions)
     rotations = orientation_samples(model, kind, options, axes)
     grid = metric_grid(model, options.power)
-    job = _Job(model, grid, points, centroid, positions, table_plane, options)
+    top = options.close_top_k if options.close_check else 1
+    job = _Job(model, grid, points, centroid, positions, table_plane, options, top)
     total = len(rotations) * len(positions)
     if options.workers > 1 and total >= PARALLEL_FROM:
         chunks = np.array_split(np.arange(len(rotations)), 4 * options.workers)
@@ -138,16 +164,15 @@ def search(
             parts = list(pool.map(_run_held_job, [rotations[c] for c in chunks]))
     else:
         parts = [job.run(rotations)]
-    best = max(parts, key=lambda part: part[0])
-    free_count = sum(part[3] for part in parts)
-    timing = {key: sum(part[4][key] for part in parts) for key in ("collision", "metrics")}
+    best = sorted((c for part in parts for c in part.best), key=lambda c: -c[0])[:top]
+    timing = {key: sum(part.timing[key] for part in parts) for key in ("collision", "metrics")}
     timing["total"] = time.perf_counter() - start
-    if best[1] is None:
-        return SpheresResult(None, {}, total, free_count, timing)
-    pose = np.eye(4)
-    pose[:3, :3], pose[:3, 3] = best[1]
-    names = ("psi1_centroid", "psi2_spheres", "psi3_support", "psi4_encapsulation", "total")
-    return SpheresResult(pose, dict(zip(names, map(float, best[2]), strict=True)), total, free_count, timing)
+    ranked = []
+    for _, rotation, translation, scores in best:
+        pose = np.eye(4)
+        pose[:3, :3], pose[:3, 3] = rotation, translation
+        ranked.append(RankedPose(pose, dict(zip(SCORE_NAMES, map(float, scores), strict=True))))
+    return SpheresResult(ranked, total, sum(part.free for part in parts), timing)
 
 
 PARALLEL_FROM = 200_000  # candidates; below this a second process costs more than it saves
@@ -158,7 +183,7 @@ def _hold_job(job: _Job) -> None:
     _HELD[:] = [job]
 
 
-def _run_held_job(rotations: np.ndarray) -> tuple:
+def _run_held_job(rotations: np.ndarray) -> _Part:
     return _HELD[0].run(rotations)
 
 
@@ -173,15 +198,14 @@ class _Job:
     positions: np.ndarray
     table_plane: np.ndarray | None
     options: SpheresOptions
+    top: int = 1  # candidates kept
 
-    def run(self, rotations: np.ndarray) -> tuple:
-        """(best total, (rotation, translation), best scores, collision-free count, timing)."""
+    def run(self, rotations: np.ndarray) -> _Part:
+        """The best candidates of these rotations (at most PER_ROTATION each, `top` in all)."""
         from scipy.spatial import cKDTree
 
         model, options, positions, points = self.model, self.options, self.positions, self.points
-        best: tuple[float, tuple[np.ndarray, np.ndarray] | None, np.ndarray | None] = (-np.inf, None, None)
-        free_count = 0
-        timing = {"collision": 0.0, "metrics": 0.0}
+        part = _Part([], 0, {"collision": 0.0, "metrics": 0.0})
         for rotation in rotations:
             clock = time.perf_counter()
             taus = positions @ rotation - model.workspace_centroid
@@ -199,22 +223,33 @@ class _Job:
                     break
                 tree = cKDTree((rotated - centre) / semi, balanced_tree=False, compact_nodes=False)
                 keep[np.flatnonzero(keep)[_any_within_one(tree, taus[keep] / semi, options.power)]] = False
-            timing["collision"] += time.perf_counter() - clock
+            part.timing["collision"] += time.perf_counter() - clock
             if not keep.any():
                 continue
             clock = time.perf_counter()
-            free_count += int(keep.sum())
+            part.free += int(keep.sum())
             p = positions[keep]
             t = p - rotation @ model.workspace_centroid
             scores = _metrics(model, self.grid, rotated, taus[keep], self.centroid, p, rotation, t, options)
             # section III-B relaxes "every finger reaches the object" so that small objects can be held
             # by some fingers; a pose where no finger's workspace holds an object point grasps nothing
             total = np.where(scores[:, 1] > 0, scores[:, 4], -np.inf)
-            k = int(np.argmax(total))
-            if total[k] > best[0]:
-                best = (scores[k, 4], (rotation, t[k]), scores[k])
-            timing["metrics"] += time.perf_counter() - clock
-        return (*best, free_count, timing)
+            for k in np.argsort(-total, kind="stable")[:PER_ROTATION]:
+                if np.isfinite(total[k]):
+                    part.best.append((float(total[k]), rotation, t[k], scores[k]))
+            part.best = sorted(part.best, key=lambda c: -c[0])[: self.top]
+            part.timing["metrics"] += time.perf_counter() - clock
+        return part
+
+
+@dataclass
+class _Part:
+    """What a search over some rotations found: its best candidates (total, rotation, translation,
+    scores), the collision-free count and the time spent per phase."""
+
+    best: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]]
+    free: int
+    timing: dict[str, float]
 
 
 def _any_within_one(tree: Any, queries: np.ndarray, power: float) -> np.ndarray:
