@@ -11,7 +11,7 @@ test: setup
 	.venv/bin/ruff check graspctl tests benchmarks scripts
 	.venv/bin/ruff format --check graspctl tests benchmarks scripts
 	.venv/bin/mypy graspctl
-	.venv/bin/python -m pytest
+	.venv/bin/python -m pytest -n 2
 
 bench: setup
 	.venv/bin/python benchmarks/io.py

@@ -3,7 +3,7 @@
 # ground-truth detections, the multi-cup bin with msc (ground-truth masks) and msc-net (RGB-D), and the
 # three-view objects with the spheres planner (Panda and Allegro, registered inline), and the real
 # captures of ../shared/data (segment, multimodal with hcg, panda and schmalz, msc-net; the GraspNet-1Billion
-# frame scored by its poses alone), and gate each
+# frame scored by its poses alone), the real three-view objects with the spheres planner, and gate each
 # report against its committed baseline in benchmarks/baselines.
 # Exit 1 when a row lost more than 2 points of success rate or got more than 2x slower.
 # Refresh the baselines (after an intended change): bash scripts/regression.sh --update
@@ -52,4 +52,25 @@ for real in 6dof-graspnet ycb-video dexnet-clutter graspnet-example; do
       --baseline "benchmarks/baselines/real-$real.json" --max-drop 0.02 --max-slowdown 2.0 > /dev/null || status=1
   fi
 done
+# The real three-view objects of ../shared/data/sorour-3view: registered once, planned with both URDF
+# grippers (the Allegro on a 512-sample orientation grid, to keep the gate quick), and scored by the
+# closing check against their own registered clouds.
+views="$shared/sorour-3view"
+if [ -d "$views" ]; then
+  $G register-views "$views" -o "$out/sorour-registered" -q
+  $G plan "$out/sorour-registered" --planner spheres --gripper panda -o "$out/sorour/grasps-panda" -q
+  $G plan "$out/sorour-registered" --planner spheres --gripper allegro --param grid_steps=8 \
+    -o "$out/sorour/grasps-allegro" -q
+  if [ "${1:-}" = "--update" ]; then
+    $G evaluate "$out/sorour" --labels "$out/sorour-registered" -o "$out/sorour/report" > /dev/null
+    cp "$out/sorour/report/report.json" "benchmarks/baselines/real-sorour-3view.json"
+  else
+    $G evaluate "$out/sorour" --labels "$out/sorour-registered" -o "$out/sorour/report" --json \
+      --baseline "benchmarks/baselines/real-sorour-3view.json" --max-drop 0.02 --max-slowdown 2.0 \
+      > /dev/null || status=1
+  fi
+else
+  echo "regression: $views is missing" >&2
+  status=1
+fi
 exit $status

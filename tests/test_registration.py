@@ -188,3 +188,44 @@ def test_evaluate_reports_the_pose_error_put_in_by_hand(tmp_path):
     assert row["rotation_error_max_deg"] == pytest.approx(2.0, abs=1e-6)
     assert row["translation_error_max_m"] == pytest.approx(0.001, abs=1e-9)
     assert row["cloud_to_mesh_mean_m"] < 0.003
+
+
+def test_given_poses_of_views_that_overlap_little_are_kept_when_the_views_agree():
+    """A real set whose pairs all fall below the fitness threshold (raised here to 0.99, as for views of
+    different sides): with its given poses its tables agree and no view's object stands in front of
+    another's surface, so the set registers, with a warning per pair and the true fitness on record."""
+    from dataclasses import replace
+
+    from graspctl.pipeline.registration import RegistrationOptions
+
+    views = read_three_view(shared_data("sorour-3view"), "banana")
+    given = ViewSet("banana", views.views, views.T_ref_view, views.reference_view)
+    result = register(given, replace(RegistrationOptions(), min_fitness=0.99))
+    assert len([w for w in result.warnings if "given poses are kept" in w]) == 3
+    assert all(edge.fitness < 0.99 for edge in result.edges)
+    plain = register(given)  # the same poses as without the raised threshold
+    assert np.allclose(result.T_ref_view, plain.T_ref_view)
+
+
+@pytest.mark.parametrize(
+    ("moved", "why"), [("lifted", "table planes differ"), ("slid", "in front of what view|outside what view")]
+)
+def test_given_poses_that_contradict_each_other_are_refused_naming_the_pair(moved, why):
+    """The same set with one view's given pose wrong beyond what refinement reaches: lifted 10 cm off
+    the table (the tables disagree), or slid 15 cm along it (its object then stands where another camera
+    saw the table, or out of its sight)."""
+    from dataclasses import replace
+
+    from graspctl.pipeline.registration import RegistrationOptions
+
+    views = read_three_view(shared_data("sorour-3view"), "banana")
+    poses = np.array(views.T_ref_view, dtype=float)
+    reference = views.reference_view
+    other = next(k for k in range(3) if k != reference)
+    up = np.asarray(register(ViewSet("banana", views.views, poses, reference)).table_plane[:3])
+    along = np.cross(up, [1.0, 0.0, 0.0])
+    poses[other][:3, 3] += 0.1 * up if moved == "lifted" else 0.15 * along / np.linalg.norm(along)
+    strict = replace(RegistrationOptions(), min_fitness=0.99)
+    with pytest.raises(RegistrationFailed, match=why) as raised:
+        register(ViewSet("banana", views.views, poses, reference), strict)
+    assert f"{other}" in str(raised.value) and "given poses disagree" in str(raised.value)

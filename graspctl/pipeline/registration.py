@@ -34,6 +34,15 @@ class RegistrationOptions:
     icp_iterations: int = 15
     use_color: bool = True
     min_fitness: float = 0.3
+    # given poses of a pair that overlaps too little to refine are kept when the views agree otherwise:
+    table_agreement_deg: float = 2.0  # their table planes' normals within this angle
+    table_agreement_m: float = 0.005  # and offsets within this distance
+    in_front_m: float = 0.02  # an object point this far in front of another view's measured surface
+    # contradicts it; more than this share of them refuses the pair (real views that agree reach 19 %:
+    # glossy or dark surfaces return no depth in one view, which then sees the table behind them)
+    max_in_front: float = 0.3
+    min_in_sight: float = 0.5  # and less than this share of one view's object along the other's sight
+    ray_tolerance_rad: float = 0.02  # a point contradicts a view only where it saw through all this round it
     reconcile_tolerance: float = 0.02  # relative RMSE change taken as noise after a global alignment
     good_fit: float = 0.6  # an ICP schedule that fits this well is not second-guessed (see _refine)
     table_threshold_m: float = 0.005
@@ -88,6 +97,9 @@ def views_from_captures(name: str, captures: list[Capture], use_poses: bool = Tr
         reference = invert(known[0])
         poses = np.array([reference @ pose for pose in known])
     return ViewSet(name, clouds, poses, 0, [c.id for c in captures])
+
+
+RAY_NEIGHBOURS = 32  # measured points looked at around a line of sight
 
 
 class RegistrationFailed(ValueError):
@@ -146,7 +158,10 @@ def register(
     clock.lap("icp")
     chosen = _reconcile(prepared, initial, fits, views.reference, options)
     clock.lap("pose_graph")
-    warnings = _alignment_warnings(prepared, initial, chosen.edges, options, allow_poor)
+    kept = _keep_given_poses(prepared, initial, chosen, options, allow_poor)
+    warnings = list(kept.values()) + _alignment_warnings(
+        prepared, initial, chosen.edges, options, allow_poor, set(kept)
+    )
     merged = [_transformed(view.fine, chosen.poses[k]) for k, view in enumerate(prepared)]
     plane, object_cloud, table_cloud = _extract(merged, options)
     dense = _dense_object(prepared, chosen.poses, object_cloud, options)
@@ -228,15 +243,122 @@ def _reconcile(
     return Reconciliation(chosen, candidates[chosen], edges)
 
 
+def _keep_given_poses(
+    prepared: list[_View],
+    initial: InitialPoses,
+    chosen: Reconciliation,
+    options: RegistrationOptions,
+    allow_poor: bool,
+) -> dict[tuple[int, int], str]:
+    """With given poses, the pairs that refinement leaves below `min_fitness` (views that see different
+    sides of the object overlap little) and that agree under the reconciled poses (which leave no pair
+    worse than the given poses did): their table planes coincide and neither view's object stands in
+    front of what the other measured. Each is kept, with its warning, by pair; a pair that disagrees
+    raises RegistrationFailed naming it and why. Without given poses, or with `allow_poor`, none."""
+    poor = [e for e in chosen.edges if e.fitness < options.min_fitness]
+    if initial.source != "given poses" or allow_poor:
+        return {}
+    kept = {}
+    for edge in poor:
+        disagreement = _disagreement(prepared, chosen.poses, edge.source, edge.target, options)
+        if disagreement:
+            raise RegistrationFailed(
+                f"views {edge.source} and {edge.target} do not align (fitness {edge.fitness:.2f} < "
+                f"{options.min_fitness}) and their given poses disagree: {disagreement}"
+            )
+        kept[(edge.source, edge.target)] = (
+            f"views {edge.source} and {edge.target} overlap little (fitness {edge.fitness:.2f} < "
+            f"{options.min_fitness}); their given poses are kept: the table planes agree and neither "
+            "view's object stands in front of the other's surface"
+        )
+    return kept
+
+
+def _disagreement(
+    prepared: list[_View], poses: np.ndarray, i: int, j: int, options: RegistrationOptions
+) -> str | None:
+    """Why views i and j cannot both be right under `poses` (v, 4, 4) float, or None: their table planes
+    differ by more than `table_agreement_deg` / `table_agreement_m`, one view's object lies mostly
+    outside the other's sight (less than `min_in_sight`), or more than `max_in_front` of its points lie
+    `in_front_m` in front of the surface the other view measured along the same line of sight (free
+    space that view saw through)."""
+    planes = [_plane_moved(prepared[k].plane, poses[k]) for k in (i, j)]
+    if planes[0][:3] @ planes[1][:3] < 0:
+        planes[1] = -planes[1]
+    angle = float(np.degrees(np.arccos(np.clip(planes[0][:3] @ planes[1][:3], -1.0, 1.0))))
+    offset = abs(float(planes[0][3] - planes[1][3]))
+    if angle > options.table_agreement_deg or offset > options.table_agreement_m:
+        return f"their table planes differ by {angle:.1f} degrees and {offset * 1000:.0f} mm"
+    for a, b in ((i, j), (j, i)):
+        into_b = invert(poses[b]) @ poses[a]
+        objects = _standing_object(prepared[a], options) @ into_b[:3, :3].T + into_b[:3, 3]
+        sight = sight_lines(objects, np.asarray(prepared[b].fine.points), options)
+        if sight.in_sight < options.min_in_sight:
+            return f"view {a}'s object lies outside what view {b} saw ({sight.in_sight:.0%} of it in sight)"
+        if sight.in_front > options.max_in_front:
+            return f"{sight.in_front:.0%} of view {a}'s object points lie in front of what view {b} measured"
+    return None
+
+
+def _standing_object(view: _View, options: RegistrationOptions) -> np.ndarray:
+    """(n, 3) the view's largest cluster of points standing on its table (its object, in its frame)."""
+    points = np.asarray(view.objects.points)
+    standing = view.objects.select_by_index(
+        np.flatnonzero(points @ view.plane[:3] + view.plane[3] > 2 * options.min_object_height_m)
+    )
+    labels = np.asarray(standing.cluster_dbscan(options.cluster_eps_m, options.cluster_min_points))
+    if labels.size == 0 or labels.max() < 0:
+        return np.zeros((0, 3))
+    return np.asarray(standing.points)[labels == np.bincount(labels[labels >= 0]).argmax()]
+
+
+def _plane_moved(plane: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """(4,) the plane (a, b, c, d) of a view's frame in the frame `pose` (4, 4) maps that view into."""
+    normal = pose[:3, :3] @ plane[:3]
+    return np.append(normal, plane[3] - normal @ pose[:3, 3])
+
+
+class SightLines(NamedTuple):
+    """Points seen from another view's camera: the share along lines of sight it measured, and of those
+    the share in front of every surface it measured there."""
+
+    in_sight: float
+    in_front: float
+
+
+def sight_lines(points: np.ndarray, measured: np.ndarray, options: RegistrationOptions) -> SightLines:
+    """How `points` (n, 3), in a camera's frame, stand against what that camera measured (`measured`
+    (m, 3), same frame): the share of them within `ray_tolerance_rad` of a measured line of sight, and
+    of those the share more than `in_front_m` nearer the camera than every surface measured within that
+    tolerance: well inside a region the camera saw through, not at a silhouette's edge, where a few
+    millimetres of pose error put a point beside the surface."""
+    from scipy.spatial import cKDTree
+
+    if not len(points) or not len(measured):
+        return SightLines(0.0, 0.0)
+    ranges, seen = np.linalg.norm(points, axis=1), np.linalg.norm(measured, axis=1)
+    gap, nearest = cKDTree(measured / seen[:, None]).query(
+        points / ranges[:, None], k=RAY_NEIGHBOURS, distance_upper_bound=options.ray_tolerance_rad
+    )
+    along = np.isfinite(gap[:, 0])
+    if not along.any():
+        return SightLines(0.0, 0.0)
+    surface = np.where(np.isfinite(gap), seen[np.minimum(nearest, len(seen) - 1)], np.inf).min(axis=1)
+    return SightLines(
+        float(along.mean()), float(np.mean(ranges[along] < surface[along] - options.in_front_m))
+    )
+
+
 def _alignment_warnings(
     prepared: list[_View],
     initial: InitialPoses,
     edges: list[Edge],
     options: RegistrationOptions,
     allow_poor: bool,
+    kept: set[tuple[int, int]] | None = None,
 ) -> list[str]:
     """What the caller should know about the alignment; a pair below `min_fitness` raises
-    RegistrationFailed unless `allow_poor`."""
+    RegistrationFailed unless `allow_poor` or its given poses were `kept` (`_keep_given_poses`)."""
     warnings = []
     if initial.source == "global registration" and not all(view.fine.has_colors() for view in prepared):
         warnings.append(
@@ -244,7 +366,7 @@ def _alignment_warnings(
             "object that looks the same turned (a box, a can) can merge wrongly; give poses if they exist"
         )
     for edge in edges:
-        if edge.fitness < options.min_fitness:
+        if edge.fitness < options.min_fitness and (edge.source, edge.target) not in (kept or set()):
             message = (
                 f"views {edge.source} and {edge.target} do not align (fitness {edge.fitness:.2f} < "
                 f"{options.min_fitness}); the merge would be wrong"
@@ -262,6 +384,7 @@ class _View:
     coarse: list[Any]  # open3d clouds, one per coarse scale
     fine: Any  # open3d cloud
     objects: Any  # open3d cloud: the fine points standing above the view's table plane
+    plane: np.ndarray  # (4,) float: the view's table plane in its own frame, normal towards its camera
     full: np.ndarray  # (n, 3) float: the view's points in its region of interest, at full resolution
 
 
@@ -292,7 +415,7 @@ def _prepare(cloud: PointCloud, options: RegistrationOptions) -> _View:
     height = np.abs(np.asarray(fine.points) @ plane[:3] + plane[3])
     objects = fine.select_by_index(np.flatnonzero(height > 2 * options.min_object_height_m))
     chosen = objects if len(objects.points) >= options.cluster_min_points else fine
-    return _View(coarse, fine, chosen, np.asarray(points[keep], dtype=float))
+    return _View(coarse, fine, chosen, plane, np.asarray(points[keep], dtype=float))
 
 
 def _level(cloud: Any, voxel: float, options: RegistrationOptions) -> Any:
