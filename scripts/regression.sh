@@ -53,13 +53,13 @@ for real in 6dof-graspnet ycb-video dexnet-clutter graspnet-example; do
   fi
 done
 # The real three-view objects of ../shared/data/sorour-3view: registered once, planned with both URDF
-# grippers (the Allegro on a 512-sample orientation grid, to keep the gate quick), and scored by the
+# grippers (the Allegro on a 1728-sample orientation grid, to keep the gate quick), and scored by the
 # closing check against their own registered clouds.
 views="$shared/sorour-3view"
 if [ -d "$views" ]; then
   $G register-views "$views" -o "$out/sorour-registered" -q
   $G plan "$out/sorour-registered" --planner spheres --gripper panda -o "$out/sorour/grasps-panda" -q
-  $G plan "$out/sorour-registered" --planner spheres --gripper allegro --param grid_steps=8 \
+  $G plan "$out/sorour-registered" --planner spheres --gripper allegro --param grid_steps=12 \
     -o "$out/sorour/grasps-allegro" -q
   if [ "${1:-}" = "--update" ]; then
     $G evaluate "$out/sorour" --labels "$out/sorour-registered" -o "$out/sorour/report" > /dev/null

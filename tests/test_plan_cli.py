@@ -182,7 +182,10 @@ def test_spheres_plans_every_real_object_collision_free_with_both_grippers(tmp_p
     clouds = {c.name: c for c in object_clouds(registered)}
     assert len(clouds) == 6
     # the Panda plans on the raw view sets (registered inline), the Allegro on register-views' output
-    for gripper, source, extra in (("panda", data, []), ("allegro", registered, ["--param", "grid_steps=8"])):
+    for gripper, source, extra in (
+        ("panda", data, []),
+        ("allegro", registered, ["--param", "grid_steps=12"]),
+    ):
         out = tmp_path / gripper
         result = run(
             "plan", source, "--planner", "spheres", "--gripper", gripper, "-o", out, "-q", "--png", *extra

@@ -1,16 +1,19 @@
 """Closing a URDF gripper's fingers onto points: the test that a planned pose really grasps.
 
 The gripper stands at its pose in the open configuration; its collision geometry (the URDF's boxes,
-spheres and meshes, each taken as its convex hull) must hold none of the scene's points and stay above
-the table. Then each finger closes alone, its joints moving together from the open configuration
-towards the closed one (`GripperSpec.closed_joints`) in small steps, until one of its bodies first
-touches a point or the table, or reaches the closed configuration. A finger stops at what it touches
-first, as a position-controlled finger stops against a surface.
+spheres and meshes, each taken as its convex hull) must hold no scene point deeper than `inside_m` and
+stay above the table. Then each finger closes alone, thumb first, its joints moving together from the
+open configuration towards the closed one (`GripperSpec.closed_joints`) in steps of at most `step_rad`
+or `step_m`, until one of its bodies first comes within `contact_m` of a point or reaches the table, or
+the finger reaches the closed configuration. A finger stops at what it touches first, as a
+position-controlled finger stops against a surface.
 
-The grasp holds when no finger met the table or another body before the target, the thumb (the first
-fingertip frame; for a jaw gripper its first jaw) and at least one other finger touch the target, and
-the contacts oppose: no direction exists along which the target could leave every contact's friction
-cone (inward normals from the target's points around each contact, friction coefficient `friction`).
+The grasp holds when the thumb (the first fingertip frame; for a jaw gripper its first jaw) and at least
+one other finger stop on the target, no finger stops on another body first (a finger the table stops
+rests there and holds nothing, unless `table_stops_finger` is off), and the contacts, with the palm's
+where the target touches it, oppose: no direction exists along which the target could leave every
+contact's friction cone (coefficient `friction`; each contact's normal from the target's own surface,
+`ClosingScene.contact_normal`).
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ import numpy as np
 
 from graspctl.core.grasp import Grasp, GraspPlan
 from graspctl.errors import CaptureFailure, InputError
-from graspctl.grippers.closing import ClosingModel, ClosingResult, ClosingScene, closing_model
+from graspctl.grippers.closing import ClosingModel, ClosingOptions, ClosingResult, ClosingScene, closing_model
 from graspctl.grippers.spec import GripperSpec
 from graspctl.io.jsonfile import read_json_object
 from graspctl.io.pointcloud_files import read_ply
@@ -139,9 +139,10 @@ class SpheresPlanner:
         clock = time.perf_counter()
         points = cloud.dense_points if cloud.dense_points is not None else cloud.points
         scene = ClosingScene(points, cloud.table_plane)
+        options = ClosingOptions(friction=self.options.close_friction)
         failures: Counter[str] = Counter()
         for tried, candidate in enumerate(ranked, start=1):
-            closing = closing_model.close(candidate.pose, scene)
+            closing = closing_model.close(candidate.pose, scene, options)
             if closing.holds:
                 return ClosingStage(candidate, closing, tried, dict(failures), time.perf_counter() - clock)
             failures[str(closing.failure)] += 1
@@ -204,6 +205,7 @@ class SpheresPlanner:
                 "delta1": self.options.weights.delta1,
                 "close_check": self.options.close_check,
                 "close_top_k": self.options.close_top_k,
+                "close_friction": self.options.close_friction,
             },
             source_path=cloud.source,
             frame_id="reference_camera",

@@ -46,6 +46,9 @@ class SpheresOptions:
     # close_check=false gives the paper's search alone
     close_check: bool = True
     close_top_k: int = 50
+    # the friction the planner's closing grants its contacts: below the 0.5 evaluate grants, a margin
+    # for the measured cloud (noisy, its underside unseen) against the true surface
+    close_friction: float = 0.4
 
     def __post_init__(self) -> None:
         within("positions", self.positions, 1, MAX_POSITIONS)
@@ -56,6 +59,7 @@ class SpheresOptions:
         non_negative("table_clearance_m", self.table_clearance_m)
         within("workers", self.workers, 1, 64)
         within("close_top_k", self.close_top_k, 1, MAX_CLOSE_TOP_K)
+        within("close_friction", self.close_friction, 0.05, 2.0)
 
 
 SCORE_NAMES = ("psi1_centroid", "psi2_spheres", "psi3_support", "psi4_encapsulation", "total")
