@@ -176,7 +176,7 @@ class ClosingModel:
                 self.bodies.append(body)
         if not any(b.finger is not None for b in self.bodies):
             raise InputError(Path(spec.urdf or spec.name), "no collision body moves with a finger")
-        self.q_open = self.kinematics.upper.copy() if spec.kind == "parallel" else self.kinematics.neutral
+        self.q_open = self.kinematics.open_configuration
         self._sweeps: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 
     def placements(self, q: np.ndarray, bodies: list[int] | None = None) -> list[np.ndarray]:

@@ -55,6 +55,11 @@ class GripperKinematics:
     def neutral(self) -> np.ndarray:
         return np.clip(np.zeros(self.model.nq), self.lower, self.upper)
 
+    @property
+    def open_configuration(self) -> np.ndarray:
+        """The fingers open: a jaw gripper's joints at their upper limits, a hand's at neutral."""
+        return self.upper.copy() if self.spec.kind == "parallel" else self.neutral
+
     def forward(self, q: np.ndarray, frames: list[str] | None = None) -> dict[str, np.ndarray]:
         """4x4 poses of `frames` (default: the fingertips) in the gripper's base frame."""
         pin = self._pin

@@ -35,7 +35,7 @@ from graspctl.core.cuboid import Cuboid
 from graspctl.core.grasp import Grasp
 from graspctl.core.labels import ObjectLabel, SceneLabels
 from graspctl.core.meshes import Mesh, box
-from graspctl.core.transforms import plane_basis
+from graspctl.core.transforms import make_transform, plane_basis
 from graspctl.grippers.closing import ClosingOptions, ClosingScene, closing_model
 from graspctl.grippers.spec import GripperSpec
 from graspctl.io.mesh_files import read_mesh
@@ -462,15 +462,11 @@ def _hand(grasp: Grasp, scene: TruthScene, gripper: GripperSpec, options: CheckO
     if target is None:
         return Verdict(False, "no labelled object", None, details=details)
     closing_options = ClosingOptions(inside_m=MESH_INSIDE_M if scene.kind == "mesh" else POINTS_INSIDE_M)
-    closing = closing_model(gripper).close(_pose(grasp), _closing_scene(scene, target), closing_options)
+    closing = closing_model(gripper).close(
+        make_transform(grasp.rotation, grasp.position), _closing_scene(scene, target), closing_options
+    )
     details["closing_contacts"] = len(closing.contacts)
     return Verdict(closing.holds, closing.reason, target, details=details)
-
-
-def _pose(grasp: Grasp) -> np.ndarray:
-    pose = np.eye(4)
-    pose[:3, :3], pose[:3, 3] = grasp.rotation, grasp.position
-    return pose
 
 
 _CLOSING_SCENES: list[tuple[TruthScene, str, ClosingScene]] = []  # the last one built, per process

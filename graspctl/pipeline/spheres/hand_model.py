@@ -94,7 +94,7 @@ def _slab(points: np.ndarray, towards: np.ndarray) -> SpecialEllipsoids:
 def build_hand_model(spec: GripperSpec, seed: int = 0) -> HandModel:
     kinematics = GripperKinematics(spec)
     rng = np.random.default_rng(seed)
-    q_open = kinematics.upper.copy() if spec.kind == "parallel" else kinematics.neutral
+    q_open = kinematics.open_configuration
     tips = spec.fingertip_frames
     chains = finger_frames(kinematics, tips)
     bodies = collision_bodies(spec, q_open)
