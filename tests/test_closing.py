@@ -19,6 +19,8 @@ from graspctl.grippers.closing import (
     opposing,
 )
 from graspctl.grippers.registry import load_gripper
+from graspctl.pipeline.spheres.planner import UNSTEADY, ObjectCloud, close_ranked, shifted_poses
+from graspctl.pipeline.spheres.search import RankedPose, SpheresOptions
 
 PAD_Z = 0.105  # along the approach, where the Panda's finger pads are (the TCP lies 0.1034 m out)
 PAD_TIP_Z = 0.113  # and where its pads end
@@ -127,3 +129,33 @@ def test_opposition_of_contact_normals():
         normals = np.array([[np.cos(a), np.sin(a), 0.0], [-np.cos(a), np.sin(a), 0.0]])
         assert opposing(normals, 0.5) is expected
         assert bool(np.sin(a) <= limit) is expected
+
+
+def test_shifted_poses_move_along_the_poses_own_axes():
+    pose = np.eye(4)
+    pose[:3, :3] = Rotation.from_rotvec([0.0, 0.0, np.pi / 2]).as_matrix()  # x along world y
+    pose[:3, 3] = (0.1, 0.2, 0.3)
+    moves = np.array([p[:3, 3] for p in shifted_poses(pose, 0.003)]) - pose[:3, 3]
+    expected = [(0, -0.003, 0), (0, 0.003, 0), (0.003, 0, 0), (-0.003, 0, 0), (0, 0, -0.003), (0, 0, 0.003)]
+    assert moves == pytest.approx(np.array(expected), abs=1e-12)
+    assert all(np.array_equal(p[:3, :3], pose[:3, :3]) for p in shifted_poses(pose, 0.003))
+
+
+def test_the_closing_stage_passes_over_a_pose_that_holds_by_its_pad_tips_alone(panda):
+    """A box whose underside the pads overlap by 1 mm at the first pose: the jaws hold it there, and at
+    the pose shifted 3 mm forward or sideways, but 3 mm back the pads pass 2 mm below it, beyond
+    touching (5 of 6 shifts);
+    15 mm further in they hold it at every shift. Asked for all six, the stage takes the second pose;
+    asked for none, the first; with only the first, it takes that one as the steadiest there is."""
+    target = box((-0.01, -0.02, PAD_TIP_Z - 0.001), (0.01, 0.02, PAD_TIP_Z + 0.03))
+    cloud = ObjectCloud("box", target, None, "hand-built", dense_points=target)
+    tips, deep = np.eye(4), np.eye(4)
+    deep[2, 3] = 0.015
+    ranked = [RankedPose(tips, {"total": 2.0}), RankedPose(deep, {"total": 1.0})]
+    steady = close_ranked(panda, cloud, ranked, SpheresOptions(close_shifts_held=6))
+    assert steady.pose is ranked[1] and steady.shifts_held == 6 and steady.tried == 2
+    assert steady.failures == {UNSTEADY: 1}
+    first = close_ranked(panda, cloud, ranked, SpheresOptions(close_shifts_held=0))
+    assert first.pose is ranked[0] and first.tried == 1 and first.failures == {}
+    alone = close_ranked(panda, cloud, ranked[:1], SpheresOptions(close_shifts_held=6))
+    assert alone.pose is ranked[0] and alone.shifts_held == 5 and alone.failures == {}

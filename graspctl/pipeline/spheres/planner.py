@@ -20,7 +20,7 @@ from graspctl.io.pointcloud_files import read_ply
 from graspctl.io.registration_json import FILE as REGISTRATION_FILE
 from graspctl.io.registration_json import SCHEMA as REGISTRATION_SCHEMA
 from graspctl.pipeline.spheres.hand_model import hand_model_for
-from graspctl.pipeline.spheres.search import RankedPose, SpheresOptions, metric_grid, search
+from graspctl.pipeline.spheres.search import SHIFT_AXES, RankedPose, SpheresOptions, metric_grid, search
 
 PLANNER_NAME = "spheres"
 KINDS = ("parallel", "hand")
@@ -99,16 +99,69 @@ def _registered_cloud(folder: Path) -> ObjectCloud:
     return ObjectCloud(name, cloud.points, plane, str(folder), table.points, reference, dense)
 
 
+UNSTEADY = "holds, but not at enough shifted poses"  # a closing stage's count of such candidates
+
+
 @dataclass
 class ClosingStage:
     """The planner's closing stage on one object: the pose chosen (None when no candidate held), its
-    closing, how many candidates were closed, and why the others failed (counted by kind)."""
+    closing, at how many of the shifted poses it held too, how many candidates were closed, and why
+    the others were passed over (counted by kind)."""
 
     pose: RankedPose | None
     result: ClosingResult | None
+    shifts_held: int
     tried: int
     failures: dict[str, int]
     time_s: float
+
+
+def shifted_poses(pose: np.ndarray, shift_m: float) -> list[np.ndarray]:
+    """The pose (4, 4) moved by `shift_m` both ways along each of its own axes: six (4, 4) poses."""
+    shifted = []
+    for axis, side in SHIFT_AXES:
+        moved = pose.copy()
+        moved[:3, 3] += side * shift_m * pose[:3, axis]
+        shifted.append(moved)
+    return shifted
+
+
+def close_ranked(
+    closing_model: ClosingModel, cloud: ObjectCloud, ranked: list[RankedPose], options: SpheresOptions
+) -> ClosingStage:
+    """Close the ranked poses in turn on the object's full cloud (its search cloud when it has none)
+    and the table. A pose that holds is closed again at its shifted poses (`shifted_poses`); the
+    first that holds at `options.shifts_needed` of them is chosen, else the one that held at the most
+    (the better ranked of equals)."""
+    clock = time.perf_counter()
+    points = cloud.dense_points if cloud.dense_points is not None else cloud.points
+    scene = ClosingScene(points, cloud.table_plane)
+    closing_options = ClosingOptions(friction=options.close_friction)
+    needed = options.shifts_needed(closing_model.spec.kind)
+    failures: Counter[str] = Counter()
+    best: tuple[int, RankedPose, ClosingResult] | None = None
+    tried = 0
+    for candidate in ranked:
+        tried += 1
+        closing = closing_model.close(candidate.pose, scene, closing_options)
+        if not closing.holds:
+            failures[str(closing.failure)] += 1
+            continue
+        held = 0
+        if needed:
+            shifted = shifted_poses(candidate.pose, options.close_shift_m)
+            held = sum(closing_model.close(pose, scene, closing_options).holds for pose in shifted)
+        if best is None or held > best[0]:
+            best = (held, candidate, closing)
+        if held >= needed:
+            break
+        failures[UNSTEADY] += 1
+    elapsed = time.perf_counter() - clock
+    if best is None:
+        return ClosingStage(None, None, 0, tried, dict(failures), elapsed)
+    if best[0] < needed:  # the chosen one was counted among the unsteady
+        failures[UNSTEADY] -= 1
+    return ClosingStage(best[1], best[2], best[0], tried, dict(+failures), elapsed)
 
 
 class SpheresPlanner:
@@ -130,23 +183,6 @@ class SpheresPlanner:
         if plan.best is None:
             return None
         return self.model.cloud @ plan.best.rotation.T + plan.best.position
-
-    def _closing_stage(
-        self, closing_model: ClosingModel, cloud: ObjectCloud, ranked: list[RankedPose]
-    ) -> ClosingStage:
-        """Close the ranked poses in turn on the object's full cloud (its search cloud when it has none)
-        and the table; the first that holds is chosen."""
-        clock = time.perf_counter()
-        points = cloud.dense_points if cloud.dense_points is not None else cloud.points
-        scene = ClosingScene(points, cloud.table_plane)
-        options = ClosingOptions(friction=self.options.close_friction)
-        failures: Counter[str] = Counter()
-        for tried, candidate in enumerate(ranked, start=1):
-            closing = closing_model.close(candidate.pose, scene, options)
-            if closing.holds:
-                return ClosingStage(candidate, closing, tried, dict(failures), time.perf_counter() - clock)
-            failures[str(closing.failure)] += 1
-        return ClosingStage(None, None, len(ranked), dict(failures), time.perf_counter() - clock)
 
     def _grasp(self, cloud: ObjectCloud, chosen: RankedPose, closing: ClosingResult | None) -> Grasp:
         """The grasp at the chosen pose: with a closing, its contacts on the object and the joints where
@@ -181,7 +217,11 @@ class SpheresPlanner:
     def plan(self, cloud: ObjectCloud) -> GraspPlan:
         result = search(cloud.points, cloud.table_plane, self.model, self.gripper.kind, self.options)
         timing = dict(result.timing_s)
-        stage = self._closing_stage(self.closing, cloud, result.ranked) if self.closing is not None else None
+        stage = (
+            close_ranked(self.closing, cloud, result.ranked, self.options)
+            if self.closing is not None
+            else None
+        )
         if stage is not None:
             timing["closing"] = stage.time_s
             timing["total"] += stage.time_s
@@ -189,7 +229,11 @@ class SpheresPlanner:
         grasps = [] if chosen is None else [self._grasp(cloud, chosen, stage.result if stage else None)]
         summary: dict = {"candidates": result.candidates, "collision_free": result.collision_free}
         if stage is not None:
-            summary |= {"closed": stage.tried, "closing_failures": stage.failures}
+            summary |= {
+                "closed": stage.tried,
+                "shifts_held": stage.shifts_held,
+                "closing_failures": stage.failures,
+            }
         return GraspPlan(
             capture=cloud.reference_id or cloud.name,
             planner=PLANNER_NAME,
@@ -206,6 +250,8 @@ class SpheresPlanner:
                 "close_check": self.options.close_check,
                 "close_top_k": self.options.close_top_k,
                 "close_friction": self.options.close_friction,
+                "close_shift_m": self.options.close_shift_m,
+                "close_shifts_held": self.options.shifts_needed(self.gripper.kind),
             },
             source_path=cloud.source,
             frame_id="reference_camera",

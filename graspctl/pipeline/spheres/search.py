@@ -29,6 +29,7 @@ MAX_POSITIONS = 100_000  # position samples; with the Allegro's 2916 rotations a
 MAX_GRID_STEPS = 36  # orientation grid steps per axis (10-degree steps)
 SAMPLINGS = ("grid", "uniform")
 MAX_CLOSE_TOP_K = 500
+SHIFT_AXES = tuple((axis, side) for axis in range(3) for side in (-1.0, 1.0))  # closing stage's shifts
 PER_ROTATION = 2  # ranked poses kept per rotation: the runners-up differ in orientation, not by a step
 
 
@@ -42,13 +43,26 @@ class SpheresOptions:
     workers: int = 2  # processes for large searches (the Allegro's full grid)
     weights: MetricWeights = field(default_factory=MetricWeights)
     # the planner's closing stage (an addition to the paper): the best `close_top_k` poses are closed
-    # on the object's full cloud in turn (grippers.closing) and the first that holds is the grasp;
-    # close_check=false gives the paper's search alone
+    # on the object's full cloud in turn (grippers.closing); close_check=false gives the paper's
+    # search alone
     close_check: bool = True
     close_top_k: int = 50
     # the friction the planner's closing grants its contacts: below the 0.5 evaluate grants, a margin
     # for the measured cloud (noisy, its underside unseen) against the true surface
     close_friction: float = 0.4
+    # a pose that holds is closed again shifted by close_shift_m both ways along each gripper axis
+    # (the registered cloud lies off the true surface by millimetres); the first that also holds at
+    # close_shifts_held of the six shifted poses is the grasp, else the one held at most of them
+    # (0: the first that holds, unshifted; None: 5 for hands, 0 for jaw grippers, whose two flat pads
+    # hold as well unshifted)
+    close_shift_m: float = 0.003
+    close_shifts_held: int | None = None
+
+    def shifts_needed(self, kind: str) -> int:
+        """close_shifts_held for a gripper of this kind ("parallel" or "hand")."""
+        if self.close_shifts_held is not None:
+            return self.close_shifts_held
+        return 0 if kind == "parallel" else 5
 
     def __post_init__(self) -> None:
         within("positions", self.positions, 1, MAX_POSITIONS)
@@ -60,6 +74,9 @@ class SpheresOptions:
         within("workers", self.workers, 1, 64)
         within("close_top_k", self.close_top_k, 1, MAX_CLOSE_TOP_K)
         within("close_friction", self.close_friction, 0.05, 2.0)
+        within("close_shift_m", self.close_shift_m, 1e-4, 0.02)
+        if self.close_shifts_held is not None:
+            within("close_shifts_held", self.close_shifts_held, 0, len(SHIFT_AXES))
 
 
 SCORE_NAMES = ("psi1_centroid", "psi2_spheres", "psi3_support", "psi4_encapsulation", "total")
