@@ -44,7 +44,6 @@ OPPOSITION_DIRECTIONS = 2000  # unit directions sampled for the opposition test
 NORMAL_DIRECTIONS = 8000  # and for contact normals (about 2.3 degrees apart)
 SWEEP_CHUNK = 8  # closing steps tested together
 MAX_SWEEPS = 64  # finger sweeps kept per gripper (one per finger and open configuration)
-BOX_MARGIN_M = 0.02  # beyond this outside a body's box, the box distance stands in for the hull's
 
 
 @dataclass(frozen=True)
@@ -118,15 +117,16 @@ class _Body:
     centre: np.ndarray = field(default_factory=lambda: np.zeros(3))
     reach: float = 0.0  # the farthest vertex from `centre`
 
-    def signed(self, local: np.ndarray) -> np.ndarray:
+    def signed(self, local: np.ndarray, exact_within: float) -> np.ndarray:
         """(n,) distance outside the body (negative inside) of points (n, 3) in the body's frame; for
-        polytopes the largest face distance, exact near the faces and a lower bound farther out."""
+        polytopes the largest face distance, exact near the faces and a lower bound farther out. A
+        point more than `exact_within` outside the hull's box gets its distance to the box, a lower
+        bound of the hull's: every test against a distance up to `exact_within` decides alike."""
         if self.sphere_radius is not None:
             return np.linalg.norm(local, axis=1) - self.sphere_radius
-        # outside the hull's box by more than a margin is far enough: its distance to the box stands in
         low, high = self.vertices.min(axis=0), self.vertices.max(axis=0)
         out = np.maximum(low - local, local - high).max(axis=1)
-        close = out < BOX_MARGIN_M
+        close = out <= exact_within
         if close.any():
             out[close] = (local[close] @ self.normals.T + self.offsets).max(axis=1)
         return out
@@ -232,7 +232,7 @@ class ClosingModel:
         """How many scene points lie deeper than `inside_m` in any body, and whose they are."""
         count, names = 0, set()
         for body, placement in zip(self.bodies, placements, strict=True):
-            for number, depth, _ in scene.depths(body, pose @ placement, body.reach):
+            for number, depth, _ in scene.depths(body, pose @ placement, body.reach, 0.0):
                 deep = int((depth < -options.inside_m).sum())
                 if deep:
                     count += deep
@@ -335,17 +335,18 @@ class ClosingScene:
         self.trees = [cKDTree(points) for _, points in self.bodies]
 
     def depths(
-        self, body: _Body, world: np.ndarray, radius: float
+        self, body: _Body, world: np.ndarray, radius: float, exact_within: float
     ) -> list[tuple[int, np.ndarray, np.ndarray]]:
         """(scene body number, signed distances (k,), point indices (k,)) of each scene body's points
-        within `radius` of the gripper body's centre, for the gripper body at `world` (its 4x4 pose)."""
+        within `radius` of the gripper body's centre, for the gripper body at `world` (its 4x4 pose);
+        distances beyond `exact_within` are lower bounds (`_Body.signed`)."""
         centre = _centre(body, world)
         found = []
         for number, ((_, points), tree) in enumerate(zip(self.bodies, self.trees, strict=True)):
             near = np.asarray(tree.query_ball_point(centre, radius), dtype=int)
             if len(near):
                 local = (points[near] - world[:3, 3]) @ world[:3, :3]
-                found.append((number, body.signed(local), near))
+                found.append((number, body.signed(local, exact_within), near))
         return found
 
     def below_table(
@@ -392,7 +393,7 @@ class ClosingScene:
                 if not len(steps):
                     continue
                 local = np.einsum("ni,nij->nj", chosen[index] - translations[steps], rotations[steps])
-                touching = steps[body.signed(local) <= options.contact_m]
+                touching = steps[body.signed(local, options.contact_m) <= options.contact_m]
                 if len(touching):
                     first = min(first, int(touching.min()))
         return first if first < len(worlds) else None
@@ -413,7 +414,9 @@ class ClosingScene:
         """The scene body one gripper body at `world` touches (points within `contact_m`), the contact
         point, and on the target the inward contact normal (`contact_normal`, for the way the gripper
         body pushes there: its face's outward normal); None when it touches nothing."""
-        for number, depth, index in self.depths(body, world, body.reach + options.contact_m):
+        for number, depth, index in self.depths(
+            body, world, body.reach + options.contact_m, options.contact_m
+        ):
             touching = depth <= options.contact_m
             if not touching.any():
                 continue
