@@ -366,3 +366,18 @@ def test_msc_net_puts_no_cup_on_the_table_edge_or_the_robot_in_real_frames():
         for grasp in planner.plan(capture).grasps:
             pixels = np.rint(capture.intrinsics.project(grasp.contacts)).astype(int)
             assert foreground[pixels[:, 1], pixels[:, 0]].any()
+
+
+def test_msc_net_seals_on_both_real_6dof_graspnet_objects(tmp_path):
+    """The 6-DoF GraspNet frames, a cheez-it box and a mustard bottle seen obliquely on a table:
+    msc-net's rank-0 grasp on each seals at least one active cup on the object, judged by `evaluate`
+    against the object's own published points (the bottle's face, seen at a slant, scores 0.29 as a
+    surface: below the former 0.4 threshold it got no grasp)."""
+    out = tmp_path / "msc-net"
+    result = run(
+        "plan", shared_data("6dof-graspnet"), "--planner", "msc-net", "--gripper", "msc4", "-o", out, "-q"
+    )
+    assert result.returncode == 0, result.stderr
+    row = _evaluate(tmp_path, out, shared_data("6dof-graspnet"))
+    assert row["ground_truth"] == "points" and row["n"] == 2 and row["success_rate"] == 1.0
+    assert row["off_target_rate"] == 0.0

@@ -14,7 +14,10 @@ DEVICE_PATTERN = re.compile(r"auto|cpu|cuda(:\d+)?")
 @dataclass(frozen=True)
 class NetOptions:
     checkpoint: str | None = None  # None: the checkpoint that ships with graspctl
-    surface_threshold: float = 0.4  # objectness above which a surface is detected
+    # objectness above which a surface is detected: surfaces seen obliquely score lower (the real
+    # mustard bottle's face 0.29); 0.25 against 0.4 took 50 held-out synthetic msc-bin captures from
+    # 80 to 86 %, oblique ones from 58 to 72 % and oblique tabletops from 74 to 82 %
+    surface_threshold: float = 0.25
     nms_iou: float = 0.5
     max_surfaces: int = 30
     mask_threshold: float = 0.5
