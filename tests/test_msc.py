@@ -373,11 +373,14 @@ def test_msc_net_seals_on_both_real_6dof_graspnet_objects(tmp_path):
     msc-net's rank-0 grasp on each seals at least one active cup on the object, judged by `evaluate`
     against the object's own published points (the bottle's face, seen at a slant, scores 0.29 as a
     surface: below the former 0.4 threshold it got no grasp)."""
-    out = tmp_path / "msc-net"
-    result = run(
-        "plan", shared_data("6dof-graspnet"), "--planner", "msc-net", "--gripper", "msc4", "-o", out, "-q"
-    )
-    assert result.returncode == 0, result.stderr
-    row = _evaluate(tmp_path, out, shared_data("6dof-graspnet"))
+    from graspctl.io.grasp_json import grasps_path, write_grasps
+    from graspctl.pipeline.msc.net.options import NetOptions
+    from graspctl.pipeline.msc.net.planner import NetPlanner
+    from graspctl.reports.evaluate import EvaluateOptions, evaluate
+
+    planner = NetPlanner(load_gripper("msc4"), NetOptions(device="cpu"))
+    for capture in open_captures(shared_data("6dof-graspnet")).captures():
+        write_grasps(grasps_path(tmp_path, capture.id), planner.plan(capture))
+    (row,) = evaluate(tmp_path, shared_data("6dof-graspnet"), EvaluateOptions(figures=False)).rows
     assert row["ground_truth"] == "points" and row["n"] == 2 and row["success_rate"] == 1.0
     assert row["off_target_rate"] == 0.0
