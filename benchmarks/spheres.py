@@ -1,7 +1,8 @@
 """Spheres planner time per object on the six real three-view objects (registered once, outside the
 timing): Panda with the paper's 64 orientation samples (24 distinct) and Allegro with its 5832 (2916
 distinct), each times 1000 position samples, every candidate evaluated, then the closing stage (the
-best candidates closed on the full cloud until one holds; `--no-close` leaves it out).
+best candidates closed on the full cloud until one holds, for the Allegro also at 5 of its 6 poses
+shifted by 3 mm; `--no-close` leaves it out).
 
 Usage: .venv/bin/python benchmarks/spheres.py [--objects banana,mug]
 Target: Panda at most 0.1 s and Allegro at most 10 s per object on the 2-core reference machine.

@@ -156,6 +156,6 @@ def test_the_closing_stage_passes_over_a_pose_that_holds_by_its_pad_tips_alone(p
     assert steady.pose is ranked[1] and steady.shifts_held == 6 and steady.tried == 2
     assert steady.failures == {UNSTEADY: 1}
     first = close_ranked(panda, cloud, ranked, SpheresOptions(close_shifts_held=0))
-    assert first.pose is ranked[0] and first.tried == 1 and first.failures == {}
+    assert first.pose is ranked[0] and first.tried == 1 and first.shifts_held is None and first.failures == {}
     alone = close_ranked(panda, cloud, ranked[:1], SpheresOptions(close_shifts_held=6))
     assert alone.pose is ranked[0] and alone.shifts_held == 5 and alone.failures == {}

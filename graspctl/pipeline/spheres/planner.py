@@ -105,12 +105,12 @@ UNSTEADY = "holds, but not at enough shifted poses"  # a closing stage's count o
 @dataclass
 class ClosingStage:
     """The planner's closing stage on one object: the pose chosen (None when no candidate held), its
-    closing, at how many of the shifted poses it held too, how many candidates were closed, and why
-    the others were passed over (counted by kind)."""
+    closing, at how many of the shifted poses it held too (None when they were not tried), how many
+    candidates were closed, and why the others were passed over (counted by kind)."""
 
     pose: RankedPose | None
     result: ClosingResult | None
-    shifts_held: int
+    shifts_held: int | None
     tried: int
     failures: dict[str, int]
     time_s: float
@@ -158,10 +158,10 @@ def close_ranked(
         failures[UNSTEADY] += 1
     elapsed = time.perf_counter() - clock
     if best is None:
-        return ClosingStage(None, None, 0, tried, dict(failures), elapsed)
+        return ClosingStage(None, None, None, tried, dict(failures), elapsed)
     if best[0] < needed:  # the chosen one was counted among the unsteady
         failures[UNSTEADY] -= 1
-    return ClosingStage(best[1], best[2], best[0], tried, dict(+failures), elapsed)
+    return ClosingStage(best[1], best[2], best[0] if needed else None, tried, dict(+failures), elapsed)
 
 
 class SpheresPlanner:
