@@ -58,6 +58,9 @@ class GripperSpec:
     # where each closing joint goes when the fingers close: a value, or "upper"/"lower" for its limit;
     # joints not named (an Allegro finger's spread) keep their open value
     closed_joints: dict[str, float | str] | None = None
+    # the force (N, prismatic) or torque (N m, revolute) each closing joint's drive exerts on what it
+    # holds, for simulating a grasp; None: the URDF's effort limit
+    closing_effort: float | None = None
     collision: list[CollisionPrimitive] = field(default_factory=list)
     source: str | None = None  # the YAML file it came from
 
@@ -84,6 +87,8 @@ class GripperSpec:
                 raise ValueError(
                     f"closed_joints[{joint!r}] must be a joint value or upper/lower, not {value!r}"
                 )
+        if self.closing_effort is not None:
+            positive("closing_effort", self.closing_effort)
         if not isinstance(self.magnet, bool):
             raise ValueError(f"magnet must be true or false, not {self.magnet!r}")
 

@@ -24,3 +24,5 @@ closed_joints:
   joint_13.0: upper
   joint_14.0: upper
   joint_15.0: upper
+# the Allegro Hand v4's joint torque
+closing_effort: 0.7

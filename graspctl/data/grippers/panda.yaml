@@ -12,3 +12,5 @@ fingertip_frames: [panda_leftfinger, panda_rightfinger]
 joints: [panda_finger_joint1, panda_finger_joint2]
 # closing: both jaws to their lower limit (fingers together)
 closed_joints: {panda_finger_joint1: lower, panda_finger_joint2: lower}
+# the Franka Hand's continuous grasping force
+closing_effort: 70.0
