@@ -1,14 +1,19 @@
 """Executing grasps in MuJoCo (grippers.simulation): the Panda's jaws on boxes whose outcome follows from
 Coulomb friction worked out by hand, determinism, and the Allegro's tree as its URDF gives it."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+import graspctl
+from graspctl.core.transforms import make_transform, transform_points
 from graspctl.grippers.closing import closing_model
 from graspctl.grippers.registry import load_gripper
 from graspctl.grippers.simulation import ExecutionOptions, SimObject, execute, scene_xml
 
 PAD_Z = 0.105  # along the Panda's approach, the middle of its finger pads
+DEMO = Path(graspctl.__file__).parent / "data" / "demo"
 DOWN = np.column_stack([[-1.0, 0, 0], [0, 1.0, 0], [0, 0, -1.0]])  # approach down, jaws along world y
 
 
@@ -81,3 +86,50 @@ def test_the_allegro_is_built_on_its_urdf_tree():
         n for n in model.kinematics.joint_names if n not in ("joint_0.0", "joint_4.0", "joint_8.0")
     }
     assert sim.nu == len(closing) == 13
+
+
+def test_spheres_grasps_on_synthetic_objects_execute_to_a_named_end():
+    """The Allegro's planned grasps on the bundled three-view objects, executed on their true meshes and
+    labelled masses in the labelled table's frame: each holds or is lost in a named phase; the phases
+    come in order, and an execution lost after the approach left the object where it stood until then."""
+    from graspctl.core.transforms import plane_basis
+    from graspctl.pipeline.spheres.hand_model import hand_model_for
+    from graspctl.pipeline.spheres.planner import SpheresPlanner, object_clouds
+    from graspctl.pipeline.spheres.search import SpheresOptions
+    from graspctl.reports.evaluate import load_ground_truth
+    from graspctl.reports.grasp_metrics import ground_truth_scene
+
+    spec = load_gripper("allegro")
+    planner = SpheresPlanner(spec, SpheresOptions(grid_steps=12))
+    centre = hand_model_for(spec).workspace_centroid
+    truth = load_ground_truth(DEMO / "single-3view")
+    ends = []
+    for cloud in object_clouds(DEMO / "single-3view"):
+        grasp = planner.plan(cloud).best
+        assert grasp is not None
+        ground = truth.by_capture[cloud.reference_id]
+        meshes = ground_truth_scene(ground, truth.mesh_root).meshes
+        plane = np.asarray(ground.labels.table_plane, dtype=float)
+        world = np.eye(4)  # the table's frame: z its normal, the table top at z = 0
+        world[:3, :3] = np.vstack([*plane_basis(plane[:3]), plane[:3]])
+        world[:3, 3] = world[:3, :3] @ (plane[3] * plane[:3])
+        objects = [
+            SimObject(o.object_id, transform_points(world, meshes[o.object_id][0]), np.eye(4), o.mass_kg)
+            for o in ground.labels.objects
+        ]
+        assert min(o.vertices[:, 2].min() for o in objects) == pytest.approx(0.0, abs=0.002)
+        pose = world @ make_transform(grasp.rotation, grasp.position)
+        end = execute(
+            closing_model(spec),
+            pose,
+            objects,
+            ground.labels.objects[0].object_id,
+            approach_axis=tuple(centre),
+        )
+        phases = [name for name, _ in end.timeline]
+        assert phases == ["approach", "close", "lift", "hold"][: len(phases)]
+        assert end.held == (end.phase is None) and end.phase in (None, "approach", "lift", "hold")
+        if end.phase != "approach":
+            assert phases[:2] == ["approach", "close"]
+        ends.append(end.phase)
+    assert len(ends) == 2

@@ -9,9 +9,10 @@ Objects are free bodies (a convex mesh each, with a mass and a friction coeffici
 table plane at z = 0 in the world frame. This is the simulation itself; `evaluate` does not call it yet.
 
 `execute` runs the protocol: the gripper stands `approach_m` back along its approach at the open
-configuration, moves in at `speed_m_s`, closes, lifts by `lift_m` and holds for `hold_s`; the grasp
-holds when the target moved less than `slip_m` relative to the gripper from the end of the closing to
-the end of the hold.
+configuration, moves in at `speed_m_s`, closes, lifts by `lift_m` and holds for `hold_s`. The target
+is lost on the approach when the gripper pushed it more than `slip_m` before closing; the grasp holds
+when the target's centre of mass moved less than `slip_m` relative to the gripper from the end
+of the closing to the end of the hold.
 """
 
 from __future__ import annotations
@@ -69,12 +70,13 @@ class ExecutionOptions:
 @dataclass
 class Execution:
     """How an executed grasp ended: whether the target stayed in the gripper, the phase where it was
-    lost (None when it held), and how far it moved relative to the gripper (m)."""
+    lost ("approach", "lift" or "hold"; None when it held), and how far its centre of mass moved
+    relative to the gripper (m; on the approach, how far the gripper pushed it)."""
 
     held: bool
     phase: str | None
     slip_m: float
-    target_lift_m: float  # how far the target rose over the whole execution
+    target_lift_m: float  # how far the target's centre of mass rose over the whole execution
     timeline: list[tuple[str, float]] = field(default_factory=list)  # (phase, simulated seconds at its end)
 
 
@@ -226,7 +228,7 @@ def execute(
     mujoco.mj_forward(sim, data)
     target_id = sim.body(target).id
     gripper_id = sim.body(GRIPPER).id
-    start_height = float(data.xpos[target_id][2])
+    start_height = float(data.xipos[target_id][2])
     timeline: list[tuple[str, float]] = []
 
     def move(to: np.ndarray) -> None:
@@ -237,16 +239,16 @@ def execute(
             mujoco.mj_step(sim, data)
 
     def relative() -> np.ndarray:
-        """The target's pose (4, 4) in the gripper's frame."""
-        world_gripper, world_target = np.eye(4), np.eye(4)
-        world_gripper[:3, :3] = data.xmat[gripper_id].reshape(3, 3)
-        world_gripper[:3, 3] = data.xpos[gripper_id]
-        world_target[:3, :3] = data.xmat[target_id].reshape(3, 3)
-        world_target[:3, 3] = data.xpos[target_id]
-        return np.linalg.inv(world_gripper) @ world_target
+        """(3,) the target's centre of mass in the gripper's frame."""
+        rotation = data.xmat[gripper_id].reshape(3, 3)
+        return (data.xipos[target_id] - data.xpos[gripper_id]) @ rotation
 
+    resting = data.xipos[target_id].copy()
     move(pose[:3, 3])
     timeline.append(("approach", float(data.time)))
+    pushed = float(np.linalg.norm(data.xipos[target_id] - resting))
+    if pushed > options.slip_m:
+        return Execution(False, "approach", pushed, float(data.xipos[target_id][2]) - start_height, timeline)
     for name in closing:
         opened = q0[names.index(name)]
         data.ctrl[actuator[name]] = 2 * closed[name] - opened  # beyond closed: full effort when stopped
@@ -261,15 +263,15 @@ def execute(
     slip = 0.0
     move(data.mocap_pos[anchor] + np.array([0.0, 0.0, options.lift_m]))
     timeline.append(("lift", float(data.time)))
-    slip = float(np.linalg.norm(relative()[:3, 3] - held_at[:3, 3]))
+    slip = float(np.linalg.norm(relative() - held_at))
     if slip > options.slip_m:
         phase = "lift"
     else:
         for _ in range(int(options.hold_s / TIMESTEP_S)):
             mujoco.mj_step(sim, data)
         timeline.append(("hold", float(data.time)))
-        slip = float(np.linalg.norm(relative()[:3, 3] - held_at[:3, 3]))
+        slip = float(np.linalg.norm(relative() - held_at))
         if slip > options.slip_m:
             phase = "hold"
-    lift = float(data.xpos[target_id][2]) - start_height
+    lift = float(data.xipos[target_id][2]) - start_height
     return Execution(phase is None, phase, slip, lift, timeline)
