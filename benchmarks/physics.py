@@ -19,7 +19,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from graspctl.core.transforms import make_transform, plane_basis, transform_points
+from graspctl.core.transforms import make_transform, table_frame, transform_points
 from graspctl.grippers.closing import closing_model
 from graspctl.grippers.registry import load_gripper
 from graspctl.grippers.simulation import SimObject, execute
@@ -38,9 +38,7 @@ def main() -> None:
     ground = truth.by_capture[sorted(truth.by_capture)[0]]
     meshes = ground_truth_scene(ground, truth.mesh_root).meshes
     plane = np.asarray(ground.labels.table_plane, dtype=float)
-    world = np.eye(4)  # the table's frame: z its normal, its top at z = 0
-    world[:3, :3] = np.vstack([*plane_basis(plane[:3]), plane[:3]])
-    world[:3, 3] = world[:3, :3] @ (plane[3] * plane[:3])
+    world = table_frame(plane)
     objects = [
         SimObject(o.object_id, transform_points(world, meshes[o.object_id][0]), np.eye(4), o.mass_kg or 0.2)
         for o in ground.labels.objects

@@ -169,3 +169,16 @@ def test_atomic_directory_replacement_keeps_the_old_one_on_failure(tmp_path):
         (tmp / "a").write_text("3")
     assert (target / "a").read_text() == "3"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bag"]
+
+
+def test_table_frame_puts_the_table_top_at_zero_and_the_objects_above():
+    """A camera 0.8 m above a table, looking straight down: the plane z = 0.8 of the camera frame, normal
+    (0, 0, -1) towards the camera. The point under the camera goes to z = 0, the camera to z = 0.8, and
+    the frame is a rotation (no mirror)."""
+    from graspctl.core.transforms import is_rigid, table_frame, transform_points
+
+    frame = table_frame(np.array([0.0, 0.0, -1.0, 0.8]))
+    assert is_rigid(frame) and np.linalg.det(frame[:3, :3]) == pytest.approx(1.0)
+    floor, camera = transform_points(frame, np.array([[0.1, -0.2, 0.8], [0.0, 0.0, 0.0]]))
+    assert floor[2] == pytest.approx(0.0, abs=1e-12) and camera[2] == pytest.approx(0.8)
+    assert np.linalg.norm(floor[:2]) == pytest.approx(np.hypot(0.1, 0.2))

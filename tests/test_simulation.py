@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import graspctl
-from graspctl.core.transforms import make_transform, transform_points
+from graspctl.core.transforms import make_transform, table_frame, transform_points
 from graspctl.grippers.closing import closing_model
 from graspctl.grippers.registry import load_gripper
 from graspctl.grippers.simulation import ExecutionOptions, SimObject, execute, scene_xml
@@ -92,7 +92,6 @@ def test_spheres_grasps_on_synthetic_objects_execute_to_a_named_end():
     """The Allegro's planned grasps on the bundled three-view objects, executed on their true meshes and
     labelled masses in the labelled table's frame: each holds or is lost in a named phase; the phases
     come in order, and an execution lost after the approach left the object where it stood until then."""
-    from graspctl.core.transforms import plane_basis
     from graspctl.pipeline.spheres.hand_model import hand_model_for
     from graspctl.pipeline.spheres.planner import SpheresPlanner, object_clouds
     from graspctl.pipeline.spheres.search import SpheresOptions
@@ -110,9 +109,7 @@ def test_spheres_grasps_on_synthetic_objects_execute_to_a_named_end():
         ground = truth.by_capture[cloud.reference_id]
         meshes = ground_truth_scene(ground, truth.mesh_root).meshes
         plane = np.asarray(ground.labels.table_plane, dtype=float)
-        world = np.eye(4)  # the table's frame: z its normal, the table top at z = 0
-        world[:3, :3] = np.vstack([*plane_basis(plane[:3]), plane[:3]])
-        world[:3, 3] = world[:3, :3] @ (plane[3] * plane[:3])
+        world = table_frame(plane)
         objects = [
             SimObject(o.object_id, transform_points(world, meshes[o.object_id][0]), np.eye(4), o.mass_kg)
             for o in ground.labels.objects

@@ -58,3 +58,13 @@ def plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     u = np.cross(normal, helper)
     u /= np.linalg.norm(u)
     return u, np.cross(normal, u)
+
+
+def table_frame(plane: np.ndarray) -> np.ndarray:
+    """(4, 4) from a frame where the table plane (a, b, c, d) lies, its normal towards the objects, to
+    the table's own frame: z along the normal, the table's top at z = 0 (x and y along `plane_basis`)."""
+    normal = np.asarray(plane[:3], dtype=float)
+    frame = np.eye(4)
+    frame[:3, :3] = np.vstack([*plane_basis(normal), normal])
+    frame[:3, 3] = [0.0, 0.0, float(plane[3])]
+    return frame
