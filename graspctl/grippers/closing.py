@@ -274,7 +274,7 @@ class ClosingModel:
             finger = self.fingers[index]
             start = q0[finger.joints]
             travel = finger.closed - start
-            revolute = np.array([self._revolute(j) for j in finger.joints])
+            revolute = np.array([self.revolute(j) for j in finger.joints])
             steps = np.where(revolute, np.abs(travel) / options.step_rad, np.abs(travel) / options.step_m)
             count = max(1, int(np.ceil(steps.max(initial=0.0))))
             configurations = np.repeat(q0[None], count, axis=0)
@@ -286,7 +286,8 @@ class ClosingModel:
             self._sweeps[key] = (configurations, placements)
         return self._sweeps[key]
 
-    def _revolute(self, joint: int) -> bool:
+    def revolute(self, joint: int) -> bool:
+        """Whether the joint at this index of q turns (else it slides)."""
         model = self.kinematics.model
         kind = model.joints[_joint_of(model, joint)].shortname()
         return "Prismatic" not in kind and not kind.startswith("JointModelP")

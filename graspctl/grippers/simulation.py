@@ -80,9 +80,13 @@ class Execution:
     timeline: list[tuple[str, float]] = field(default_factory=list)  # (phase, simulated seconds at its end)
 
 
+def _wxyz(rotation: np.ndarray) -> np.ndarray:
+    """(4,) the rotation (3, 3) as MuJoCo's quaternion, w first."""
+    return np.roll(Rotation.from_matrix(rotation).as_quat(), 1)
+
+
 def _quat(rotation: np.ndarray) -> str:
-    x, y, z, w = Rotation.from_matrix(rotation).as_quat()
-    return f"{w:.12g} {x:.12g} {y:.12g} {z:.12g}"
+    return " ".join(f"{v:.12g}" for v in _wxyz(rotation))
 
 
 def _vec(values: np.ndarray) -> str:
@@ -122,7 +126,7 @@ def gripper_bodies_xml(model: ClosingModel) -> tuple[str, str, list[str]]:
             axis = _joint_axis(pin_model.joints[child], kind)
             q_index = pin_model.joints[child].idx_q
             lower, upper = pin_model.lowerPositionLimit[q_index], pin_model.upperPositionLimit[q_index]
-            slide = "Prismatic" in kind or kind.startswith("JointModelP")
+            slide = not model.revolute(q_index)
             joint_xml = (
                 f'<joint name="{names[q_index]}" type="{"slide" if slide else "hinge"}" axis="{_vec(axis)}" '
                 f'range="{lower:.9g} {upper:.9g}" limited="true" damping="{0.5 if slide else 0.05}" '
@@ -155,9 +159,9 @@ def scene_xml(
     pin_model = model.kinematics.model
     actuators = ""
     for name in closing:
-        joint = pin_model.joints[pin_model.getJointId(name)]
-        slide = "Prismatic" in joint.shortname() or joint.shortname().startswith("JointModelP")
-        effort = model.spec.closing_effort or float(pin_model.effortLimit[joint.idx_q])
+        q_index = pin_model.joints[pin_model.getJointId(name)].idx_q
+        slide = not model.revolute(q_index)
+        effort = model.spec.closing_effort or float(pin_model.effortLimit[q_index])
         actuators += (
             f'<position name="a_{name}" joint="{name}" kp="{SLIDE_GAIN if slide else HINGE_GAIN}" '
             f'forcerange="{-effort:.9g} {effort:.9g}" forcelimited="true" ctrllimited="false"/>'
@@ -218,7 +222,7 @@ def execute(
         data.ctrl[actuator[name]] = q0[names.index(name)]
     approach = pose[:3, :3] @ (np.asarray(approach_axis, dtype=float) / np.linalg.norm(approach_axis))
     start = pose[:3, 3] - options.approach_m * approach
-    quat = np.array([float(v) for v in _quat(pose[:3, :3]).split()])
+    quat = _wxyz(pose[:3, :3])
     gripper_joint = sim.body(GRIPPER).jntadr[0]
     address = sim.jnt_qposadr[gripper_joint]
     data.qpos[address : address + 3] = start
