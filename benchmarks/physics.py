@@ -19,12 +19,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from graspctl.core.transforms import make_transform, table_frame, transform_points
+from graspctl.core.transforms import make_transform, transform_points
 from graspctl.grippers.closing import closing_model
 from graspctl.grippers.registry import load_gripper
-from graspctl.grippers.simulation import SimObject, execute
+from graspctl.grippers.simulation import execute
 from graspctl.reports.evaluate import load_ground_truth
-from graspctl.reports.grasp_metrics import ground_truth_scene
+from graspctl.reports.physical_scene import physical_scene
 
 DEMO = Path(__file__).resolve().parents[1] / "graspctl" / "data" / "demo" / "dense"
 PAD_Z = 0.105  # along the Panda's approach, the middle of its finger pads
@@ -36,18 +36,13 @@ def main() -> None:
     args = parser.parse_args()
     truth = load_ground_truth(args.scene)
     ground = truth.by_capture[sorted(truth.by_capture)[0]]
-    meshes = ground_truth_scene(ground, truth.mesh_root).meshes
-    plane = np.asarray(ground.labels.table_plane, dtype=float)
-    world = table_frame(plane)
-    objects = [
-        SimObject(o.object_id, transform_points(world, meshes[o.object_id][0]), np.eye(4), o.mass_kg or 0.2)
-        for o in ground.labels.objects
-    ]
+    scene = physical_scene(ground.labels, truth.mesh_root)  # decompositions are cached: run it twice
+    objects = scene.objects
     model = closing_model(load_gripper("panda"))
     print(f"scene {ground.capture_id}: {len(objects)} objects")
     times = []
     for obj in objects:
-        vertices = obj.vertices
+        vertices = np.concatenate([transform_points(obj.pose, part) for part in obj.parts])
         centre = (vertices.min(axis=0) + vertices.max(axis=0)) / 2
         spread = vertices[:, :2] - centre[:2]
         axes = np.linalg.svd(spread, full_matrices=False)[2]  # the object's horizontal axes, longer first
@@ -57,9 +52,9 @@ def main() -> None:
         top = float(vertices[:, 2].max())
         pose = make_transform(rotation, np.append(centre[:2], top - 0.02 + PAD_Z))
         clock = time.process_time()
-        end = execute(model, pose, objects, obj.name)
+        end = execute(model, pose, objects, obj.name, statics=tuple(scene.statics))
         times.append(time.process_time() - clock)
-        print(f"{obj.name:>4s}  held={end.held!s:5s} phase={end.phase!s:8s} cpu {times[-1]:.2f} s")
+        print(f"{obj.name:>4s}  held={end.held!s:5s} cause={end.cause!s:32s} cpu {times[-1]:.2f} s")
     print(f"CPU per simulated grasp: median {statistics.median(times):.2f} s, most {max(times):.2f} s")
 
 

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 import graspctl
-from graspctl.core.transforms import make_transform, table_frame, transform_points
+from graspctl.core.transforms import make_transform, transform_points
 from graspctl.grippers.closing import closing_model
 from graspctl.grippers.registry import load_gripper
-from graspctl.grippers.simulation import ExecutionOptions, SimObject, execute, scene_xml
+from graspctl.grippers.simulation import MISSED, ExecutionOptions, SimObject, execute, scene_xml
 
 PAD_Z = 0.105  # along the Panda's approach, the middle of its finger pads
 DEMO = Path(graspctl.__file__).parent / "data" / "demo"
@@ -26,7 +26,7 @@ def cube(side: float, mass_kg: float, friction: float = 0.5) -> SimObject:
     corners = np.array(np.meshgrid(*[[-side / 2, side / 2]] * 3, indexing="ij")).reshape(3, -1).T
     pose = np.eye(4)
     pose[2, 3] = side / 2  # standing on the table
-    return SimObject("box", corners, pose, mass_kg, friction)
+    return SimObject("box", (corners,), pose, mass_kg, friction)
 
 
 def pinch(height_m: float) -> np.ndarray:
@@ -40,11 +40,20 @@ def pinch(height_m: float) -> np.ndarray:
 def test_a_pinch_across_a_small_box_lifts_it_and_one_above_it_lifts_nothing(panda):
     box = cube(0.05, 0.2)
     held = execute(panda, pinch(0.025), [box], "box")
-    assert held.held and held.phase is None
+    assert held.held and held.phase is None and held.cause is None
+    assert [phase for phase, _ in held.timeline] == [
+        "settle",
+        "approach",
+        "close",
+        "lift",
+        "hold",
+        "transport",
+    ]
     assert held.slip_m < 0.005
     assert held.target_lift_m == pytest.approx(ExecutionOptions().lift_m, abs=0.01)
     above = execute(panda, pinch(0.075), [box], "box")  # the pads 2.5 cm above the box's top
-    assert not above.held and above.phase == "lift" and abs(above.target_lift_m) < 0.001
+    assert not above.held and (above.phase, above.cause) == ("close", MISSED)
+    assert abs(above.target_lift_m) < 0.001
 
 
 def test_friction_decides_how_heavy_a_box_the_jaws_lift(panda):
@@ -96,7 +105,7 @@ def test_spheres_grasps_on_synthetic_objects_execute_to_a_named_end():
     from graspctl.pipeline.spheres.planner import SpheresPlanner, object_clouds
     from graspctl.pipeline.spheres.search import SpheresOptions
     from graspctl.reports.evaluate import load_ground_truth
-    from graspctl.reports.grasp_metrics import ground_truth_scene
+    from graspctl.reports.physical_scene import physical_scene
 
     spec = load_gripper("allegro")
     planner = SpheresPlanner(spec, SpheresOptions(grid_steps=12))
@@ -107,26 +116,83 @@ def test_spheres_grasps_on_synthetic_objects_execute_to_a_named_end():
         grasp = planner.plan(cloud).best
         assert grasp is not None
         ground = truth.by_capture[cloud.reference_id]
-        meshes = ground_truth_scene(ground, truth.mesh_root).meshes
-        plane = np.asarray(ground.labels.table_plane, dtype=float)
-        world = table_frame(plane)
-        objects = [
-            SimObject(o.object_id, transform_points(world, meshes[o.object_id][0]), np.eye(4), o.mass_kg)
-            for o in ground.labels.objects
-        ]
-        assert min(o.vertices[:, 2].min() for o in objects) == pytest.approx(0.0, abs=0.002)
-        pose = world @ make_transform(grasp.rotation, grasp.position)
+        scene = physical_scene(ground.labels, truth.mesh_root)
+        lowest = min(transform_points(o.pose, p)[:, 2].min() for o in scene.objects for p in o.parts)
+        assert lowest == pytest.approx(0.0, abs=0.002)
+        pose = scene.world @ make_transform(grasp.rotation, grasp.position)
         end = execute(
             closing_model(spec),
             pose,
-            objects,
+            scene.objects,
             ground.labels.objects[0].object_id,
             approach_axis=tuple(centre),
         )
         phases = [name for name, _ in end.timeline]
-        assert phases == ["approach", "close", "lift", "hold"][: len(phases)]
-        assert end.held == (end.phase is None) and end.phase in (None, "approach", "lift", "hold")
-        if end.phase != "approach":
-            assert phases[:2] == ["approach", "close"]
-        ends.append(end.phase)
+        assert phases == ["settle", "approach", "close", "lift", "hold", "transport"][: len(phases)]
+        assert end.held == (end.phase is None) == (end.cause is None)
+        assert end.phase == (None if end.held else phases[-1])
+        ends.append(end.cause)
+    print(ends)
     assert len(ends) == 2
+
+
+def bar(length: float, mass_kg: float) -> SimObject:
+    """A 3 x 3 cm bar lying on the table along world x."""
+    half = np.array([length / 2, 0.015, 0.015])
+    corners = np.array(np.meshgrid(*[[-h, h] for h in half], indexing="ij")).reshape(3, -1).T
+    pose = np.eye(4)
+    pose[2, 3] = 0.015
+    return SimObject("bar", (corners,), pose, mass_kg, 0.5)
+
+
+def test_a_pinch_far_from_a_heavy_bars_middle_lets_it_turn_out(panda):
+    """The jaws close across a 40 cm bar of 1 kg, 0 / 5 / 15 cm from its middle. Its weight's torque about
+    the pads' axis is m g d: 0, 0.49 and 1.47 N m. The pads resist turning with torsional friction,
+    TORSIONAL_FRICTION_M per newton pressed: 2 pads x 0.005 m x 70 N = 0.7 N m. So the bar stays at 0 and
+    5 cm, and turns out of the jaws at 15 cm (a turn of 10 degrees moves its centre 2.6 cm)."""
+    from graspctl.grippers.simulation import SLIPPED, TORSIONAL_FRICTION_M
+
+    capacity = 2 * TORSIONAL_FRICTION_M * 70.0
+    assert capacity == pytest.approx(0.7)
+    ends = {}
+    for offset in (0.0, 0.05, 0.15):  # the jaws close along world y, across the bar
+        pose = make_transform(DOWN, [offset, 0.0, 0.015 + PAD_Z])
+        ends[offset] = execute(panda, pose, [bar(0.4, 1.0)], "bar")
+    assert ends[0.0].held and ends[0.05].held, ends
+    turned = ends[0.15]
+    assert not turned.held and turned.cause in (SLIPPED["lift"], SLIPPED["hold"], SLIPPED["transport"])
+
+
+def cup_tool(radius: float, force: float, centres: list[tuple[float, float, float]]):
+    from graspctl.grippers.simulation import Cup, SuctionTool
+
+    return SuctionTool(tuple(Cup(c, radius, force) for c in centres))
+
+
+def test_a_30_mm_cup_lets_go_of_what_weighs_more_than_its_rating():
+    """The Schmalz tool's 30 mm cup holds 20 N: a 1 kg box (9.8 N) comes up and is carried; a 5.1 kg
+    one (50 N) is let go as the lift loads the cup; 3 cm off the box's edge the rim does not seal."""
+    from graspctl.grippers.simulation import FORCE_EXCEEDED, SEAL_LOST
+
+    rating = load_gripper("schmalz").cup_force_n
+    assert rating == 20.0
+    tool = cup_tool(0.015, rating, [(0.0, 0.0, 0.0)])
+    on_top = make_transform(DOWN, [0.0, 0.0, 0.05])
+    light = execute(tool, on_top, [cube(0.05, 1.0)], "box")
+    assert light.held, light
+    heavy = execute(tool, on_top, [cube(0.05, 5.1)], "box")
+    assert not heavy.held and (heavy.phase, heavy.cause) == ("lift", FORCE_EXCEEDED)
+    assert heavy.target_lift_m < 0.01
+    off = execute(tool, make_transform(DOWN, [0.04, 0.0, 0.05]), [cube(0.05, 1.0)], "box")
+    assert not off.held and (off.phase, off.cause) == ("activate", SEAL_LOST)
+
+
+def test_double_suction_holds_what_one_cup_cannot():
+    """The HCG's cups hold 4.9 N each: a 0.7 kg box (6.9 N) is too heavy for one, not for two."""
+    rating = load_gripper("hcg").cup_force_n
+    box = SimObject("box", cube(0.1, 0.7).parts, make_transform(np.eye(3), [0, 0, 0.025]), 0.7)
+    box = SimObject("box", (cube(0.1, 0.7).parts[0] * [1, 1, 0.5],), box.pose, 0.7)
+    on_top = make_transform(DOWN, [0.0, 0.0, 0.05])
+    one = execute(cup_tool(0.01, rating, [(0.0, 0.0, 0.0)]), on_top, [box], "box")
+    two = execute(cup_tool(0.01, rating, [(0.0, -0.03, 0.0), (0.0, 0.03, 0.0)]), on_top, [box], "box")
+    assert not one.held and two.held, (one, two)

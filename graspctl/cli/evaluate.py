@@ -33,21 +33,33 @@ def evaluate_command(
     ] = None,
     max_drop: Annotated[float, typer.Option(help="Largest tolerated fall in success rate.")] = 0.02,
     max_slowdown: Annotated[float, typer.Option(help="Largest tolerated growth of the median time.")] = 1.5,
+    physics: Annotated[
+        bool, typer.Option("--physics", help="Also execute each rank-0 grasp in simulation (MuJoCo).")
+    ] = False,
+    physics_trials: Annotated[
+        int, typer.Option(min=1, help="Executions per grasp, all but the first at a slightly moved pose.")
+    ] = 1,
+    physics_all: Annotated[
+        bool, typer.Option("--physics-all", help="With --physics, execute every grasp of a file.")
+    ] = False,
 ) -> None:
     """Match results to labels by capture id and report accuracy and timing.
 
     Example: graspctl evaluate out/grasps --labels data/tabletop -o out/report --baseline base/report.json
+    (add --physics to execute the grasps in MuJoCo as well: physics_captures.csv gives each one's end)
     """
     # the reports stack (pandas, matplotlib) is imported here, so that other commands start without it
     from graspctl.reports.detection_metrics import MatchOptions
     from graspctl.reports.evaluate import EvaluateOptions, evaluate
     from graspctl.reports.gate import GateOptions, read_baseline, regressions
+    from graspctl.reports.physics_checks import PhysicsOptions
     from graspctl.reports.report import write_report
 
     previous = read_baseline(baseline) if baseline is not None else None
     with options_named("evaluate"):
         gate, match = GateOptions(max_drop, max_slowdown), MatchOptions(min_iou, min_visible)
-    report = evaluate(results, labels, EvaluateOptions(match, jobs=jobs))
+        simulation = PhysicsOptions(physics_trials, physics_all) if physics else None
+    report = evaluate(results, labels, EvaluateOptions(match, jobs=jobs, physics=simulation))
     folder = write_report(out, report)
     if as_json:
         typer.echo(json.dumps(report.to_dict(), indent=1))

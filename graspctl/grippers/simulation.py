@@ -1,18 +1,32 @@
-"""A URDF gripper and rigid objects in MuJoCo, for executing a grasp physically.
+"""A gripper and rigid objects in MuJoCo, for executing a grasp physically.
 
-The gripper is built from the same collision bodies the closing check uses (`grippers.closing`: the
-URDF's boxes, spheres and meshes below its base frame, each as its convex hull) on the URDF's own
-kinematic tree: one MuJoCo body per joint, its placement and axis from pinocchio. Its base floats and is
-held by a weld to a mocap body, which the execution moves; every closing joint is position-controlled,
-its force or torque limited to the description's `closing_effort` (else the URDF's effort limit).
-Objects are free bodies (a convex mesh each, with a mass and a friction coefficient), standing on a
-table plane at z = 0 in the world frame. This is the simulation itself; `evaluate` does not call it yet.
+Two kinds of tool:
 
-`execute` runs the protocol: the gripper stands `approach_m` back along its approach at the open
-configuration, moves in at `speed_m_s`, closes, lifts by `lift_m` and holds for `hold_s`. The target
-is lost on the approach when the gripper pushed it more than `slip_m` before closing; the grasp holds
-when the target's centre of mass moved less than `slip_m` relative to the gripper from the end
-of the closing to the end of the hold.
+- a URDF gripper (`grippers.closing.ClosingModel`), built from the collision bodies the closing check
+  uses (the URDF's boxes, spheres and meshes below its base frame, each as its convex hull) on the URDF's
+  own kinematic tree: one MuJoCo body per joint, its placement and axis from pinocchio. Every closing
+  joint is position-controlled, its force or torque limited to the description's `closing_effort` (else
+  the URDF's effort limit);
+- a `SuctionTool`: collision boxes behind a face that carries cups (or a magnet). A cup seals when its
+  rim lies on one object's surface within `seal_gap_m` all round; a sealed cup holds that object by a
+  weld that lets go once the force it carries exceeds the cup's rated force.
+
+Either tool's base floats and is held by a weld to a mocap body, which the execution moves. Objects are
+free bodies (convex parts each, with a mass and a friction coefficient) standing on a table plane at
+z = 0 in the world frame. MuJoCo takes the larger of two touching surfaces' friction coefficients; the
+table and the tool are given `SURFACE_FRICTION`, below every object's, so that each object's own
+coefficient rules its contacts.
+
+`execute` runs one protocol for every tool: it stands `approach_m` back along its approach, moves in at
+`speed_m_s`, closes its fingers or activates its cups, lifts by `lift_m`, holds for `hold_s`, then
+carries the object sideways (`transport_accel_m_s2` up to speed, the same down to rest). The execution
+fails, in the first phase where it happens, when the scene does not stand (the target moves more than
+`slip_m` while the scene settles, before the tool moves), the tool pushed the target more than `slip_m`
+before it closed ("pushed on approach"), no finger touches the target once closed ("missed on closing"), no
+cup seals ("seal lost"), the target did not rise with the tool (it ends the lift more than `slip_m`
+short of `lift_m`: "slipped on lift"), it moved more than `slip_m` relative to the tool from the end of
+the lift ("slipped in hold", "slipped in transport"), a cup's weld let go ("cup force exceeded"), or at
+the end another object moved more than `collateral_m` ("collateral").
 """
 
 from __future__ import annotations
@@ -20,10 +34,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
 from graspctl.core.option_checks import positive
 from graspctl.grippers.closing import ClosingModel
+from graspctl.grippers.spec import CollisionPrimitive
 
 GRIPPER = "gripper"
 ANCHOR = "anchor"
@@ -34,15 +50,40 @@ TIMESTEP_S = 0.002  # fixed, so that the same inputs give the same verdicts
 SLIDE_GAIN = 2000.0
 HINGE_GAIN = 5.0
 SETTLE_SPEED = 1e-3  # a closing is done when no closing joint moves faster than this (m/s or rad/s)
+SURFACE_FRICTION = 0.1  # the table's and the tool's own coefficient (see the module's description)
+# collision bits: the tool's geoms touch objects, the table and walls, never each other (a hand's links
+# pressing on its own palm); objects touch everything
+TOOL_GEOM = 'contype="2" conaffinity="1"'
+OBJECT_GEOM = 'contype="1" conaffinity="3"'
+# MuJoCo's torsional and rolling friction (m): a pad's torsional friction is about (2/3) mu r N for a
+# contact patch of radius r, 0.005 m for a 15 mm patch at mu 0.5
+TORSIONAL_FRICTION_M = 0.005
+ROLLING_FRICTION_M = 0.0001
+RIM_POINTS = 16  # points on a cup's rim tested for its seal
+FORCE_WINDOW_S = 0.05  # a cup lets go when its force, averaged over this long, exceeds its rating
+VACUUM_S = 0.1  # a sealed cup's vacuum builds this long before it carries a load
+CLEARANCE_M = 0.02  # a carried object passes this far above every other one
+SETTLE_S = 0.3  # the scene settles this long on its own before the approach, and after the transport
+SETTLE_MAX_S = 3.0  # and at most this long, until its objects are at rest
+REST_SPEED = 0.005  # m/s: an object slower than this is at rest
+
+# why an execution failed (Execution.cause)
+UNSTABLE = "target moved as the scene settled"
+PUSHED = "pushed on approach"
+MISSED = "missed on closing"
+SEAL_LOST = "seal lost"
+SLIPPED = {"lift": "slipped on lift", "hold": "slipped in hold", "transport": "slipped in transport"}
+FORCE_EXCEEDED = "cup force exceeded"
+COLLATERAL = "collateral"
 
 
 @dataclass(frozen=True)
 class SimObject:
-    """A rigid object: its convex mesh's vertices (V, 3) in its own frame, its pose (4, 4) in the world
-    frame (the table's top is z = 0), mass and friction."""
+    """A rigid object: its convex parts, each (V, 3) vertices in its own frame, its pose (4, 4) in the
+    world frame (the table's top is z = 0), mass (shared among the parts by volume) and friction."""
 
     name: str
-    vertices: np.ndarray
+    parts: tuple[np.ndarray, ...]
     pose: np.ndarray
     mass_kg: float
     friction: float = 0.5
@@ -50,6 +91,59 @@ class SimObject:
     def __post_init__(self) -> None:
         positive("mass_kg", self.mass_kg)
         positive("friction", self.friction)
+        if not self.parts:
+            raise ValueError(f"object {self.name} has no convex part")
+
+    def part_masses(self) -> list[float]:
+        """Each part's share of the mass, by its hull's volume."""
+        volumes = np.array([_hull_volume(part) for part in self.parts])
+        if volumes.sum() <= 0:
+            volumes = np.ones(len(self.parts))
+        return list(self.mass_kg * volumes / volumes.sum())
+
+
+def _hull_volume(points: np.ndarray) -> float:
+    try:
+        return float(ConvexHull(points).volume)
+    except Exception:  # a flat or degenerate part holds no volume
+        return 0.0
+
+
+@dataclass(frozen=True)
+class StaticBox:
+    """A fixed box (a bin wall): its pose (4, 4) in the world frame and full extents (m)."""
+
+    pose: np.ndarray
+    size: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class Cup:
+    """A suction cup (or a magnet's face) on a `SuctionTool`: its face centre (3,) in the tool frame, its
+    radius and the largest force it holds (N)."""
+
+    centre: tuple[float, ...]
+    radius_m: float
+    force_n: float
+
+    def __post_init__(self) -> None:
+        positive("radius_m", self.radius_m)
+        positive("force_n", self.force_n)
+
+
+@dataclass(frozen=True)
+class SuctionTool:
+    """A suction (or magnetic) tool: cups on its face, which faces the tool frame's +z, and collision
+    boxes behind it. `holds`, when given, names the only objects its cups hold (a magnet's: the metallic
+    ones)."""
+
+    cups: tuple[Cup, ...]
+    shapes: tuple[CollisionPrimitive, ...] = ()
+    seal_gap_m: float = 0.002  # a rim whose points on the surface lie within this band seals
+    holds: frozenset[str] | None = None
+
+
+Tool = ClosingModel | SuctionTool
 
 
 @dataclass(frozen=True)
@@ -59,24 +153,43 @@ class ExecutionOptions:
     close_s: float = 1.5  # longest the fingers close for
     lift_m: float = 0.15
     hold_s: float = 1.0
+    transport_accel_m_s2: float = 2.0  # the sideways carry's acceleration, up to speed and back to rest
+    transport_s: float = 0.5  # how long the carry takes (half accelerating, half braking)
     slip_m: float = 0.01  # the target moving more than this relative to the gripper is lost
-    finger_friction: float = 1.0  # the pads' friction coefficient (MuJoCo combines pairs by their maximum)
+    collateral_m: float = 0.02  # another object moving more than this fails the grasp
+    press_m: float = 0.01  # how far past the planned contact a cup may move in until it touches
+    finger_friction: float = SURFACE_FRICTION  # the pads' coefficient (see the module's description)
 
     def __post_init__(self) -> None:
-        for name in ("approach_m", "speed_m_s", "close_s", "lift_m", "hold_s", "slip_m", "finger_friction"):
+        for name in (
+            "approach_m",
+            "speed_m_s",
+            "close_s",
+            "lift_m",
+            "hold_s",
+            "transport_accel_m_s2",
+            "transport_s",
+            "slip_m",
+            "collateral_m",
+            "press_m",
+            "finger_friction",
+        ):
             positive(name, getattr(self, name))
 
 
 @dataclass
 class Execution:
-    """How an executed grasp ended: whether the target stayed in the gripper, the phase where it was
-    lost ("approach", "lift" or "hold"; None when it held), and how far its centre of mass moved
-    relative to the gripper (m; on the approach, how far the gripper pushed it)."""
+    """How an executed grasp ended: whether it succeeded, the phase and cause of its failure (None when
+    it held), how far the target's centre of mass moved relative to the gripper from the end of the lift
+    (m; on the approach, how far the tool pushed it; on the lift, how far short of the tool's rise it
+    ended), and the other objects that moved more than `collateral_m`."""
 
     held: bool
     phase: str | None
+    cause: str | None
     slip_m: float
     target_lift_m: float  # how far the target's centre of mass rose over the whole execution
+    moved: list[str] = field(default_factory=list)
     timeline: list[tuple[str, float]] = field(default_factory=list)  # (phase, simulated seconds at its end)
 
 
@@ -87,6 +200,11 @@ def _wxyz(rotation: np.ndarray) -> np.ndarray:
 
 def _quat(rotation: np.ndarray) -> str:
     return " ".join(f"{v:.12g}" for v in _wxyz(rotation))
+
+
+def _friction(sliding: float) -> str:
+    """A geom's MuJoCo friction: sliding coefficient, torsional and rolling friction."""
+    return f"{sliding:.9g} {TORSIONAL_FRICTION_M} {ROLLING_FRICTION_M}"
 
 
 def _vec(values: np.ndarray) -> str:
@@ -106,10 +224,10 @@ def gripper_bodies_xml(model: ClosingModel) -> tuple[str, str, list[str]]:
         placement = obj.placement if obj.parentJoint else base_inverse * obj.placement
         where = f'pos="{_vec(placement.translation)}" quat="{_quat(placement.rotation)}"'
         if body.sphere_radius is not None:
-            geom = f'<geom type="sphere" size="{body.sphere_radius:.9g}" {where}/>'
+            geom = f'<geom type="sphere" size="{body.sphere_radius:.9g}" {where} {TOOL_GEOM}/>'
         else:
             assets.append(f'<mesh name="{body.name}" vertex="{_vec(body.vertices)}"/>')
-            geom = f'<geom type="mesh" mesh="{body.name}" {where}/>'
+            geom = f'<geom type="mesh" mesh="{body.name}" {where} {TOOL_GEOM}/>'
         geoms_of.setdefault(obj.parentJoint, []).append(geom)
     closing = {int(j) for finger in model.fingers for j in finger.joints}
     names = model.kinematics.joint_names
@@ -143,6 +261,23 @@ def gripper_bodies_xml(model: ClosingModel) -> tuple[str, str, list[str]]:
     return "".join(assets), subtree(0), [names[j] for j in sorted(closing)]
 
 
+def mimic_joints(urdf: str | None, joints: list[str]) -> list[tuple[str, str, float, float]]:
+    """The URDF's mimic couplings among `joints`: (joint, the joint it follows, multiplier, offset),
+    e.g. the Panda's second finger, which follows the first (one motor drives both)."""
+    if urdf is None:
+        return []
+    import xml.etree.ElementTree as ET
+
+    couplings = []
+    for joint in ET.parse(urdf).getroot().iter("joint"):
+        mimic = joint.find("mimic")
+        name, leader = joint.get("name"), None if mimic is None else mimic.get("joint")
+        if mimic is not None and name in joints and leader in joints:
+            multiplier = float(mimic.get("multiplier", "1"))
+            couplings.append((str(name), str(leader), multiplier, float(mimic.get("offset", "0"))))
+    return couplings
+
+
 def _joint_axis(joint: object, kind: str) -> np.ndarray:
     """(3,) a 1-DoF joint's axis in its own frame."""
     for letter, axis in zip("XYZ", np.eye(3), strict=True):
@@ -151,131 +286,405 @@ def _joint_axis(joint: object, kind: str) -> np.ndarray:
     return np.asarray(joint.extract().axis, dtype=float)  # type: ignore[attr-defined]
 
 
-def scene_xml(
-    model: ClosingModel, objects: list[SimObject], options: ExecutionOptions
-) -> tuple[str, list[str]]:
-    """The whole scene as MJCF (the gripper, its anchor, the objects, the table) and the closing joints."""
-    assets, tree, closing = gripper_bodies_xml(model)
-    pin_model = model.kinematics.model
-    actuators = ""
-    for name in closing:
-        q_index = pin_model.joints[pin_model.getJointId(name)].idx_q
-        slide = not model.revolute(q_index)
-        effort = model.spec.closing_effort or float(pin_model.effortLimit[q_index])
-        actuators += (
-            f'<position name="a_{name}" joint="{name}" kp="{SLIDE_GAIN if slide else HINGE_GAIN}" '
-            f'forcerange="{-effort:.9g} {effort:.9g}" forcelimited="true" ctrllimited="false"/>'
+def suction_bodies_xml(tool: SuctionTool) -> str:
+    """The suction tool's geoms: its boxes (or spheres) and one thin disc per cup, its face at z = 0."""
+    geoms = []
+    for shape in tool.shapes:
+        pose = np.asarray(shape.pose, dtype=float)
+        where = f'pos="{_vec(pose[:3, 3])}" quat="{_quat(pose[:3, :3])}"'
+        if shape.shape == "sphere":
+            geoms.append(f'<geom type="sphere" size="{shape.size[0]:.9g}" {where} {TOOL_GEOM}/>')
+        else:
+            geoms.append(f'<geom type="box" size="{_vec(np.asarray(shape.size) / 2)}" {where} {TOOL_GEOM}/>')
+    for k, cup in enumerate(tool.cups):
+        centre = np.asarray(cup.centre, dtype=float) - [0.0, 0.0, 0.002]  # the disc's face on the cup's
+        geoms.append(
+            f'<geom name="cup{k}" type="cylinder" size="{cup.radius_m:.9g} 0.002" pos="{_vec(centre)}" '
+            f"{TOOL_GEOM}/>"
         )
+    return "".join(geoms)
+
+
+def scene_xml(
+    tool: Tool, objects: list[SimObject], options: ExecutionOptions, statics: tuple[StaticBox, ...] = ()
+) -> tuple[str, list[str]]:
+    """The whole scene as MJCF (the tool, its anchor, the objects, the table and the fixed boxes) and
+    the closing joints."""
+    actuators = ""
+    welds = ""
+    closing: list[str] = []
+    if isinstance(tool, SuctionTool):
+        assets, tree = "", suction_bodies_xml(tool)
+        for k in range(len(tool.cups)):
+            for obj in objects:  # one weld per cup and object, active once that cup seals on it
+                welds += (
+                    f'<weld name="cup{k}_{obj.name}" body1="{GRIPPER}" body2="{obj.name}" '
+                    f'active="false" solref="0.004 1"/>'
+                )
+    else:
+        assets, tree, closing = gripper_bodies_xml(tool)
+        for joint, leader, multiplier, offset in mimic_joints(tool.spec.urdf, tool.kinematics.joint_names):
+            welds += (
+                f'<joint joint1="{joint}" joint2="{leader}" polycoef="{offset:.9g} {multiplier:.9g} 0 0 0"/>'
+            )
+        pin_model = tool.kinematics.model
+        for name in closing:
+            q_index = pin_model.joints[pin_model.getJointId(name)].idx_q
+            slide = not tool.revolute(q_index)
+            effort = tool.spec.closing_effort or float(pin_model.effortLimit[q_index])
+            actuators += (
+                f'<position name="a_{name}" joint="{name}" kp="{SLIDE_GAIN if slide else HINGE_GAIN}" '
+                f'forcerange="{-effort:.9g} {effort:.9g}" forcelimited="true" ctrllimited="false"/>'
+            )
     bodies = []
     for obj in objects:
-        assets += f'<mesh name="mesh_{obj.name}" vertex="{_vec(obj.vertices)}"/>'
+        geoms = ""
+        for k, (part, mass) in enumerate(zip(obj.parts, obj.part_masses(), strict=True)):
+            assets += f'<mesh name="mesh_{obj.name}_{k}" vertex="{_vec(part)}"/>'
+            geoms += (
+                f'<geom type="mesh" mesh="mesh_{obj.name}_{k}" mass="{max(mass, 1e-6):.9g}" '
+                f'friction="{_friction(obj.friction)}" condim="4" {OBJECT_GEOM}/>'
+            )
         bodies.append(
             f'<body name="{obj.name}" pos="{_vec(obj.pose[:3, 3])}" quat="{_quat(obj.pose[:3, :3])}">'
-            f'<freejoint/><geom type="mesh" mesh="mesh_{obj.name}" mass="{obj.mass_kg:.9g}" '
-            f'friction="{obj.friction:.9g} 0.005 0.0001" condim="4"/></body>'
+            f"<freejoint/>{geoms}</body>"
         )
+    walls = "".join(
+        f'<geom type="box" size="{_vec(np.asarray(box.size) / 2)}" pos="{_vec(box.pose[:3, 3])}" '
+        f'quat="{_quat(box.pose[:3, :3])}" friction="{_friction(SURFACE_FRICTION)}"/>'
+        for box in statics
+    )
     xml = f"""<mujoco model="grasp">
   <compiler angle="radian"/>
   <option timestep="{TIMESTEP_S}" integrator="implicitfast" cone="elliptic" impratio="10"/>
-  <default><geom friction="{options.finger_friction} 0.005 0.0001" condim="4" solref="0.004 1"/></default>
+  <default><geom friction="{_friction(options.finger_friction)}" condim="4" solref="0.004 1"/></default>
   <asset>{assets}</asset>
   <worldbody>
-    <geom name="table" type="plane" size="2 2 0.1" friction="0.8 0.005 0.0001"/>
+    <geom name="table" type="plane" size="2 2 0.1" friction="{_friction(SURFACE_FRICTION)}"/>{walls}
     <body name="{ANCHOR}" mocap="true"/>
     <body name="{GRIPPER}"><freejoint/>
       <inertial pos="0 0 0" mass="0.5" diaginertia="1e-3 1e-3 1e-3"/>{tree}</body>
     {"".join(bodies)}
   </worldbody>
-  <equality><weld body1="{ANCHOR}" body2="{GRIPPER}" solref="0.004 1"/></equality>
+  <equality><weld name="{ANCHOR}" body1="{ANCHOR}" body2="{GRIPPER}" solref="0.004 1"/>{welds}</equality>
   <actuator>{actuators}</actuator>
 </mujoco>"""
     return xml, closing
 
 
+class _Run:
+    """One execution's MuJoCo model and data, and the moves every protocol shares."""
+
+    def __init__(
+        self, tool: Tool, objects: list[SimObject], options: ExecutionOptions, statics: tuple[StaticBox, ...]
+    ) -> None:
+        import mujoco
+
+        self.mujoco = mujoco
+        xml, self.closing = scene_xml(tool, objects, options, statics)
+        self.sim = mujoco.MjModel.from_xml_string(xml)
+        self.data = mujoco.MjData(self.sim)
+        self.options = options
+        self.anchor = self.sim.body(ANCHOR).mocapid[0]
+        self.gripper = self.sim.body(GRIPPER).id
+        self.objects = [o.name for o in objects]
+        self.welds: list[tuple[int, int]] = []  # (equality id, the cup it belongs to), active ones
+        self.released = False  # a cup's weld let go under too much force
+        self.limits: list[float] = []  # (N) each cup's rated force
+        self._recent: dict[int, list[float]] = {}  # each weld's latest forces
+
+    def place(self, start: np.ndarray, rotation: np.ndarray) -> None:
+        joint = self.sim.body(GRIPPER).jntadr[0]
+        address = self.sim.jnt_qposadr[joint]
+        quat = _wxyz(rotation)
+        self.data.qpos[address : address + 3] = start
+        self.data.qpos[address + 3 : address + 7] = quat
+        self.data.mocap_pos[self.anchor], self.data.mocap_quat[self.anchor] = start, quat
+        self.mujoco.mj_forward(self.sim, self.data)
+
+    def step(self) -> None:
+        self.mujoco.mj_step(self.sim, self.data)
+        if self.welds:
+            self._release_overloaded()
+
+    def settle(self) -> None:
+        """Step for at least `SETTLE_S` and until every object is at rest (at most `SETTLE_MAX_S`)."""
+        self.wait(SETTLE_S)
+        free = [self.sim.jnt_dofadr[self.sim.body(n).jntadr[0]] for n in self.objects]
+        speeds = np.concatenate([np.arange(d, d + 3) for d in free]) if free else np.zeros(0, dtype=int)
+        while (
+            self.data.time < SETTLE_MAX_S
+            and speeds.size
+            and np.abs(self.data.qvel[speeds]).max() > REST_SPEED
+        ):
+            self.step()
+
+    def wait(self, seconds: float) -> None:
+        for _ in range(round(seconds / TIMESTEP_S)):
+            self.step()
+
+    def move(self, to: np.ndarray, stop_on_touch: list[int] | None = None) -> bool:
+        """Move the anchor in a straight line to `to`, at the approach speed on average, starting and
+        stopping smoothly (a cosine profile: no jolt a real arm would not make); with `stop_on_touch`
+        (geom ids), stop as soon as one of them touches anything. Whether it stopped early."""
+        origin = self.data.mocap_pos[self.anchor].copy()
+        steps = max(1, int(np.ceil(np.linalg.norm(to - origin) / self.options.speed_m_s / TIMESTEP_S)))
+        for k in range(1, steps + 1):
+            share = (1.0 - np.cos(np.pi * k / steps)) / 2
+            self.data.mocap_pos[self.anchor] = origin + (to - origin) * share
+            self.step()
+            if stop_on_touch and self.touching(stop_on_touch):
+                return True
+        return False
+
+    def transport(self, carried: list[str]) -> None:
+        """A sideways carry along world x: first up until the carried objects clear every other one
+        (as an arm carries over the scene, not through it), then accelerate at the set rate, brake at
+        it, and settle."""
+        clear = self.height(carried, lowest=True) - max(
+            (self.height([n], lowest=False) for n in self.objects if n not in carried), default=-np.inf
+        )
+        if clear < CLEARANCE_M:
+            self.move(self.data.mocap_pos[self.anchor] + [0.0, 0.0, CLEARANCE_M - clear])
+        half = self.options.transport_s / 2
+        origin = self.data.mocap_pos[self.anchor].copy()
+        accel = self.options.transport_accel_m_s2
+        for k in range(1, round(self.options.transport_s / TIMESTEP_S) + 1):
+            t = k * TIMESTEP_S
+            if t <= half:
+                travel = 0.5 * accel * t * t
+            else:
+                late = min(t, 2 * half) - half
+                travel = 0.5 * accel * half * half + accel * half * late - 0.5 * accel * late * late
+            self.data.mocap_pos[self.anchor] = origin + np.array([travel, 0.0, 0.0])
+            self.step()
+        self.wait(SETTLE_S)
+
+    def height(self, names: list[str], lowest: bool) -> float:
+        """The lowest (or highest) point of the named objects' geoms' bounding spheres (m)."""
+        ids = {self.sim.body(n).id for n in names}
+        geoms = [g for g in range(self.sim.ngeom) if self.sim.geom_bodyid[g] in ids]
+        z = self.data.geom_xpos[geoms, 2]
+        radii = self.sim.geom_rbound[geoms]
+        return float((z - radii).min() if lowest else (z + radii).max())
+
+    def touching(self, geoms: list[int], body: int | None = None) -> bool:
+        """Whether any of `geoms` is in contact (with the body `body`'s geoms, when given)."""
+        chosen = set(geoms)
+        for k in range(self.data.ncon):
+            contact = self.data.contact[k]
+            pair = (int(contact.geom1), int(contact.geom2))
+            for mine, other in (pair, pair[::-1]):
+                if mine in chosen and (body is None or self.sim.geom_bodyid[other] == body):
+                    return True
+        return False
+
+    def tool_geoms(self) -> list[int]:
+        root = self.gripper
+        return [g for g in range(self.sim.ngeom) if self._below(int(self.sim.geom_bodyid[g]), root)]
+
+    def _below(self, body: int, root: int) -> bool:
+        while body != 0:
+            if body == root:
+                return True
+            body = int(self.sim.body_parentid[body])
+        return False
+
+    def weld(self, cup: int, obj: str) -> None:
+        """Activate cup `cup`'s weld to `obj`, holding their present relative pose."""
+        eq = self.sim.equality(f"cup{cup}_{obj}").id
+        target = self.sim.body(obj).id
+        r1 = self.data.xmat[self.gripper].reshape(3, 3)
+        r2 = self.data.xmat[target].reshape(3, 3)
+        relative = r1.T @ (self.data.xpos[target] - self.data.xpos[self.gripper])
+        self.sim.eq_data[eq, 0:3] = 0.0  # anchor at body2's origin
+        self.sim.eq_data[eq, 3:6] = relative
+        self.sim.eq_data[eq, 6:10] = _wxyz(r1.T @ r2)
+        self.sim.eq_data[eq, 10] = 1.0
+        self.data.eq_active[eq] = 1
+        self.welds.append((eq, cup))
+        # the weld is the cup now: its disc stops colliding, so that the weld carries the load alone,
+        # not also the press of the disc against the surface
+        disc = self.sim.geom(f"cup{cup}").id
+        self.sim.geom_contype[disc] = self.sim.geom_conaffinity[disc] = 0
+
+    def _release_overloaded(self) -> None:
+        """Let go of every weld whose cup carried more than its rated force on average over the last
+        `FORCE_WINDOW_S` (once the limits are set): a cup peels off under a sustained pull, not under
+        one step's spike of the stiff weld."""
+        if not self.limits:
+            return
+        window = max(1, round(FORCE_WINDOW_S / TIMESTEP_S))
+        for (eq, cup), force in zip(list(self.welds), self.weld_forces(), strict=True):
+            recent = self._recent.setdefault(eq, [])
+            recent.append(force)
+            del recent[:-window]
+            if len(recent) == window and np.mean(recent) > self.limits[cup]:
+                self.data.eq_active[eq] = 0
+                self.welds.remove((eq, cup))
+                self.released = True
+
+    def weld_forces(self) -> list[float]:
+        """(N) the translational force each active weld carries."""
+        forces = []
+        kinds = self.data.efc_type[: self.data.nefc]
+        ids = self.data.efc_id[: self.data.nefc]
+        equality = self.mujoco.mjtConstraint.mjCNSTR_EQUALITY
+        for eq, _ in self.welds:
+            rows = np.flatnonzero((kinds == equality) & (ids == eq))[:3]
+            forces.append(float(np.linalg.norm(self.data.efc_force[rows])))
+        return forces
+
+    def centre(self, name: str) -> np.ndarray:
+        return self.data.xipos[self.sim.body(name).id].copy()
+
+    def relative(self, name: str) -> np.ndarray:
+        """(3,) the object's centre of mass in the gripper's frame."""
+        rotation = self.data.xmat[self.gripper].reshape(3, 3)
+        return (self.centre(name) - self.data.xpos[self.gripper]) @ rotation
+
+
 def execute(
-    model: ClosingModel,
+    tool: Tool,
     pose: np.ndarray,
     objects: list[SimObject],
-    target: str,
+    target: str | list[str],
     options: ExecutionOptions = ExecutionOptions(),
-    approach_axis: tuple[float, float, float] = (0.0, 0.0, 1.0),
+    approach_axis: tuple[float, ...] = (0.0, 0.0, 1.0),
     q_open: np.ndarray | None = None,
+    statics: tuple[StaticBox, ...] = (),
 ) -> Execution:
-    """Execute a grasp at `pose` (4, 4, the gripper's base frame in the world frame) on the objects, the
-    gripper coming in along `approach_axis` (its base frame's, by default z) and lifting along world z;
-    whether `target` stays in the gripper (see the module's description)."""
-    import mujoco
+    """Execute a grasp at `pose` (4, 4, the tool's base frame in the world frame) on the objects, the
+    tool coming in along `approach_axis` (its base frame's, by default z) and lifting along world z;
+    whether `target` (or, for a grasp of two objects, every object named) ends in the tool (see the
+    module's description)."""
+    targets = [target] if isinstance(target, str) else list(target)
+    run = _Run(tool, objects, options, statics)
+    if isinstance(tool, ClosingModel):
+        names = tool.kinematics.joint_names
+        q0 = tool.q_open if q_open is None else np.asarray(q_open, dtype=float)
+        for name, value in zip(names, q0, strict=True):
+            run.data.joint(name).qpos[0] = value
+        actuator = {name: run.sim.actuator(f"a_{name}").id for name in run.closing}
+        for name in run.closing:
+            run.data.ctrl[actuator[name]] = q0[names.index(name)]
+    approach = pose[:3, :3] @ (np.asarray(approach_axis, dtype=float) / np.linalg.norm(approach_axis))
+    run.place(pose[:3, 3] - options.approach_m * approach, pose[:3, :3])
+    labelled = {name: run.centre(name) for name in targets}
+    run.settle()  # objects come to rest on the table and on each other
+    resting = {name: run.centre(name) for name in run.objects}
+    start_height = {name: float(resting[name][2]) for name in targets}
+    timeline: list[tuple[str, float]] = [("settle", float(run.data.time))]
 
-    xml, closing = scene_xml(model, objects, options)
-    sim = mujoco.MjModel.from_xml_string(xml)
-    data = mujoco.MjData(sim)
-    names = model.kinematics.joint_names
-    q0 = model.q_open if q_open is None else np.asarray(q_open, dtype=float)
-    for name, value in zip(names, q0, strict=True):
-        data.joint(name).qpos[0] = value
-    closed = dict.fromkeys(closing, 0.0)
-    for finger in model.fingers:
+    def ended(phase: str | None, cause: str | None, slip: float) -> Execution:
+        lift = min(float(run.centre(name)[2]) - start_height[name] for name in targets)
+        moved = [
+            name
+            for name in run.objects
+            if name not in targets and np.linalg.norm(run.centre(name) - resting[name]) > options.collateral_m
+        ]
+        if phase is None and moved:
+            phase, cause = "transport", COLLATERAL
+        return Execution(phase is None, phase, cause, slip, lift, moved, timeline)
+
+    shifted = max(float(np.linalg.norm(resting[name] - labelled[name])) for name in targets)
+    if shifted > options.slip_m:  # the labelled scene does not stand: no grasp is to blame
+        return ended("settle", UNSTABLE, shifted)
+    geoms = run.tool_geoms()
+    if isinstance(tool, SuctionTool):
+        cup_geoms = [run.sim.geom(f"cup{k}").id for k in range(len(tool.cups))]
+        run.move(pose[:3, 3] + options.press_m * approach, stop_on_touch=cup_geoms)
+    else:
+        run.move(pose[:3, 3])
+    timeline.append(("approach", float(run.data.time)))
+    pushed = max(float(np.linalg.norm(run.centre(name) - resting[name])) for name in targets)
+    if pushed > options.slip_m:
+        return ended("approach", PUSHED, pushed)
+    if isinstance(tool, SuctionTool):
+        sealed = _seal(run, tool, targets)
+        if not sealed:
+            timeline.append(("activate", float(run.data.time)))
+            return ended("activate", SEAL_LOST, 0.0)
+        for cup, obj in sealed:
+            run.weld(cup, obj)
+        # the anchor stops where the cups touched, and the vacuum builds before it is loaded
+        run.data.mocap_pos[run.anchor] = run.data.xpos[run.gripper]
+        run.wait(VACUUM_S)
+        run.limits = [cup.force_n for cup in tool.cups]
+        timeline.append(("activate", float(run.data.time)))
+    else:
+        _close(run, tool, q0, actuator, options)
+        timeline.append(("close", float(run.data.time)))
+        if not all(run.touching(geoms, run.sim.body(name).id) for name in targets):
+            return ended("close", MISSED, 0.0)
+    lifted = run.data.mocap_pos[run.anchor] + np.array([0.0, 0.0, options.lift_m])
+    run.move(lifted)
+    timeline.append(("lift", float(run.data.time)))
+    behind = options.lift_m - min(float(run.centre(name)[2]) - start_height[name] for name in targets)
+    if behind > options.slip_m:  # the target did not rise with the tool
+        return ended("lift", FORCE_EXCEEDED if run.released else SLIPPED["lift"], behind)
+    held_at = {name: run.relative(name) for name in targets}
+
+    def slip() -> float:
+        return max(float(np.linalg.norm(run.relative(name) - held_at[name])) for name in targets)
+
+    for phase, act in (
+        ("hold", lambda: run.wait(options.hold_s)),
+        ("transport", lambda: run.transport(targets)),
+    ):
+        act()
+        timeline.append((phase, float(run.data.time)))
+        moved = slip()
+        if moved > options.slip_m:
+            return ended(phase, FORCE_EXCEEDED if run.released else SLIPPED[phase], moved)
+    return ended(None, None, slip())
+
+
+def _close(
+    run: _Run, tool: ClosingModel, q0: np.ndarray, actuator: dict[str, int], options: ExecutionOptions
+) -> None:
+    """Drive every closing joint beyond its closed value and step until the fingers stop."""
+    names = tool.kinematics.joint_names
+    closed = dict.fromkeys(run.closing, 0.0)
+    for finger in tool.fingers:
         for joint, value in zip(finger.joints, finger.closed, strict=True):
             closed[names[joint]] = float(value)
-    actuator = {name: sim.actuator(f"a_{name}").id for name in closing}
-    for name in closing:
-        data.ctrl[actuator[name]] = q0[names.index(name)]
-    approach = pose[:3, :3] @ (np.asarray(approach_axis, dtype=float) / np.linalg.norm(approach_axis))
-    start = pose[:3, 3] - options.approach_m * approach
-    quat = _wxyz(pose[:3, :3])
-    gripper_joint = sim.body(GRIPPER).jntadr[0]
-    address = sim.jnt_qposadr[gripper_joint]
-    data.qpos[address : address + 3] = start
-    data.qpos[address + 3 : address + 7] = quat
-    anchor = sim.body(ANCHOR).mocapid[0]
-    data.mocap_pos[anchor], data.mocap_quat[anchor] = start, quat
-    mujoco.mj_forward(sim, data)
-    target_id = sim.body(target).id
-    gripper_id = sim.body(GRIPPER).id
-    start_height = float(data.xipos[target_id][2])
-    timeline: list[tuple[str, float]] = []
-
-    def move(to: np.ndarray) -> None:
-        origin = data.mocap_pos[anchor].copy()
-        steps = max(1, int(np.ceil(np.linalg.norm(to - origin) / options.speed_m_s / TIMESTEP_S)))
-        for k in range(1, steps + 1):
-            data.mocap_pos[anchor] = origin + (to - origin) * k / steps
-            mujoco.mj_step(sim, data)
-
-    def relative() -> np.ndarray:
-        """(3,) the target's centre of mass in the gripper's frame."""
-        rotation = data.xmat[gripper_id].reshape(3, 3)
-        return (data.xipos[target_id] - data.xpos[gripper_id]) @ rotation
-
-    resting = data.xipos[target_id].copy()
-    move(pose[:3, 3])
-    timeline.append(("approach", float(data.time)))
-    pushed = float(np.linalg.norm(data.xipos[target_id] - resting))
-    if pushed > options.slip_m:
-        return Execution(False, "approach", pushed, float(data.xipos[target_id][2]) - start_height, timeline)
-    for name in closing:
+    for name in run.closing:
         opened = q0[names.index(name)]
-        data.ctrl[actuator[name]] = 2 * closed[name] - opened  # beyond closed: full effort when stopped
-    joint_speeds = [sim.jnt_dofadr[sim.joint(name).id] for name in closing]
+        run.data.ctrl[actuator[name]] = 2 * closed[name] - opened  # beyond closed: full effort when stopped
+    joint_speeds = [run.sim.jnt_dofadr[run.sim.joint(name).id] for name in run.closing]
     for step in range(int(options.close_s / TIMESTEP_S)):
-        mujoco.mj_step(sim, data)
-        if step > 50 and np.abs(data.qvel[joint_speeds]).max() < SETTLE_SPEED:
+        run.step()
+        if step > 50 and np.abs(run.data.qvel[joint_speeds]).max() < SETTLE_SPEED:
             break
-    timeline.append(("close", float(data.time)))
-    held_at = relative()
-    phase: str | None = None
-    slip = 0.0
-    move(data.mocap_pos[anchor] + np.array([0.0, 0.0, options.lift_m]))
-    timeline.append(("lift", float(data.time)))
-    slip = float(np.linalg.norm(relative() - held_at))
-    if slip > options.slip_m:
-        phase = "lift"
-    else:
-        for _ in range(int(options.hold_s / TIMESTEP_S)):
-            mujoco.mj_step(sim, data)
-        timeline.append(("hold", float(data.time)))
-        slip = float(np.linalg.norm(relative() - held_at))
-        if slip > options.slip_m:
-            phase = "hold"
-    lift = float(data.xipos[target_id][2]) - start_height
-    return Execution(phase is None, phase, slip, lift, timeline)
+
+
+def _seal(run: _Run, tool: SuctionTool, targets: list[str]) -> list[tuple[int, str]]:
+    """The cups that seal, each with the object it seals on: every rim point's ray along the approach
+    meets that one object's surface, the hits within the tool's seal band (and the object one the tool
+    holds). Each sealed cup holds what it sealed on, a target or not; none when no target is sealed."""
+    rotation = run.data.xmat[run.gripper].reshape(3, 3)
+    origin = run.data.xpos[run.gripper]
+    direction = rotation[:, 2].copy()
+    angles = np.linspace(0.0, 2 * np.pi, RIM_POINTS, endpoint=False)
+    sealed = []
+    for k, cup in enumerate(tool.cups):
+        centre = np.asarray(cup.centre, dtype=float)
+        rim = centre + cup.radius_m * np.column_stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)])
+        hits: list[tuple[str, float]] = []
+        for point in rim:
+            start = origin + rotation @ (point - [0.0, 0.0, 0.02])  # 2 cm behind the face
+            geom = np.zeros(1, dtype=np.int32)
+            distance = run.mujoco.mj_ray(run.sim, run.data, start, direction, None, 1, run.gripper, geom)
+            if distance < 0 or geom[0] < 0:
+                break
+            hits.append((run.sim.body(int(run.sim.geom_bodyid[geom[0]])).name, distance))
+        if len(hits) < RIM_POINTS:
+            continue
+        bodies = {name for name, _ in hits}
+        depths = np.array([d for _, d in hits])
+        held = bodies.pop() if len(bodies) == 1 else ""
+        holdable = held in run.objects and (tool.holds is None or held in tool.holds)
+        if holdable and depths.max() - depths.min() <= tool.seal_gap_m:
+            sealed.append((k, held))
+    return sealed if any(obj in targets for _, obj in sealed) else []

@@ -14,6 +14,7 @@ _SIZES = (
     "finger_width_m",
     "affordance_depth_m",
     "cup_force_n",
+    "magnet_force_n",
     "payload_kg",
     "tip_frame_inset_m",
 )
@@ -48,6 +49,7 @@ class GripperSpec:
     cup_layout: np.ndarray | None = None
     cup_force_n: float = 0.0
     magnet: bool = False
+    magnet_force_n: float = 0.0  # the magnet's holding force on steel, for simulating a grasp
     payload_kg: float = 0.0
     hand_outline_m: tuple[float, float] | None = None
     urdf: str | None = None

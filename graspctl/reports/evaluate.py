@@ -28,6 +28,7 @@ from graspctl.reports.detection_metrics import CaptureResult, MatchOptions, eval
 from graspctl.reports.grasp_checks import CheckOptions
 from graspctl.reports.grasp_metrics import score_grasps
 from graspctl.reports.overlays import best_and_worst
+from graspctl.reports.physics_checks import PhysicsOptions
 from graspctl.reports.plots import summary_figures
 from graspctl.reports.points_truth import measured_rest
 from graspctl.reports.registration_metrics import score_registration
@@ -42,6 +43,7 @@ class EvaluateOptions:
     checks: CheckOptions = field(default_factory=CheckOptions)
     figures: bool = True  # plots and overlays for report.html
     jobs: int = 1  # processes checking grasp files
+    physics: PhysicsOptions | None = None  # execute grasps in simulation too (`physics_metrics`)
 
 
 @dataclass
@@ -108,9 +110,11 @@ def evaluate(results: str | Path, labels: str | Path, options: EvaluateOptions =
     grasp_files = [f for f in grasp_files if f.name.endswith(GRASPS_SUFFIX)]
     grasp_files = _planned_on(grasp_files, Path(labels), results, report)
     if grasp_files:
-        scores = score_grasps(grasp_files, truth, options.checks, jobs=options.jobs)
+        scores = score_grasps(grasp_files, truth, options.checks, jobs=options.jobs, physics=options.physics)
         report.rows += scores.rows
         report.tables |= {"grasp_captures": scores.captures, "grasp_objects": scores.objects}
+        if scores.physics is not None:
+            report.tables["physics_captures"] = scores.physics
         report.notes += scores.notes
     if not report.rows:
         raise InputError(results, "holds no result files this graspctl can evaluate")

@@ -130,7 +130,7 @@ class GroundTruthScene:
         self._object_scenes: dict[str, object] = {}
         cache = mesh_cache if mesh_cache is not None else {}
         for obj in labels.objects:
-            vertices, triangles = _object_mesh(obj, mesh_root, cache)
+            vertices, triangles = object_mesh(obj, mesh_root, cache)
             moved = vertices @ obj.pose[:3, :3].T + obj.pose[:3, 3]
             self._add(obj.object_id, moved, triangles)
             self.meshes[obj.object_id] = (moved, triangles)
@@ -251,7 +251,9 @@ def _joined(parts: list[tuple[np.ndarray, np.ndarray]]) -> Mesh:
     return Mesh(np.vstack([v for v, _ in parts]), triangles)
 
 
-def _object_mesh(obj: ObjectLabel, mesh_root: Path | None, cache: dict) -> tuple[np.ndarray, np.ndarray]:
+def object_mesh(obj: ObjectLabel, mesh_root: Path | None, cache: dict) -> tuple[np.ndarray, np.ndarray]:
+    """The object's mesh (vertices (V, 3), triangles (T, 3)) in its own frame: its labelled mesh file
+    (relative to `mesh_root`; read once into `cache`), else a box of its cuboid's extents."""
     if obj.mesh is None:
         if obj.cuboid is None:
             raise ValueError(f"object {obj.object_id} has only a pose (no mesh, points or cuboid)")

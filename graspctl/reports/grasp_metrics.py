@@ -24,6 +24,8 @@ from graspctl.io.failures import read_failures
 from graspctl.io.grasp_json import read_grasps
 from graspctl.pipeline.workers import forked_pool
 from graspctl.reports.grasp_checks import CheckOptions, GroundTruthScene, TruthScene, Verdict, check_grasp
+from graspctl.reports.physics_checks import PhysicsOptions
+from graspctl.reports.physics_metrics import simulate_file, summary_fields
 from graspctl.reports.points_truth import PointsGroundTruthScene
 from graspctl.reports.pose_truth import check_by_pose
 
@@ -37,7 +39,8 @@ GroupKey = tuple[str, str, str]  # planner, gripper, detections: what one summar
 
 
 class FileToScore(NamedTuple):
-    """One grasp file, read, with what checking it needs."""
+    """One grasp file, read, with what checking it needs (`physics`: the simulation's options, None
+    when the grasps are not executed)."""
 
     path: Path
     plan: GraspPlan
@@ -45,15 +48,18 @@ class FileToScore(NamedTuple):
     mesh_root: Path | None
     gripper: GripperSpec
     options: CheckOptions
+    physics: PhysicsOptions | None = None
 
 
 class ScoredFile(NamedTuple):
-    """One grasp file's verdicts: the row of its capture (its rank-0 grasp) and one row per object
-    (each object's first grasp in the ranking)."""
+    """One grasp file's verdicts: the row of its capture (its rank-0 grasp), one row per object (each
+    object's first grasp in the ranking) and, executed in simulation, one row per simulated grasp."""
 
     key: GroupKey
     capture_row: dict[str, Any]
     object_rows: list[dict[str, Any]]
+    physics_rows: list[dict[str, Any]]
+    notes: list[str]
 
 
 @dataclass
@@ -65,6 +71,7 @@ class GraspScores:
     captures: pd.DataFrame
     objects: pd.DataFrame
     notes: list[str] = field(default_factory=list)
+    physics: pd.DataFrame | None = None  # one row per simulated grasp, when grasps were executed
 
 
 def score_file(item: FileToScore) -> ScoredFile:
@@ -116,7 +123,10 @@ def score_file(item: FileToScore) -> ScoredFile:
             | {"valid": verdict.valid, "reason": verdict.reason, "target": verdict.target}
         )
     capture_row["objects_picked"] = len(picked)
-    return ScoredFile((plan.planner, plan.gripper, detections), capture_row, object_rows)
+    physics_rows, notes = ([], []) if item.physics is None else simulate_file(item, judge, row)
+    if physics_rows:  # the first is the rank-0 grasp's (or the capture's without a grasp)
+        capture_row |= {k: v for k, v in physics_rows[0].items() if k.startswith("physics_")}
+    return ScoredFile((plan.planner, plan.gripper, detections), capture_row, object_rows, physics_rows, notes)
 
 
 def _judge(item: FileToScore, capture: str) -> tuple[Callable[[Grasp], Verdict], str, dict[str, Any]]:
@@ -184,12 +194,16 @@ def score_grasps(
     options: CheckOptions | None = None,
     grippers: dict[str, GripperSpec] | None = None,
     jobs: int = 1,
+    physics: PhysicsOptions | None = None,
 ) -> GraspScores:
     """Score grasp files against `truth`: one summary row per planner x gripper x detections, with
     per-capture and per-object tables; with `jobs` > 1 the files are checked in that many processes
-    (the same rows). A capture that failed to plan (its folder's failures file) counts as a failure."""
+    (the same rows). A capture that failed to plan (its folder's failures file) counts as a failure.
+    With `physics`, each file's rank-0 grasp (every grasp, with `physics.every_grasp`) is also executed
+    in simulation (`physics_metrics`)."""
     grippers = dict(grippers or {})
     work, notes = files_to_score(files, truth, options or CheckOptions(), grippers)
+    work = [item._replace(physics=physics) for item in work]
     # checked capture by capture, so that the files of one capture share its ground-truth scene
     by_capture = sorted(range(len(work)), key=lambda k: work[k].plan.capture)
     if jobs > 1 and len(work) > 1:
@@ -200,11 +214,13 @@ def score_grasps(
     scored = [result for _, result in sorted(zip(by_capture, results, strict=True))]
     groups: dict[GroupKey, list[dict[str, Any]]] = defaultdict(list)
     folders: dict[Path, GroupKey] = {}
-    object_rows = []
+    object_rows, physics_rows = [], []
     for item, result in zip(work, scored, strict=True):
         folders[item.path.parent] = result.key
         groups[result.key].append(result.capture_row)
         object_rows += result.object_rows
+        physics_rows += result.physics_rows
+        notes += result.notes
     for folder, key in folders.items():
         failed, failed_notes = failure_rows(folder, key, truth, grippers[key[1]])
         groups[key] += failed
@@ -212,8 +228,13 @@ def score_grasps(
     objects = pd.DataFrame(object_rows)
     keys = sorted(groups)
     rows = [summary_row(key, groups[key], objects, truth.scenario) for key in keys]
+    if physics is not None:
+        for row, key in zip(rows, keys, strict=True):
+            row |= summary_fields(groups[key])
     captures = pd.DataFrame([row for key in keys for row in groups[key]])
-    return GraspScores(rows, captures, objects, notes)
+    return GraspScores(
+        rows, captures, objects, notes, pd.DataFrame(physics_rows) if physics is not None else None
+    )
 
 
 def files_to_score(

@@ -56,7 +56,9 @@ def summary_figures(report: Report) -> dict[str, bytes]:
         groups = list(captures.groupby(["planner", "gripper", "detections"], sort=True))
         figure, axes = plt.subplots(figsize=(8, 0.45 * len(groups) + 1.2))
         data = [group["time_s"].dropna().to_numpy() for _, group in groups]
-        axes.boxplot(data, vert=False, tick_labels=[" / ".join(map(str, key)) for key, _ in groups])
+        axes.boxplot(
+            data, orientation="horizontal", tick_labels=[" / ".join(map(str, key)) for key, _ in groups]
+        )
         axes.set_xlabel("planning time per capture (s)")
         axes.invert_yaxis()
         figures["planning_time"] = _png(figure)

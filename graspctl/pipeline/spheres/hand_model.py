@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import hashlib
 import itertools
-import os
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
 from pathlib import Path
@@ -19,6 +18,7 @@ from graspctl.grippers.drawing import collision_bodies
 from graspctl.grippers.kinematics import GripperKinematics, finger_frames
 from graspctl.grippers.registry import load_gripper
 from graspctl.grippers.spec import GripperSpec
+from graspctl.io.cache import cache_folder
 from graspctl.pipeline.spheres.special_ellipsoid import SpecialEllipsoids, enclosing
 
 CLOUD_POINTS = 500  # n_g
@@ -233,10 +233,6 @@ def hand_model_for(spec: GripperSpec) -> HandModel:
         _write_model(path, model)
     _BUILT[key] = model
     return model
-
-
-def cache_folder() -> Path:
-    return Path(os.environ.get("GRASPCTL_CACHE") or Path.home() / ".cache" / "graspctl")
 
 
 def _model_key(spec: GripperSpec) -> str:
