@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The CI regression benchmark: plan the bundled demo scenes (fixed seed) with the hybrid gripper from
 # ground-truth detections, the multi-cup bin with msc (ground-truth masks) and msc-net (RGB-D), and the
-# three-view objects with the spheres planner (Panda and Allegro, registered inline), and the real
+# three-view objects with the spheres planner (Panda and Allegro, registered inline), each grasp also
+# executed in MuJoCo, and the real
 # captures of ../shared/data (segment, multimodal with hcg, panda and schmalz, msc-net; the GraspNet-1Billion
 # frame scored by its poses alone), the real three-view objects with the spheres planner, and gate each
 # report against its committed baseline in benchmarks/baselines.
@@ -25,11 +26,12 @@ for preset in tabletop dense bin double metallic msc-bin single-3view; do
   else
     $G plan "$demo/$preset" --gt-detections --gripper hcg -o "$out/$preset/grasps" -q
   fi
+  # each rank-0 grasp is also executed in MuJoCo (--physics): the physical success rate is gated too
   if [ "${1:-}" = "--update" ]; then
-    $G evaluate "$out/$preset" --labels "$demo/$preset" -o "$out/$preset/report" > /dev/null
+    $G evaluate "$out/$preset" --labels "$demo/$preset" -o "$out/$preset/report" --physics > /dev/null
     cp "$out/$preset/report/report.json" "benchmarks/baselines/$preset.json"
   else
-    $G evaluate "$out/$preset" --labels "$demo/$preset" -o "$out/$preset/report" --json \
+    $G evaluate "$out/$preset" --labels "$demo/$preset" -o "$out/$preset/report" --physics --json \
       --baseline "benchmarks/baselines/$preset.json" --max-drop 0.02 --max-slowdown 2.0 > /dev/null || status=1
   fi
 done

@@ -8,7 +8,8 @@ PYTHON=${PYTHON:-python3.11}
 command -v "$PYTHON" >/dev/null || PYTHON=python3
 
 missing=()
-for lib in libusb-1.0-0 libgomp1; do
+# libegl1, libegl-mesa0 and libgl1-mesa-dri: MuJoCo's offscreen rendering of the report's filmstrips
+for lib in libusb-1.0-0 libgomp1 libegl1 libegl-mesa0 libgl1-mesa-dri; do
   dpkg -s "$lib" >/dev/null 2>&1 || missing+=("$lib")
 done
 if [ ${#missing[@]} -gt 0 ]; then

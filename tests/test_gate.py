@@ -47,6 +47,18 @@ def test_reports_without_a_calibration_compare_seconds():
     assert regressions(_report(3.0, None), _report(1.0, None), GateOptions(max_slowdown=2.0))
 
 
+def test_a_fall_in_physical_success_fails_where_the_baseline_has_it():
+    """A baseline evaluated with --physics gates the physical success rate too; one without does not."""
+    baseline, same = _report(1.0, 0.05), _report(1.0, 0.05)
+    baseline["rows"][0]["physics_success_rate"] = 0.9
+    same["rows"][0]["physics_success_rate"] = 0.5
+    found = regressions(same, baseline, GateOptions())
+    assert found == ["grasps / multimodal / hcg / double / ground_truth: physics success rate 0.900 -> 0.5"]
+    del same["rows"][0]["physics_success_rate"]
+    assert "physics success rate 0.900 -> None" in regressions(same, baseline, GateOptions())[0]
+    assert regressions(baseline, _report(1.0, 0.05), GateOptions()) == []
+
+
 def test_calibration_is_repeatable():
     first, second = calibration_seconds(), calibration_seconds()
     assert 0 < first < 1.0 and 0.5 < first / second < 2.0

@@ -26,12 +26,11 @@ DEMO = Path(graspctl.__file__).parent / "data" / "demo"
 DOWN_X = np.column_stack([[0.0, -1.0, 0], [1.0, 0, 0], [0, 0, 1.0]])  # approach +z (down), jaws along x
 
 
-def box_scene(mass_kg: float):
+def box_scene(mass_kg: float, metallic: bool = False):
     centre = np.array([0.0, 0.0, 0.95])
     cuboid = Cuboid.from_pose_extents(np.eye(3), centre, np.array([0.05, 0.08, 0.1]))
-    label = ObjectLabel(
-        "box", "cracker_box", make_transform(np.eye(3), centre), cuboid=cuboid, mass_kg=mass_kg
-    )
+    pose = make_transform(np.eye(3), centre)
+    label = ObjectLabel("box", "cracker_box", pose, cuboid=cuboid, mass_kg=mass_kg, metallic=metallic)
     return physical_scene(SceneLabels([label], table_plane=TABLE), None)
 
 
@@ -72,6 +71,21 @@ def test_a_cup_on_the_top_holds_what_its_rating_carries():
     assert not heavy.success and heavy.cause == FORCE_EXCEEDED
 
 
+def test_the_magnet_holds_steel_up_to_its_force_and_nothing_else():
+    """The HCG's magnet pulls 10 N: a 0.5 kg steel box (4.9 N) comes up, a 1.5 kg one (14.7 N) is let go,
+    and a cardboard box is not held at all."""
+    from graspctl.grippers.simulation import SEAL_LOST
+
+    hcg = load_gripper("hcg")
+    assert hcg.magnet_force_n == 10.0
+    top = Grasp("box", "magnetic", np.array([0, 0, 0.9]), DOWN_X, 1.0)
+    assert simulate_grasp(top, hcg, box_scene(0.5, metallic=True), ["box"]).success
+    heavy = simulate_grasp(top, hcg, box_scene(1.5, metallic=True), ["box"])
+    assert not heavy.success and heavy.cause == FORCE_EXCEEDED
+    cardboard = simulate_grasp(top, hcg, box_scene(0.5), ["box"])
+    assert not cardboard.success and cardboard.cause == SEAL_LOST
+
+
 def test_trials_move_the_pose_the_same_way_each_time():
     panda = load_gripper("panda")
     options = PhysicsOptions(trials=3, position_noise_m=0.003)
@@ -110,3 +124,57 @@ def test_evaluate_physics_reports_both_verdicts_for_every_planned_capture(tmp_pa
             assert row["geometric_valid_physics_fail"] == both
         tables.append(table.drop(columns=["file"]).sort_values(["gripper", "capture"]).reset_index(drop=True))
     pd.testing.assert_frame_equal(tables[0], tables[1])
+
+
+def test_the_filmstrips_show_the_best_held_grasp_and_the_best_scored_surprise():
+    """The best strip is the best-scored grasp that held; the worst, the best-scored grasp the geometric
+    check passed and the simulation did not; a scene that did not stand is neither."""
+    from graspctl.grippers.simulation import UNSTABLE
+    from graspctl.reports.physics_film import choose
+
+    table = pd.DataFrame(
+        [
+            {
+                "capture": "a",
+                "rank": 0,
+                "score": 0.9,
+                "valid": True,
+                "physics_valid": False,
+                "physics_cause": UNSTABLE,
+            },
+            {
+                "capture": "b",
+                "rank": 0,
+                "score": 0.8,
+                "valid": False,
+                "physics_valid": False,
+                "physics_cause": MISSED,
+            },
+            {
+                "capture": "c",
+                "rank": 0,
+                "score": 0.7,
+                "valid": True,
+                "physics_valid": False,
+                "physics_cause": MISSED,
+            },
+            {
+                "capture": "d",
+                "rank": 0,
+                "score": 0.6,
+                "valid": True,
+                "physics_valid": True,
+                "physics_cause": None,
+            },
+            {
+                "capture": "e",
+                "rank": 0,
+                "score": 0.95,
+                "valid": True,
+                "physics_valid": True,
+                "physics_cause": None,
+            },
+        ]
+    )
+    chosen = choose(table)
+    assert chosen["best"]["capture"] == "e" and chosen["worst"]["capture"] == "c"

@@ -4,9 +4,9 @@ Two kinds of tool:
 
 - a URDF gripper (`grippers.closing.ClosingModel`), built from the collision bodies the closing check
   uses (the URDF's boxes, spheres and meshes below its base frame, each as its convex hull) on the URDF's
-  own kinematic tree: one MuJoCo body per joint, its placement and axis from pinocchio. Every closing
-  joint is position-controlled, its force or torque limited to the description's `closing_effort` (else
-  the URDF's effort limit);
+  own kinematic tree: one MuJoCo body per joint, its placement and axis from pinocchio, mimic joints
+  coupled. Every closing joint is position-controlled, its force or torque limited to the description's
+  `closing_effort` (else the URDF's effort limit); the tool's bodies never collide with each other;
 - a `SuctionTool`: collision boxes behind a face that carries cups (or a magnet). A cup seals when its
   rim lies on one object's surface within `seal_gap_m` all round; a sealed cup holds that object by a
   weld that lets go once the force it carries exceeds the cup's rated force.
@@ -17,21 +17,26 @@ z = 0 in the world frame. MuJoCo takes the larger of two touching surfaces' fric
 table and the tool are given `SURFACE_FRICTION`, below every object's, so that each object's own
 coefficient rules its contacts.
 
-`execute` runs one protocol for every tool: it stands `approach_m` back along its approach, moves in at
-`speed_m_s`, closes its fingers or activates its cups, lifts by `lift_m`, holds for `hold_s`, then
-carries the object sideways (`transport_accel_m_s2` up to speed, the same down to rest). The execution
-fails, in the first phase where it happens, when the scene does not stand (the target moves more than
-`slip_m` while the scene settles, before the tool moves), the tool pushed the target more than `slip_m`
-before it closed ("pushed on approach"), no finger touches the target once closed ("missed on closing"), no
-cup seals ("seal lost"), the target did not rise with the tool (it ends the lift more than `slip_m`
-short of `lift_m`: "slipped on lift"), it moved more than `slip_m` relative to the tool from the end of
-the lift ("slipped in hold", "slipped in transport"), a cup's weld let go ("cup force exceeded"), or at
-the end another object moved more than `collateral_m` ("collateral").
+`execute` runs one protocol for every tool: the scene settles until at rest; the tool stands
+`approach_m` back along its approach, moves in at `speed_m_s`, closes its fingers or activates its cups,
+lifts by `lift_m`, holds for `hold_s`, rises until what it carries clears every other object, then
+carries it sideways (`transport_accel_m_s2` up to speed, the same down to rest). The execution fails, in
+the first phase where it happens, when the scene does not stand (the target moves more than `slip_m`
+while the scene settles, before the tool moves), the tool pushed the target more than `slip_m` before it
+closed ("pushed on approach"), no finger touches the target once closed ("missed on closing"), no cup
+seals on it ("seal lost"), it did not rise with the tool (it ends the lift more than `slip_m` short of
+`lift_m`: "slipped on lift"), it moved more than `slip_m` relative to the tool after the lift ("slipped
+in hold", "slipped in transport"), a cup's weld let go ("cup force exceeded"), or at the end another
+object moved more than `collateral_m` ("collateral"). `shake` is the shake test of grasp datasets
+labelled in simulation (ACRONYM's).
 """
 
 from __future__ import annotations
 
+import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy.spatial import ConvexHull
@@ -44,17 +49,20 @@ from graspctl.grippers.spec import CollisionPrimitive
 GRIPPER = "gripper"
 ANCHOR = "anchor"
 TIMESTEP_S = 0.002  # fixed, so that the same inputs give the same verdicts
-# position gains of the closing joints' drives (N/m, N m/rad); closing, each drive aims as far beyond
-# the closed configuration as that is from the open one, so that a finger stopped by what it holds
-# presses with its full effort (`GripperSpec.closing_effort`)
+# position gains of the closing joints' drives (N/m, N m/rad); their targets move at the closing speeds
+# (m/s, rad/s) to the closed configuration, then as far beyond it as that is from the open one, so that
+# a finger stopped by what it holds presses with its full effort (`GripperSpec.closing_effort`)
 SLIDE_GAIN = 2000.0
 HINGE_GAIN = 5.0
+SLIDE_SPEED_M_S = 0.1
+HINGE_SPEED_RAD_S = 1.5
 SETTLE_SPEED = 1e-3  # a closing is done when no closing joint moves faster than this (m/s or rad/s)
 SURFACE_FRICTION = 0.1  # the table's and the tool's own coefficient (see the module's description)
 # collision bits: the tool's geoms touch objects, the table and walls, never each other (a hand's links
 # pressing on its own palm); objects touch everything
-TOOL_GEOM = 'contype="2" conaffinity="1"'
-OBJECT_GEOM = 'contype="1" conaffinity="3"'
+# (and their colours, for drawing)
+TOOL_GEOM = 'contype="2" conaffinity="1" rgba="0.35 0.45 0.65 1"'
+OBJECT_GEOM = 'contype="1" conaffinity="3" rgba="0.85 0.55 0.25 1"'
 # MuJoCo's torsional and rolling friction (m): a pad's torsional friction is about (2/3) mu r N for a
 # contact patch of radius r, 0.005 m for a 15 mm patch at mu 0.5
 TORSIONAL_FRICTION_M = 0.005
@@ -62,6 +70,7 @@ ROLLING_FRICTION_M = 0.0001
 RIM_POINTS = 16  # points on a cup's rim tested for its seal
 FORCE_WINDOW_S = 0.05  # a cup lets go when its force, averaged over this long, exceeds its rating
 VACUUM_S = 0.1  # a sealed cup's vacuum builds this long before it carries a load
+START_DEPTH_M = 0.001  # the shake test refuses a start whose object overlaps the gripper deeper than this
 CLEARANCE_M = 0.02  # a carried object passes this far above every other one
 SETTLE_S = 0.3  # the scene settles this long on its own before the approach, and after the transport
 SETTLE_MAX_S = 3.0  # and at most this long, until its objects are at rest
@@ -69,6 +78,7 @@ REST_SPEED = 0.005  # m/s: an object slower than this is at rest
 
 # why an execution failed (Execution.cause)
 UNSTABLE = "target moved as the scene settled"
+INSIDE = "inside the open gripper"  # the shake test's start: the pose overlaps the object
 PUSHED = "pushed on approach"
 MISSED = "missed on closing"
 SEAL_LOST = "seal lost"
@@ -247,7 +257,8 @@ def gripper_bodies_xml(model: ClosingModel) -> tuple[str, str, list[str]]:
             slide = not model.revolute(q_index)
             joint_xml = (
                 f'<joint name="{names[q_index]}" type="{"slide" if slide else "hinge"}" axis="{_vec(axis)}" '
-                f'range="{lower:.9g} {upper:.9g}" limited="true" damping="{0.5 if slide else 0.05}" '
+                f'range="{lower:.9g} {upper:.9g}" limited="true" solreflimit="0.004 1" '
+                f'damping="{0.5 if slide else 0.05}" '
                 f'armature="{0.01 if slide else 0.001}"/>'
             )
             parts.append(
@@ -306,10 +317,14 @@ def suction_bodies_xml(tool: SuctionTool) -> str:
 
 
 def scene_xml(
-    tool: Tool, objects: list[SimObject], options: ExecutionOptions, statics: tuple[StaticBox, ...] = ()
+    tool: Tool,
+    objects: list[SimObject],
+    options: ExecutionOptions,
+    statics: tuple[StaticBox, ...] = (),
+    table: bool = True,
 ) -> tuple[str, list[str]]:
-    """The whole scene as MJCF (the tool, its anchor, the objects, the table and the fixed boxes) and
-    the closing joints."""
+    """The whole scene as MJCF (the tool, its anchor, the objects, the table unless told not to, and the
+    fixed boxes) and    the closing joints."""
     actuators = ""
     welds = ""
     closing: list[str] = []
@@ -351,16 +366,22 @@ def scene_xml(
         )
     walls = "".join(
         f'<geom type="box" size="{_vec(np.asarray(box.size) / 2)}" pos="{_vec(box.pose[:3, 3])}" '
-        f'quat="{_quat(box.pose[:3, :3])}" friction="{_friction(SURFACE_FRICTION)}"/>'
+        f'quat="{_quat(box.pose[:3, :3])}" friction="{_friction(SURFACE_FRICTION)}" rgba="0.55 0.5 0.45 1"/>'
         for box in statics
+    )
+    plane = (
+        f'<geom name="table" type="plane" size="2 2 0.1" friction="{_friction(SURFACE_FRICTION)}" '
+        f'rgba="0.8 0.8 0.78 1"/>'
     )
     xml = f"""<mujoco model="grasp">
   <compiler angle="radian"/>
   <option timestep="{TIMESTEP_S}" integrator="implicitfast" cone="elliptic" impratio="10"/>
   <default><geom friction="{_friction(options.finger_friction)}" condim="4" solref="0.004 1"/></default>
+  <visual><headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5"/></visual>
   <asset>{assets}</asset>
   <worldbody>
-    <geom name="table" type="plane" size="2 2 0.1" friction="{_friction(SURFACE_FRICTION)}"/>{walls}
+    <light directional="true" pos="0 0 3" dir="0.3 0.3 -1" diffuse="0.6 0.6 0.6"/>
+    {plane if table else ""}{walls}
     <body name="{ANCHOR}" mocap="true"/>
     <body name="{GRIPPER}"><freejoint/>
       <inertial pos="0 0 0" mass="0.5" diaginertia="1e-3 1e-3 1e-3"/>{tree}</body>
@@ -372,18 +393,30 @@ def scene_xml(
     return xml, closing
 
 
+def load_mujoco() -> Any:
+    """The `mujoco` module, its offscreen rendering on EGL unless `MUJOCO_GL` names another backend
+    (the backend is fixed when the module is first imported)."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import mujoco
+
+    return mujoco
+
+
 class _Run:
     """One execution's MuJoCo model and data, and the moves every protocol shares."""
 
     def __init__(
-        self, tool: Tool, objects: list[SimObject], options: ExecutionOptions, statics: tuple[StaticBox, ...]
+        self,
+        tool: Tool,
+        objects: list[SimObject],
+        options: ExecutionOptions,
+        statics: tuple[StaticBox, ...] = (),
+        table: bool = True,
     ) -> None:
-        import mujoco
-
-        self.mujoco = mujoco
-        xml, self.closing = scene_xml(tool, objects, options, statics)
-        self.sim = mujoco.MjModel.from_xml_string(xml)
-        self.data = mujoco.MjData(self.sim)
+        self.mujoco = load_mujoco()
+        xml, self.closing = scene_xml(tool, objects, options, statics, table)
+        self.sim = self.mujoco.MjModel.from_xml_string(xml)
+        self.data = self.mujoco.MjData(self.sim)
         self.options = options
         self.anchor = self.sim.body(ANCHOR).mocapid[0]
         self.gripper = self.sim.body(GRIPPER).id
@@ -459,6 +492,10 @@ class _Run:
             self.data.mocap_pos[self.anchor] = origin + np.array([travel, 0.0, 0.0])
             self.step()
         self.wait(SETTLE_S)
+
+    def deepest(self) -> float:
+        """(m) the deepest penetration among the present contacts; 0 when none."""
+        return max((-float(self.data.contact[k].dist) for k in range(self.data.ncon)), default=0.0)
 
     def height(self, names: list[str], lowest: bool) -> float:
         """The lowest (or highest) point of the named objects' geoms' bounding spheres (m)."""
@@ -553,11 +590,13 @@ def execute(
     approach_axis: tuple[float, ...] = (0.0, 0.0, 1.0),
     q_open: np.ndarray | None = None,
     statics: tuple[StaticBox, ...] = (),
+    observer: Callable[[str, Any, Any], None] | None = None,
 ) -> Execution:
     """Execute a grasp at `pose` (4, 4, the tool's base frame in the world frame) on the objects, the
     tool coming in along `approach_axis` (its base frame's, by default z) and lifting along world z;
     whether `target` (or, for a grasp of two objects, every object named) ends in the tool (see the
-    module's description)."""
+    module's description). `observer`, when given, is called with each phase's name and MuJoCo's model
+    and data as the phase ends (to draw the execution)."""
     targets = [target] if isinstance(target, str) else list(target)
     run = _Run(tool, objects, options, statics)
     if isinstance(tool, ClosingModel):
@@ -574,7 +613,14 @@ def execute(
     run.settle()  # objects come to rest on the table and on each other
     resting = {name: run.centre(name) for name in run.objects}
     start_height = {name: float(resting[name][2]) for name in targets}
-    timeline: list[tuple[str, float]] = [("settle", float(run.data.time))]
+    timeline: list[tuple[str, float]] = []
+
+    def mark(phase: str) -> None:
+        timeline.append((phase, float(run.data.time)))
+        if observer is not None:
+            observer(phase, run.sim, run.data)
+
+    mark("settle")
 
     def ended(phase: str | None, cause: str | None, slip: float) -> Execution:
         lift = min(float(run.centre(name)[2]) - start_height[name] for name in targets)
@@ -596,14 +642,14 @@ def execute(
         run.move(pose[:3, 3] + options.press_m * approach, stop_on_touch=cup_geoms)
     else:
         run.move(pose[:3, 3])
-    timeline.append(("approach", float(run.data.time)))
+    mark("approach")
     pushed = max(float(np.linalg.norm(run.centre(name) - resting[name])) for name in targets)
     if pushed > options.slip_m:
         return ended("approach", PUSHED, pushed)
     if isinstance(tool, SuctionTool):
         sealed = _seal(run, tool, targets)
         if not sealed:
-            timeline.append(("activate", float(run.data.time)))
+            mark("activate")
             return ended("activate", SEAL_LOST, 0.0)
         for cup, obj in sealed:
             run.weld(cup, obj)
@@ -611,15 +657,15 @@ def execute(
         run.data.mocap_pos[run.anchor] = run.data.xpos[run.gripper]
         run.wait(VACUUM_S)
         run.limits = [cup.force_n for cup in tool.cups]
-        timeline.append(("activate", float(run.data.time)))
+        mark("activate")
     else:
         _close(run, tool, q0, actuator, options)
-        timeline.append(("close", float(run.data.time)))
+        mark("close")
         if not all(run.touching(geoms, run.sim.body(name).id) for name in targets):
             return ended("close", MISSED, 0.0)
     lifted = run.data.mocap_pos[run.anchor] + np.array([0.0, 0.0, options.lift_m])
     run.move(lifted)
-    timeline.append(("lift", float(run.data.time)))
+    mark("lift")
     behind = options.lift_m - min(float(run.centre(name)[2]) - start_height[name] for name in targets)
     if behind > options.slip_m:  # the target did not rise with the tool
         return ended("lift", FORCE_EXCEEDED if run.released else SLIPPED["lift"], behind)
@@ -633,7 +679,7 @@ def execute(
         ("transport", lambda: run.transport(targets)),
     ):
         act()
-        timeline.append((phase, float(run.data.time)))
+        mark(phase)
         moved = slip()
         if moved > options.slip_m:
             return ended(phase, FORCE_EXCEEDED if run.released else SLIPPED[phase], moved)
@@ -643,19 +689,32 @@ def execute(
 def _close(
     run: _Run, tool: ClosingModel, q0: np.ndarray, actuator: dict[str, int], options: ExecutionOptions
 ) -> None:
-    """Drive every closing joint beyond its closed value and step until the fingers stop."""
+    """Close the fingers as a gripper's controller does: each closing joint's target moves from its
+    open value to its closed one at the closing speed (`SLIDE_SPEED_M_S`, `HINGE_SPEED_RAD_S`), then
+    jumps beyond it, so that a finger stopped by what it holds presses with its full effort; step until
+    the fingers stop (at most `close_s`)."""
     names = tool.kinematics.joint_names
     closed = dict.fromkeys(run.closing, 0.0)
     for finger in tool.fingers:
         for joint, value in zip(finger.joints, finger.closed, strict=True):
             closed[names[joint]] = float(value)
-    for name in run.closing:
-        opened = q0[names.index(name)]
-        run.data.ctrl[actuator[name]] = 2 * closed[name] - opened  # beyond closed: full effort when stopped
+    opened = {name: float(q0[names.index(name)]) for name in run.closing}
+    speed = {
+        name: SLIDE_SPEED_M_S if not tool.revolute(names.index(name)) else HINGE_SPEED_RAD_S
+        for name in run.closing
+    }
+    ramp_s = max((abs(closed[n] - opened[n]) / speed[n] for n in run.closing), default=0.0)
     joint_speeds = [run.sim.jnt_dofadr[run.sim.joint(name).id] for name in run.closing]
-    for step in range(int(options.close_s / TIMESTEP_S)):
+    for step in range(int((ramp_s + options.close_s) / TIMESTEP_S)):
+        elapsed = (step + 1) * TIMESTEP_S
+        for name in run.closing:
+            travel = closed[name] - opened[name]
+            reached = min(1.0, speed[name] * elapsed / abs(travel)) if travel else 1.0
+            # beyond closed once there: full effort when stopped
+            target = opened[name] + travel * (2.0 if reached >= 1.0 else reached)
+            run.data.ctrl[actuator[name]] = target
         run.step()
-        if step > 50 and np.abs(run.data.qvel[joint_speeds]).max() < SETTLE_SPEED:
+        if elapsed > ramp_s + 0.1 and np.abs(run.data.qvel[joint_speeds]).max() < SETTLE_SPEED:
             break
 
 
@@ -688,3 +747,83 @@ def _seal(run: _Run, tool: SuctionTool, targets: list[str]) -> list[tuple[int, s
         if holdable and depths.max() - depths.min() <= tool.seal_gap_m:
             sealed.append((k, held))
     return sealed if any(obj in targets for _, obj in sealed) else []
+
+
+@dataclass(frozen=True)
+class ShakeOptions:
+    """The shake test's motion: after the closing, a hold, then `cycles` shakes along the approach
+    (`amplitude_m`) and as many turns about the closing direction (`angle_rad`), each at `hz`."""
+
+    hold_s: float = 0.5
+    # ACRONYM's held objects moved about 5 cm and turned about 0.024 rad while shaken
+    # (`object_motion_during_shaking_*` of its successes): a shake of +-3 cm and +-0.03 rad
+    amplitude_m: float = 0.03
+    angle_rad: float = 0.03
+    hz: float = 2.0
+    cycles: int = 2
+
+    def __post_init__(self) -> None:
+        for name in ("hold_s", "amplitude_m", "angle_rad", "hz", "cycles"):
+            positive(name, getattr(self, name))
+
+
+def shake(
+    model: ClosingModel,
+    pose: np.ndarray,
+    obj: SimObject,
+    options: ShakeOptions = ShakeOptions(),
+    execution: ExecutionOptions = ExecutionOptions(),
+) -> Execution:
+    """The shake test of grasp datasets labelled in simulation (ACRONYM's, as its paper describes it):
+    the object alone, no table; the gripper at `pose` (4, 4, its base frame) in the open configuration;
+    the fingers close with gravity off; then gravity on, a hold and the shakes. The object stays when a
+    finger still touches it at the end ("missed on closing" when none touched it once closed; "slipped
+    in hold" or "slipped in transport", the shakes, when it fell out). A start whose object overlaps the
+    open gripper deeper than `START_DEPTH_M` (its convex parts fill its mesh's hollows) is refused as
+    "inside the open gripper"."""
+    run = _Run(model, [obj], execution, table=False)
+    gravity = run.sim.opt.gravity.copy()
+    run.sim.opt.gravity[:] = 0.0
+    names = model.kinematics.joint_names
+    actuator = {name: run.sim.actuator(f"a_{name}").id for name in run.closing}
+    for name, value in zip(names, model.q_open, strict=True):
+        run.data.joint(name).qpos[0] = value
+    for name in run.closing:
+        run.data.ctrl[actuator[name]] = model.q_open[names.index(name)]
+    run.place(pose[:3, 3], pose[:3, :3])
+    timeline: list[tuple[str, float]] = []
+    if run.deepest() > START_DEPTH_M:  # the object's collision parts overlap the open gripper
+        return Execution(False, "close", INSIDE, 0.0, 0.0, [], timeline)
+    _close(run, model, model.q_open, actuator, execution)
+    timeline.append(("close", float(run.data.time)))
+    geoms = run.tool_geoms()
+    body = run.sim.body(obj.name).id
+    held_at = run.relative(obj.name)
+    start = run.centre(obj.name)
+
+    def ended(phase: str | None, cause: str | None) -> Execution:
+        slip = float(np.linalg.norm(run.relative(obj.name) - held_at))
+        rise = float(run.centre(obj.name)[2] - start[2])
+        return Execution(phase is None, phase, cause, slip, rise, [], timeline)
+
+    if not run.touching(geoms, body):
+        return ended("close", MISSED)
+    run.sim.opt.gravity[:] = gravity
+    run.wait(options.hold_s)
+    timeline.append(("hold", float(run.data.time)))
+    if not run.touching(geoms, body):
+        return ended("hold", SLIPPED["hold"])
+    origin, rotation = pose[:3, 3].copy(), pose[:3, :3].copy()
+    steps = round(options.cycles / options.hz / TIMESTEP_S)
+    for k in range(1, 2 * steps + 1):
+        phase = 2 * np.pi * options.hz * k * TIMESTEP_S
+        if k <= steps:  # along the approach
+            run.data.mocap_pos[run.anchor] = origin + options.amplitude_m * np.sin(phase) * rotation[:, 2]
+        else:  # about the closing direction
+            turn = Rotation.from_rotvec(options.angle_rad * np.sin(phase) * rotation[:, 1]).as_matrix()
+            run.data.mocap_quat[run.anchor] = _wxyz(turn @ rotation)
+        run.step()
+    timeline.append(("transport", float(run.data.time)))
+    if not run.touching(geoms, body):
+        return ended("transport", SLIPPED["transport"])
+    return ended(None, None)

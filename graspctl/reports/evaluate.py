@@ -115,6 +115,8 @@ def evaluate(results: str | Path, labels: str | Path, options: EvaluateOptions =
         report.tables |= {"grasp_captures": scores.captures, "grasp_objects": scores.objects}
         if scores.physics is not None:
             report.tables["physics_captures"] = scores.physics
+            if options.figures and options.physics is not None and len(scores.physics):
+                _filmstrips(report, scores.physics, truth, options.physics)
         report.notes += scores.notes
     if not report.rows:
         raise InputError(results, "holds no result files this graspctl can evaluate")
@@ -246,3 +248,22 @@ def _registrations(report: Report, files: list[Path], truth: Truth) -> None:
         }
     )
     report.tables["registration_views"] = pd.DataFrame([asdict(v) for v in views])
+
+
+def _filmstrips(report: Report, table: pd.DataFrame, truth: Truth, options: PhysicsOptions) -> None:
+    """The best and worst simulated captures' filmstrips, or a note on why none could be drawn."""
+    from graspctl.reports.physics_film import choose, filmstrip
+    from graspctl.reports.physics_metrics import scene_for
+
+    for name, row in choose(table).items():
+        scene = scene_for(truth.by_capture[str(row["capture"])], truth.mesh_root)
+        targets = [t for t in str(row["target"]).split("+") if t in {o.name for o in scene.objects}]
+        if not targets:
+            continue
+        try:
+            png = filmstrip(row, scene, targets, options)
+        except RuntimeError as err:
+            report.notes.append(f"filmstrips not drawn: {err}")
+            return
+        if png is not None:
+            report.figures[f"filmstrip_{name}"] = png

@@ -1,7 +1,8 @@
 """Regression gating: a report compared with a baseline report row by row.
 
 Rows match on kind, planner, gripper, scenario and detections. A row regresses when its success rate
-fell by more than `max_drop`, its median time grew beyond `max_slowdown` times the baseline's, or it is
+(or, for a baseline evaluated with `--physics`, its physical success rate) fell by more than
+`max_drop`, its median time grew beyond `max_slowdown` times the baseline's, or it is
 missing altogether. Times are compared in units of the calibration workload each report timed on its
 own machine (`calibration_s`), so that a machine busy with something else, slower at both, does not
 look like a slower planner (a machine that looks faster is compared in seconds); a report without one
@@ -53,11 +54,11 @@ def regressions(report: dict, baseline: dict, options: GateOptions) -> list[str]
         if new is None:
             found.append(f"{_name(old)}: missing from the report")
             continue
-        before, after = old.get("success_rate"), new.get("success_rate")
-        if before is not None and (after is None or after < before - options.max_drop):
-            found.append(
-                f"{_name(old)}: success rate {before:.3f} -> {after if after is None else round(after, 3)}"
-            )
+        for rate in ("success_rate", "physics_success_rate"):
+            before, after = old.get(rate), new.get(rate)
+            if _number(before) and not (_number(after) and after >= before - options.max_drop):
+                shown = after if not _number(after) else round(after, 3)
+                found.append(f"{_name(old)}: {rate.replace('_', ' ')} {before:.3f} -> {shown}")
         slow, fast = new.get("time_median_s"), old.get("time_median_s")
         if fast and slow is not None and slow > max(fast, options.min_time_s) * scale * options.max_slowdown:
             machine = f", the machine x{scale:.2f}" if scale != 1.0 else ""
@@ -91,12 +92,17 @@ def read_baseline(path: str | Path) -> dict:
         for key in KEY_FIELDS:
             if not isinstance(row.get(key), str | None):
                 raise InputError(path, f"rows[{index}].{key} is not a string")
-        for key in ("success_rate", "time_median_s"):
+        for key in ("success_rate", "time_median_s", "physics_success_rate"):
             if not _number_or_none(row.get(key)):
                 raise InputError(path, f"rows[{index}].{key} is {row.get(key)!r}, not a number")
     if not _number_or_none(data.get("calibration_s")) or (data.get("calibration_s") or 1) <= 0:
         raise InputError(path, f"calibration_s is {data.get('calibration_s')!r}, not a positive number")
     return data
+
+
+def _number(value: object) -> bool:
+    """A finite number (a rate of nothing, NaN, gates nothing)."""
+    return _number_or_none(value) and value is not None
 
 
 def _number_or_none(value: object) -> bool:

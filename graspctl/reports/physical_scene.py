@@ -41,12 +41,13 @@ FRICTION = {"metal": 0.4, "cardboard": 0.6, "foam": 0.9, "organic": 0.6, "plasti
 DENSITY_KG_M3 = {"metal": 2000.0, "cardboard": 300.0, "foam": 30.0, "organic": 900.0, "plastic": 400.0}
 ORGANIC = ("banana", "apple", "orange", "lemon", "peach", "pear", "plum", "strawberry")
 CONVEX_SHARE = 0.85  # a mesh filling this much of its hull is simulated as the hull
-# CoACD's settings: concavity threshold, most parts, voxel resolution and search effort (a few seconds
-# per YCB scan on 2 cores; the parts fill their mesh within about 10 % of its volume)
+# CoACD's settings: concavity threshold, most parts, voxel resolution and search effort. Coarser ones
+# (0.08, 8 parts) filled a thin-topped table twice over, enough to hold the fingers of grasps that
+# touch its real surface; these fill it within about 25 % (tens of seconds per mesh, once)
 DECOMPOSITION = {
-    "threshold": 0.08,
-    "max_convex_hull": 8,
-    "preprocess_resolution": 30,
+    "threshold": 0.03,
+    "max_convex_hull": 32,
+    "preprocess_resolution": 50,
     "mcts_iterations": 60,
     "mcts_nodes": 10,
     "seed": 0,

@@ -72,6 +72,7 @@ def simulate_file(
         rows.append(
             row
             | {"rank": grasp.rank, "object_id": grasp.object_id, "modality": grasp.modality}
+            | {"score": grasp.score}
             | {"target": verdict.target, "valid": verdict.valid, "reason": verdict.reason}
             | physical.fields()
         )

@@ -77,4 +77,24 @@ def summary_figures(report: Report) -> dict[str, bytes]:
         axes.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
         axes.invert_yaxis()
         figures["modalities"] = _png(figure)
+    physical = [r for r in grasp_rows if r.get("physics_n")]
+    if physical:
+        figures["physics"] = _physics_figure(physical)
     return figures
+
+
+def _physics_figure(rows: list[dict]) -> bytes:
+    """Geometric beside physical success, one pair of bars per row evaluated with --physics."""
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(figsize=(8, 0.6 * len(rows) + 1.4))
+    y = np.arange(len(rows))
+    axes.barh(y - 0.2, [r["success_rate"] for r in rows], height=0.4, color="#3b7dd8", label="geometric")
+    physics = [r["physics_success_rate"] for r in rows]
+    axes.barh(y + 0.2, physics, height=0.4, color="#d8763b", label="physics (MuJoCo)")
+    axes.set_yticks(y, [_label(r) for r in rows])
+    axes.set_xlim(0, 1)
+    axes.set_xlabel("success rate")
+    axes.legend(loc="lower right", fontsize="small")
+    axes.invert_yaxis()
+    return _png(figure)

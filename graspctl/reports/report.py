@@ -51,10 +51,14 @@ def write_report(folder: str | Path, report: Report) -> Path:
     for name, table in report.tables.items():
         _write_csv(folder / f"{name}.csv", table)
     write_text_atomic(folder / "report.md", to_markdown(report))
+    plots = folder / "plots"
+    for stale in plots.glob("*.png") if plots.is_dir() else []:  # an earlier report's, not this one's
+        if stale.stem not in report.figures:
+            stale.unlink()
     if report.figures:
-        (folder / "plots").mkdir(exist_ok=True)
+        plots.mkdir(exist_ok=True)
         for name, png in report.figures.items():
-            with atomic_path(folder / "plots" / f"{name}.png") as tmp:
+            with atomic_path(plots / f"{name}.png") as tmp:
                 tmp.write_bytes(png)
     from graspctl.reports.html import to_html
 
