@@ -75,7 +75,7 @@ def test_the_same_grasp_executes_the_same_way_twice(panda):
 
 def test_the_allegro_is_built_on_its_urdf_tree():
     """Sixteen hinges with the URDF's ranges, one geom per collision body of the closing check, and a
-    drive on each closing joint (flexion and the thumb's opposition; the spreads are not driven)."""
+    closing drive on each flexion joint and the thumb's opposition, and a drive holding each spread."""
     import mujoco
 
     model = closing_model(load_gripper("allegro"))
@@ -94,7 +94,9 @@ def test_the_allegro_is_built_on_its_urdf_tree():
     assert set(closing) == {
         n for n in model.kinematics.joint_names if n not in ("joint_0.0", "joint_4.0", "joint_8.0")
     }
-    assert sim.nu == len(closing) == 13
+    assert len(closing) == 13
+    spreads = [sim.actuator(f"h_joint_{k}.0") for k in (0, 4, 8)]  # held where the plan puts them
+    assert sim.nu == 16 and all(drive.trntype == mujoco.mjtTrn.mjTRN_JOINT for drive in spreads)
 
 
 def test_spheres_grasps_on_synthetic_objects_execute_to_a_named_end():

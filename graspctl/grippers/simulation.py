@@ -49,13 +49,15 @@ from graspctl.grippers.spec import CollisionPrimitive
 GRIPPER = "gripper"
 ANCHOR = "anchor"
 TIMESTEP_S = 0.002  # fixed, so that the same inputs give the same verdicts
-# position gains of the closing joints' drives (N/m, N m/rad); their targets move at the closing speeds
-# (m/s, rad/s) to the closed configuration, then as far beyond it as that is from the open one, so that
-# a finger stopped by what it holds presses with its full effort (`GripperSpec.closing_effort`)
+# position gains of the joints' drives (N/m, N m/rad); closing, their targets move at the closing speeds
+# (m/s, rad/s) to the closed configuration, then past it by effort / gain, so that a finger stopped by
+# what it holds presses with its full effort (`GripperSpec.closing_effort`)
 SLIDE_GAIN = 2000.0
 HINGE_GAIN = 5.0
 SLIDE_SPEED_M_S = 0.1
 HINGE_SPEED_RAD_S = 1.5
+HOLD_ERROR_RAD = 0.02
+HOLD_ERROR_M = 0.002
 SETTLE_SPEED = 1e-3  # a closing is done when no closing joint moves faster than this (m/s or rad/s)
 SURFACE_FRICTION = 0.1  # the table's and the tool's own coefficient (see the module's description)
 # collision bits: the tool's geoms touch objects, the table and walls, never each other (a hand's links
@@ -343,12 +345,23 @@ def scene_xml(
                 f'<joint joint1="{joint}" joint2="{leader}" polycoef="{offset:.9g} {multiplier:.9g} 0 0 0"/>'
             )
         pin_model = tool.kinematics.model
-        for name in closing:
+        followers = {joint for joint, *_ in mimic_joints(tool.spec.urdf, tool.kinematics.joint_names)}
+        for name in tool.kinematics.joint_names:
+            if name in followers and name not in closing:
+                continue  # moved by the joint it follows
             q_index = pin_model.joints[pin_model.getJointId(name)].idx_q
             slide = not tool.revolute(q_index)
-            effort = tool.spec.closing_effort or float(pin_model.effortLimit[q_index])
+            effort = float(pin_model.effortLimit[q_index])
+            if name in closing:  # closing joints press with the description's effort
+                effort = tool.spec.closing_effort or effort
+            # the other joints (a hand's spreads, the HCG's tilts) hold their planned values, stiffly: at
+            # full effort within HOLD_ERROR of them
+            prefix = "a" if name in closing else "h"
+            gain = SLIDE_GAIN if slide else HINGE_GAIN
+            if prefix == "h":
+                gain = max(gain, effort / (HOLD_ERROR_M if slide else HOLD_ERROR_RAD))
             actuators += (
-                f'<position name="a_{name}" joint="{name}" kp="{SLIDE_GAIN if slide else HINGE_GAIN}" '
+                f'<position name="{prefix}_{name}" joint="{name}" kp="{gain:.9g}" '
                 f'forcerange="{-effort:.9g} {effort:.9g}" forcelimited="true" ctrllimited="false"/>'
             )
     bodies = []
@@ -425,6 +438,17 @@ class _Run:
         self.released = False  # a cup's weld let go under too much force
         self.limits: list[float] = []  # (N) each cup's rated force
         self._recent: dict[int, list[float]] = {}  # each weld's latest forces
+
+    def open_at(self, tool: ClosingModel, q: np.ndarray) -> None:
+        """Set the gripper to configuration q, every drive holding it."""
+        for name, value in zip(tool.kinematics.joint_names, q, strict=True):
+            self.data.joint(name).qpos[0] = value
+            for prefix in ("a", "h"):
+                drive = self.mujoco.mj_name2id(
+                    self.sim, self.mujoco.mjtObj.mjOBJ_ACTUATOR, f"{prefix}_{name}"
+                )
+                if drive >= 0:
+                    self.data.ctrl[drive] = value
 
     def place(self, start: np.ndarray, rotation: np.ndarray) -> None:
         joint = self.sim.body(GRIPPER).jntadr[0]
@@ -591,22 +615,19 @@ def execute(
     q_open: np.ndarray | None = None,
     statics: tuple[StaticBox, ...] = (),
     observer: Callable[[str, Any, Any], None] | None = None,
+    q_closed: np.ndarray | None = None,
 ) -> Execution:
     """Execute a grasp at `pose` (4, 4, the tool's base frame in the world frame) on the objects, the
     tool coming in along `approach_axis` (its base frame's, by default z) and lifting along world z;
     whether `target` (or, for a grasp of two objects, every object named) ends in the tool (see the
-    module's description). `observer`, when given, is called with each phase's name and MuJoCo's model
-    and data as the phase ends (to draw the execution)."""
+    module's description). A URDF gripper closes from `q_open` (default its open configuration) to
+    its description's closed joints, or to `q_closed` when given. `observer`, when given, is called
+    with each phase's name and MuJoCo's model and data as the phase ends (to draw the execution)."""
     targets = [target] if isinstance(target, str) else list(target)
     run = _Run(tool, objects, options, statics)
     if isinstance(tool, ClosingModel):
-        names = tool.kinematics.joint_names
         q0 = tool.q_open if q_open is None else np.asarray(q_open, dtype=float)
-        for name, value in zip(names, q0, strict=True):
-            run.data.joint(name).qpos[0] = value
-        actuator = {name: run.sim.actuator(f"a_{name}").id for name in run.closing}
-        for name in run.closing:
-            run.data.ctrl[actuator[name]] = q0[names.index(name)]
+        run.open_at(tool, q0)
     approach = pose[:3, :3] @ (np.asarray(approach_axis, dtype=float) / np.linalg.norm(approach_axis))
     run.place(pose[:3, 3] - options.approach_m * approach, pose[:3, :3])
     labelled = {name: run.centre(name) for name in targets}
@@ -659,7 +680,7 @@ def execute(
         run.limits = [cup.force_n for cup in tool.cups]
         mark("activate")
     else:
-        _close(run, tool, q0, actuator, options)
+        _close(run, tool, q0, options, q_closed)
         mark("close")
         if not all(run.touching(geoms, run.sim.body(name).id) for name in targets):
             return ended("close", MISSED, 0.0)
@@ -687,34 +708,52 @@ def execute(
 
 
 def _close(
-    run: _Run, tool: ClosingModel, q0: np.ndarray, actuator: dict[str, int], options: ExecutionOptions
+    run: _Run,
+    tool: ClosingModel,
+    q0: np.ndarray,
+    options: ExecutionOptions,
+    q_closed: np.ndarray | None = None,
 ) -> None:
-    """Close the fingers as a gripper's controller does: each closing joint's target moves from its
-    open value to its closed one at the closing speed (`SLIDE_SPEED_M_S`, `HINGE_SPEED_RAD_S`), then
-    jumps beyond it, so that a finger stopped by what it holds presses with its full effort; step until
-    the fingers stop (at most `close_s`)."""
+    """Close the fingers as a gripper's controller does: each moving joint's target goes from its open
+    value to its closed one (the description's closed joints, or the configuration `q_closed`, e.g. a
+    jointed finger's pinch to a narrower opening) at the closing speed (`SLIDE_SPEED_M_S`,
+    `HINGE_SPEED_RAD_S`), all arriving together; then each closing drive's target jumps past it by what
+    the drive's full effort takes, so that a finger stopped by what it holds presses with that effort
+    (the other joints hold where they arrived); along a pinch every joint's target goes on as far again
+    the same way. Step until the fingers stop (at most `close_s` after the targets arrived)."""
     names = tool.kinematics.joint_names
-    closed = dict.fromkeys(run.closing, 0.0)
-    for finger in tool.fingers:
-        for joint, value in zip(finger.joints, finger.closed, strict=True):
-            closed[names[joint]] = float(value)
-    opened = {name: float(q0[names.index(name)]) for name in run.closing}
-    speed = {
-        name: SLIDE_SPEED_M_S if not tool.revolute(names.index(name)) else HINGE_SPEED_RAD_S
-        for name in run.closing
-    }
-    ramp_s = max((abs(closed[n] - opened[n]) / speed[n] for n in run.closing), default=0.0)
-    joint_speeds = [run.sim.jnt_dofadr[run.sim.joint(name).id] for name in run.closing]
+    goal = np.asarray(q0, dtype=float).copy()
+    if q_closed is None:
+        for finger in tool.fingers:
+            goal[finger.joints] = finger.closed
+    else:
+        goal = np.asarray(q_closed, dtype=float)
+    drives, beyond = {}, {}
+    for k, name in enumerate(names):
+        for prefix in ("a", "h"):
+            drive = run.mujoco.mj_name2id(run.sim, run.mujoco.mjtObj.mjOBJ_ACTUATOR, f"{prefix}_{name}")
+            if drive >= 0 and abs(goal[k] - q0[k]) > 1e-9:
+                drives[k] = drive
+                # a closing drive's target ends past the goal by what its full effort takes; along a
+                # pinch (`q_closed`), every joint's goes on as far again along the pinch's way
+                full = run.sim.actuator_forcerange[drive][1] / run.sim.actuator_gainprm[drive][0]
+                if q_closed is not None:
+                    beyond[k] = goal[k] - q0[k]
+                else:
+                    beyond[k] = np.sign(goal[k] - q0[k]) * full if prefix == "a" else 0.0
+    speed = np.array([HINGE_SPEED_RAD_S if tool.revolute(k) else SLIDE_SPEED_M_S for k in range(len(names))])
+    ramp_s = max((abs(goal[k] - q0[k]) / speed[k] for k in drives), default=0.0)
+    joint_speeds = [run.sim.jnt_dofadr[run.sim.joint(names[k]).id] for k in drives]
     for step in range(int((ramp_s + options.close_s) / TIMESTEP_S)):
         elapsed = (step + 1) * TIMESTEP_S
-        for name in run.closing:
-            travel = closed[name] - opened[name]
-            reached = min(1.0, speed[name] * elapsed / abs(travel)) if travel else 1.0
-            # beyond closed once there: full effort when stopped
-            target = opened[name] + travel * (2.0 if reached >= 1.0 else reached)
-            run.data.ctrl[actuator[name]] = target
+        arrived = elapsed >= ramp_s
+        for k, drive in drives.items():
+            share = 1.0 if arrived else elapsed / ramp_s
+            run.data.ctrl[drive] = q0[k] + (goal[k] - q0[k]) * share + (beyond[k] if arrived else 0.0)
         run.step()
-        if elapsed > ramp_s + 0.1 and np.abs(run.data.qvel[joint_speeds]).max() < SETTLE_SPEED:
+        if elapsed > ramp_s + 0.1 and (
+            not joint_speeds or np.abs(run.data.qvel[joint_speeds]).max() < SETTLE_SPEED
+        ):
             break
 
 
@@ -784,17 +823,12 @@ def shake(
     run = _Run(model, [obj], execution, table=False)
     gravity = run.sim.opt.gravity.copy()
     run.sim.opt.gravity[:] = 0.0
-    names = model.kinematics.joint_names
-    actuator = {name: run.sim.actuator(f"a_{name}").id for name in run.closing}
-    for name, value in zip(names, model.q_open, strict=True):
-        run.data.joint(name).qpos[0] = value
-    for name in run.closing:
-        run.data.ctrl[actuator[name]] = model.q_open[names.index(name)]
+    run.open_at(model, model.q_open)
     run.place(pose[:3, 3], pose[:3, :3])
     timeline: list[tuple[str, float]] = []
     if run.deepest() > START_DEPTH_M:  # the object's collision parts overlap the open gripper
         return Execution(False, "close", INSIDE, 0.0, 0.0, [], timeline)
-    _close(run, model, model.q_open, actuator, execution)
+    _close(run, model, model.q_open, execution)
     timeline.append(("close", float(run.data.time)))
     geoms = run.tool_geoms()
     body = run.sim.body(obj.name).id

@@ -44,6 +44,7 @@ FINGER_LINK = (0.02, 0.02, 0.1)  # the link behind a fingertip cup (m)
 MAGNET_RADIUS_M = 0.008
 PLATE_THICKNESS_M = 0.02
 CUP_LENGTH_M = 0.02  # how far a cup stands out in front of its tool (a multi-cup hand's plate)
+SQUEEZE_M = 0.02  # a jointed finger's pinch closes towards an opening this much narrower than planned
 PAD_FACE_M = 0.001  # a finger's vertices this close to its innermost extent make its pad
 NO_TARGET = "no labelled target"
 NOT_SIMULATED = "not simulated"
@@ -67,12 +68,13 @@ class PhysicsOptions:
 @dataclass
 class Setup:
     """How a grasp is executed: the tool, its base frame's pose (4, 4) in the world frame, the
-    approach direction in that frame, and (URDF grippers) the open configuration."""
+    approach direction in that frame, and (URDF grippers) the open and closed configurations."""
 
     tool: Tool
     pose: np.ndarray
     approach_axis: tuple[float, ...]
     q_open: np.ndarray | None = None
+    q_closed: np.ndarray | None = None  # where a jointed finger's pinch closes to (else its description)
 
 
 @dataclass
@@ -128,6 +130,7 @@ def simulate_grasp(
                 setup.approach_axis,
                 setup.q_open,
                 tuple(scene.statics),
+                q_closed=setup.q_closed,
             )
         )
     held = [end.held for end in ends]
@@ -174,7 +177,7 @@ def grasp_setup(grasp: Grasp, gripper: GripperSpec, scene: PhysicalScene) -> Set
         q = _pre_grasp(model, gripper, grasp.opening_m, PhysicsOptions().open_margin_m)
         depth = pad_depth(model, q)
         base = make_transform(grasp.rotation, grasp.position - depth * grasp.approach)
-        return Setup(model, world @ base, (0.0, 0.0, 1.0), q)
+        return Setup(model, world @ base, (0.0, 0.0, 1.0), q, _pinch_closed(model, gripper, grasp.opening_m))
     frame = make_transform(grasp.rotation, grasp.position)
     local = _cup_centres(grasp)
     if grasp.modality == "magnetic":
@@ -257,6 +260,19 @@ def _pre_grasp(
     joints = _PLACEMENTS[key].pinch(opening_m + 2 * margin_m)
     configuration = _configuration(model, joints)
     return model.q_open if configuration is None else configuration
+
+
+def _pinch_closed(model: ClosingModel, gripper: GripperSpec, opening_m: float | None) -> np.ndarray | None:
+    """For fingers with joints the description does not close (the HCG's tilts and middle joints): the
+    pinch `SQUEEZE_M` narrower than planned, so that the fingertips close straight in, as the planner's
+    inverse kinematics put them; None for jaws and hands, which close along their closed joints."""
+    closing = {int(j) for finger in model.fingers for j in finger.joints}
+    if opening_m is None or len(closing) == len(model.kinematics.joint_names):
+        return None
+    if str(gripper) not in _PLACEMENTS:
+        _PLACEMENTS[str(gripper)] = FingerPlacement(gripper)
+    joints = _PLACEMENTS[str(gripper)].pinch(max(opening_m - SQUEEZE_M, 0.002))
+    return _configuration(model, joints)
 
 
 def pad_depth(model: ClosingModel, q: np.ndarray) -> float:

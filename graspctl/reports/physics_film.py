@@ -86,6 +86,7 @@ def filmstrip(
             setup.q_open,
             tuple(scene.statics),
             observer=observe,
+            q_closed=setup.q_closed,
         )
     finally:
         for each in renderer:
