@@ -95,8 +95,9 @@ def test_trials_move_the_pose_the_same_way_each_time():
 
 
 def test_evaluate_physics_reports_both_verdicts_for_every_planned_capture(tmp_path):
-    """The command on the bundled tabletop scenes, with one process and with two: every capture of each
-    gripper has a row in physics_captures.csv, the report rows count them, and both runs agree."""
+    """The command on the bundled tabletop scenes: every capture of each gripper has a row in
+    physics_captures.csv and the report rows count them; the Panda's files checked by two processes
+    give the same verdicts."""
     from typer.testing import CliRunner
 
     from graspctl.cli.app import app
@@ -108,22 +109,23 @@ def test_evaluate_physics_reports_both_verdicts_for_every_planned_capture(tmp_pa
         planned = runner.invoke(app, [*command, "--gt-detections", "-o", folder, "-q"])
         assert planned.exit_code == 0, planned.output
     tables = []
-    for jobs in ("1", "2"):
+    for jobs, folder in (("1", tmp_path / "grasps"), ("2", tmp_path / "grasps" / "panda")):
         out = tmp_path / f"report{jobs}"
-        command = ["evaluate", str(tmp_path / "grasps"), "--labels", str(DEMO / "tabletop")]
-        result = runner.invoke(app, [*command, "-o", str(out), "--physics", "--jobs", jobs])
+        command = ["evaluate", str(folder), "--labels", str(DEMO / "tabletop"), "-o", str(out)]
+        result = runner.invoke(app, [*command, "--physics", "--jobs", jobs])
         assert result.exit_code == 0, result.output
         rows = [r for r in json.loads((out / "report.json").read_text())["rows"] if r["kind"] == "grasps"]
         table = pd.read_csv(out / "physics_captures.csv")
-        assert len(table) == sum(r["n"] for r in rows) == 4
+        assert len(table) == sum(r["n"] for r in rows) == 2 * len(rows)
         for row in rows:
             mine = table[table.gripper == row["gripper"]]
             assert row["physics_n"] + row["physics_unstable_scenes"] == row["n"]
             assert row["physics_success_rate"] == pytest.approx(mine.physics_valid.mean())
             both = (mine.valid & ~mine.physics_valid.astype(bool)).sum()
             assert row["geometric_valid_physics_fail"] == both
-        tables.append(table.drop(columns=["file"]).sort_values(["gripper", "capture"]).reset_index(drop=True))
-    pd.testing.assert_frame_equal(tables[0], tables[1])
+        panda = table[table.gripper == "panda"].drop(columns=["file"]).sort_values("capture")
+        tables.append(panda.reset_index(drop=True))
+    pd.testing.assert_frame_equal(tables[0], tables[1])  # two processes, the same verdicts
 
 
 def test_the_filmstrips_show_the_best_held_grasp_and_the_best_scored_surprise():

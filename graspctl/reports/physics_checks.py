@@ -247,6 +247,14 @@ def _configuration(model: ClosingModel, joints: dict[str, float] | None) -> np.n
 _PLACEMENTS: dict[str, FingerPlacement] = {}
 
 
+def _pinch(gripper: GripperSpec, opening_m: float) -> dict[str, float] | None:
+    """The finger inverse kinematics' joint values for a pinch to `opening_m` (solvers kept per gripper)."""
+    key = str(gripper)
+    if key not in _PLACEMENTS:
+        _PLACEMENTS[key] = FingerPlacement(gripper)
+    return _PLACEMENTS[key].pinch(opening_m)
+
+
 def _pre_grasp(
     model: ClosingModel, gripper: GripperSpec, opening_m: float | None, margin_m: float
 ) -> np.ndarray:
@@ -254,11 +262,7 @@ def _pre_grasp(
     (the finger inverse kinematics); the open configuration when it is unreachable or none is planned."""
     if opening_m is None:
         return model.q_open
-    key = str(gripper)
-    if key not in _PLACEMENTS:
-        _PLACEMENTS[key] = FingerPlacement(gripper)
-    joints = _PLACEMENTS[key].pinch(opening_m + 2 * margin_m)
-    configuration = _configuration(model, joints)
+    configuration = _configuration(model, _pinch(gripper, opening_m + 2 * margin_m))
     return model.q_open if configuration is None else configuration
 
 
@@ -269,10 +273,7 @@ def _pinch_closed(model: ClosingModel, gripper: GripperSpec, opening_m: float | 
     closing = {int(j) for finger in model.fingers for j in finger.joints}
     if opening_m is None or len(closing) == len(model.kinematics.joint_names):
         return None
-    if str(gripper) not in _PLACEMENTS:
-        _PLACEMENTS[str(gripper)] = FingerPlacement(gripper)
-    joints = _PLACEMENTS[str(gripper)].pinch(max(opening_m - SQUEEZE_M, 0.002))
-    return _configuration(model, joints)
+    return _configuration(model, _pinch(gripper, max(opening_m - SQUEEZE_M, 0.002)))
 
 
 def pad_depth(model: ClosingModel, q: np.ndarray) -> float:
