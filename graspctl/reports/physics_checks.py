@@ -26,7 +26,9 @@ first failed trial.
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -120,19 +122,7 @@ def simulate_grasp(
     ends: list[Execution] = []
     for trial in range(options.trials):
         pose = setup.pose if trial == 0 else _moved(setup.pose, rng, options)
-        ends.append(
-            execute(
-                setup.tool,
-                pose,
-                scene.objects,
-                targets,
-                options.execution,
-                setup.approach_axis,
-                setup.q_open,
-                tuple(scene.statics),
-                q_closed=setup.q_closed,
-            )
-        )
+        ends.append(execute_setup(setup, scene, targets, options, pose))
     held = [end.held for end in ends]
     failed = next((end for end in ends if not end.held), None)
     return PhysicsVerdict(
@@ -143,6 +133,29 @@ def simulate_grasp(
         failed.cause if failed else None,
         ends[0].slip_m,
         failed.moved if failed else [],
+    )
+
+
+def execute_setup(
+    setup: Setup,
+    scene: PhysicalScene,
+    targets: list[str],
+    options: PhysicsOptions,
+    pose: np.ndarray | None = None,
+    observer: Callable[[str, Any, Any], None] | None = None,
+) -> Execution:
+    """One execution of the setup on the scene (at `pose`, by default the setup's own)."""
+    return execute(
+        setup.tool,
+        setup.pose if pose is None else pose,
+        scene.objects,
+        targets,
+        options.execution,
+        setup.approach_axis,
+        setup.q_open,
+        tuple(scene.statics),
+        observer=observer,
+        q_closed=setup.q_closed,
     )
 
 

@@ -18,10 +18,10 @@ import numpy as np
 import pandas as pd
 
 from graspctl.grippers.registry import load_gripper
-from graspctl.grippers.simulation import UNSTABLE, execute, load_mujoco
+from graspctl.grippers.simulation import UNSTABLE, load_mujoco
 from graspctl.io.grasp_json import read_grasps
 from graspctl.reports.physical_scene import PhysicalScene
-from graspctl.reports.physics_checks import PhysicsOptions, grasp_setup
+from graspctl.reports.physics_checks import PhysicsOptions, execute_setup, grasp_setup
 
 SIZE = (240, 320)  # frame height, width (pixels)
 VIEW = {"distance": 0.8, "azimuth": 135.0, "elevation": -35.0}  # the camera, around the target
@@ -76,18 +76,7 @@ def filmstrip(
         frames.append((phase, renderer[0].render().copy()))
 
     try:
-        end = execute(
-            setup.tool,
-            setup.pose,
-            scene.objects,
-            targets,
-            options.execution,
-            setup.approach_axis,
-            setup.q_open,
-            tuple(scene.statics),
-            observer=observe,
-            q_closed=setup.q_closed,
-        )
+        end = execute_setup(setup, scene, targets, options, observer=observe)
     finally:
         for each in renderer:
             each.close()
