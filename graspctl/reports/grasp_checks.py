@@ -251,6 +251,9 @@ def _joined(parts: list[tuple[np.ndarray, np.ndarray]]) -> Mesh:
     return Mesh(np.vstack([v for v, _ in parts]), triangles)
 
 
+MESHES_READ: dict = {}  # ground-truth meshes read so far, per process (the checks' and the simulation's)
+
+
 def object_mesh(obj: ObjectLabel, mesh_root: Path | None, cache: dict) -> tuple[np.ndarray, np.ndarray]:
     """The object's mesh (vertices (V, 3), triangles (T, 3)) in its own frame: its labelled mesh file
     (relative to `mesh_root`; read once into `cache`), else a box of its cuboid's extents."""

@@ -23,7 +23,14 @@ from graspctl.io.dataset import GroundTruth
 from graspctl.io.failures import read_failures
 from graspctl.io.grasp_json import read_grasps
 from graspctl.pipeline.workers import forked_pool
-from graspctl.reports.grasp_checks import CheckOptions, GroundTruthScene, TruthScene, Verdict, check_grasp
+from graspctl.reports.grasp_checks import (
+    MESHES_READ,
+    CheckOptions,
+    GroundTruthScene,
+    TruthScene,
+    Verdict,
+    check_grasp,
+)
 from graspctl.reports.physics_checks import PhysicsOptions
 from graspctl.reports.physics_metrics import simulate_file, summary_fields
 from graspctl.reports.points_truth import PointsGroundTruthScene
@@ -145,9 +152,6 @@ def _judge(item: FileToScore, capture: str) -> tuple[Callable[[Grasp], Verdict],
     )
 
 
-_MESHES: dict = {}  # ground-truth meshes read so far, per process
-
-
 _LAST_SCENE: list[tuple[GroundTruth, Path | None, TruthScene]] = []  # the scene built last, per process
 
 
@@ -161,7 +165,7 @@ def ground_truth_scene(ground: GroundTruth, mesh_root: Path | None) -> TruthScen
     if ground.labels.ground_truth_kind == "points":
         scene = PointsGroundTruthScene(ground.labels, ground.rest_points)
     else:
-        scene = GroundTruthScene(ground.labels, mesh_root, _MESHES)
+        scene = GroundTruthScene(ground.labels, mesh_root, MESHES_READ)
     _LAST_SCENE[:] = [(ground, mesh_root, scene)]
     return scene
 

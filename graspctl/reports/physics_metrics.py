@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 from graspctl.core.grasp import Grasp
 from graspctl.grippers.simulation import UNSTABLE
 from graspctl.io.dataset import GroundTruth
-from graspctl.reports.grasp_checks import Verdict
+from graspctl.reports.grasp_checks import MESHES_READ, Verdict
 from graspctl.reports.physical_scene import PhysicalScene, physical_scene
 from graspctl.reports.physics_checks import NOT_SIMULATED, simulate_grasp
 
@@ -31,14 +31,13 @@ if TYPE_CHECKING:
 NO_GRASP = "no feasible grasp"
 
 _LAST: list[tuple[GroundTruth, PhysicalScene]] = []  # the scene built last, per process
-_MESHES: dict = {}
 
 
 def scene_for(ground: GroundTruth, mesh_root: Path | None) -> PhysicalScene:
     """The capture's physical scene; the one built last is kept, for the capture's other files."""
     if _LAST and _LAST[0][0] is ground:
         return _LAST[0][1]
-    scene = physical_scene(ground.labels, mesh_root, _MESHES)
+    scene = physical_scene(ground.labels, mesh_root, MESHES_READ)
     _LAST[:] = [(ground, scene)]
     return scene
 
