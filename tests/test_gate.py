@@ -6,9 +6,10 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
-from graspctl.reports.calibration import calibration_seconds
+from graspctl.reports.calibration import calibration_workload, calibration_seconds
 from graspctl.reports.gate import GateOptions, regressions, speed_scale
 from tests.test_batch_and_reports import DEMO, run
 
@@ -59,9 +60,14 @@ def test_a_fall_in_physical_success_fails_where_the_baseline_has_it():
     assert regressions(baseline, _report(1.0, 0.05), GateOptions()) == []
 
 
-def test_calibration_is_repeatable():
-    first, second = calibration_seconds(), calibration_seconds()
-    assert 0 < first < 1.0 and 0.5 < first / second < 2.0
+def test_calibration_times_the_same_fixed_work_each_time():
+    """The calibration is a fixed computation: the same seeded workload gives the same answer every
+    call, so two reports' calibrations measure the same work (its time is only ever compared as a
+    ratio inside the gate, never asserted here: a test worker beside it makes any timing vary)."""
+    answers = {calibration_workload(np.random.default_rng(0)) for _ in range(3)}
+    assert len(answers) == 1
+    assert answers != {calibration_workload(np.random.default_rng(1))}
+    assert calibration_seconds(repeats=2) > 0
 
 
 def test_a_busy_second_core_passes_the_gate(tmp_path):

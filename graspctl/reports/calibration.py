@@ -13,7 +13,7 @@ CALIBRATION_REPEATS = 5  # the best of these is the machine's speed (the others 
 _POINTS = 20_000
 
 
-def _workload(rng: np.random.Generator) -> float:
+def calibration_workload(rng: np.random.Generator) -> float:
     """What the planners do most: array arithmetic, a k-d tree over a cloud and its queries, a Python loop."""
     points = rng.random((_POINTS, 3))
     tree = cKDTree(points)
@@ -35,6 +35,6 @@ def calibration_seconds(repeats: int = CALIBRATION_REPEATS) -> float:
     for _ in range(repeats):
         rng = np.random.default_rng(0)
         start = time.perf_counter()
-        _workload(rng)
+        calibration_workload(rng)
         best = min(best, time.perf_counter() - start)
     return best
