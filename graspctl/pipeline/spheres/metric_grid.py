@@ -22,30 +22,32 @@ POPCOUNT = np.array([bin(v).count("1") for v in range(1 << SPHERE_BITS)], dtype=
 @dataclass(frozen=True)
 class MetricGrid:
     origin: np.ndarray
-    shape: tuple[int, int, int]
-    masks: np.ndarray  # (X * Y * Z + 1,) int64, the last one empty (for points off the grid)
-    flags: np.ndarray  # (X * Y * Z + 1,) uint16: bit f in some sphere of finger f, bit F + r in region r
+    shape: tuple[int, int, int]  # including an empty margin one voxel wide all round
+    masks: np.ndarray  # (X * Y * Z,) int64
+    flags: np.ndarray  # (X * Y * Z,) uint16: bit f in some sphere of finger f, bit F + r in region r
     fingers: int
     regions: int
+    flag_bits: np.ndarray  # (2^(F + R), F + R) float: the bits of every flag value, as 0 or 1
 
     def voxels(self, points: np.ndarray, shifts: np.ndarray) -> np.ndarray:
-        """Flat voxel indices (N, M) of points (M, 3) moved by -shifts (N, 3), in the gripper frame; the
-        empty voxel past the end for points off the grid.
+        """Flat voxel indices (N, M) intp of points (M, 3) moved by -shifts (N, 3), in the gripper frame.
+        A point off the grid is clamped into the grid's empty margin, so it counts for nothing.
 
-        One axis at a time in 32-bit integers (the grid has far fewer than 2^31 voxels), so that the
-        (N, M) temporaries stay small; indices are taken as unsigned, so one comparison per axis rejects
-        both sides of the grid."""
+        In float32 (flat indices stay far below 2^24, so they are exact), one axis at a time so that
+        the (N, M) temporaries stay few; intp at the end, because numpy converts any other index type
+        anew on every lookup and `counts` makes two."""
         scale = np.float32(1.0 / VOXEL_M)
         base = ((points - self.origin) * scale).astype(np.float32)
         moved = (shifts * scale).astype(np.float32)
-        flat = np.zeros((len(shifts), len(points)), np.uint32)
-        inside = np.ones(flat.shape, bool)
+        flat = np.zeros((len(shifts), len(points)), np.float32)
         strides = (self.shape[1] * self.shape[2], self.shape[2], 1)
         for axis, (size, stride) in enumerate(zip(self.shape, strides, strict=True)):
-            index = np.floor(base[None, :, axis] - moved[:, axis, None]).astype(np.int32).view(np.uint32)
-            inside &= index < size
-            flat += index * np.uint32(stride)
-        return np.where(inside, flat, np.uint32(len(self.masks) - 1))
+            index = base[None, :, axis] - moved[:, axis, None]
+            np.floor(index, out=index)
+            np.clip(index, 0, size - 1, out=index)
+            index *= np.float32(stride)
+            flat += index
+        return flat.astype(np.intp)
 
     def tally(self, points: np.ndarray, shifts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """`counts` for the candidates' shifts, CHUNK candidates at a time."""
@@ -57,13 +59,14 @@ class MetricGrid:
 
     def counts(self, voxels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """From candidates' point voxels (N, M): n_o^f and n_sp^f (N, F), and points per support region
-        (N, R). The points per finger and region count one flag bit each; a finger's active spheres are
-        the bits of its field in the union of the points' masks."""
+        (N, R). The points per finger and region count one flag bit each (a histogram of each
+        candidate's flag values, times each value's bits); a finger's active spheres are the bits of
+        its field in the union of the points' masks."""
         flags = self.flags[voxels]
-        per_bit = np.stack(
-            [np.count_nonzero(flags & np.uint16(1 << b), axis=1) for b in range(self.fingers + self.regions)],
-            axis=1,
-        )
+        values = int(flags.max(initial=0)) + 1
+        rows = np.arange(len(voxels))[:, None] * values
+        histogram = np.bincount((rows + flags).ravel(), minlength=len(voxels) * values)
+        per_bit = np.rint(histogram.reshape(len(voxels), values) @ self.flag_bits[:values]).astype(np.int64)
         touched = np.bitwise_or.reduce(self.masks[voxels], axis=1)
         fields = (touched[:, None] >> (SPHERE_BITS * np.arange(self.fingers))) & ((1 << SPHERE_BITS) - 1)
         return per_bit[:, : self.fingers], POPCOUNT[fields], per_bit[:, self.fingers :]
@@ -80,10 +83,11 @@ def build_metric_grid(model: HandModel, power: float) -> MetricGrid:
     region_reach = np.einsum("nij,nj->ni", np.abs(support.rotations), support.semi_axes)
     centres = np.concatenate([model.sphere_centres.reshape(-1, 3), support.offsets])
     reach = np.concatenate([sphere_reach, region_reach])
-    low, high = (centres - reach).min(axis=0), (centres + reach).max(axis=0)
+    # one empty voxel beyond every shape's box on each side: the margin where off-grid points land
+    low, high = (centres - reach).min(axis=0) - VOXEL_M, (centres + reach).max(axis=0) + VOXEL_M
     nx, ny, nz = (int(v) for v in np.ceil((high - low) / VOXEL_M) + 1)
     shape = (nx, ny, nz)
-    masks = np.zeros(int(np.prod(shape)) + 1, np.int64)  # the extra last voxel stays empty
+    masks = np.zeros(int(np.prod(shape)), np.int64)
     flags = np.zeros(len(masks), np.uint16)
     for shape_index, (centre, half) in enumerate(zip(centres, reach, strict=True)):
         # only the voxels of the shape's bounding box can hold its inside
@@ -105,4 +109,7 @@ def build_metric_grid(model: HandModel, power: float) -> MetricGrid:
                 support.offsets[region], support.semi_axes[region], support.rotations[region]
             )
             flags[flat[one.inside(points, power)[0]]] |= np.uint16(1 << (fingers + region))
-    return MetricGrid(low, shape, masks, flags, fingers, regions)
+    flag_bits = ((np.arange(1 << (fingers + regions))[:, None] >> np.arange(fingers + regions)) & 1).astype(
+        float
+    )
+    return MetricGrid(low, shape, masks, flags, fingers, regions, flag_bits)
