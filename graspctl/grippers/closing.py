@@ -202,7 +202,11 @@ class ClosingModel:
         open configuration (`q_open`, default the description's)."""
         q0 = self.q_open if q_open is None else np.asarray(q_open, dtype=float)
         open_at = self.placements(q0)
-        inside, hit = self._inside(scene, pose, open_at, options)
+        # what lies near each body at the open pose: for the test of points inside it and the palm's touch
+        open_worlds = [pose @ placement for placement in open_at]
+        reaches = [body.reach + options.contact_m for body in self.bodies]
+        open_depths = scene.depths_of_many(self.bodies, open_worlds, reaches, options.contact_m)
+        inside, hit = self._inside(scene, open_depths, options)
         if inside:
             return ClosingResult(
                 False, f"{inside} points of {hit} inside the open gripper", [], {}, inside, INSIDE
@@ -220,19 +224,23 @@ class ClosingModel:
             return _verdict(fingers, [], closed, options)
         palm = [
             touch
-            for body, placement in zip(self.bodies, open_at, strict=True)
-            if body.finger is None and (touch := scene.touch(body, pose @ placement, options)) is not None
+            for body, world, found in zip(self.bodies, open_worlds, open_depths, strict=True)
+            if body.finger is None and (touch := scene.touch(body, world, options, found)) is not None
         ]
         palm_normals = [t.normal for t in palm if t.target and t.normal is not None]
         return _verdict(fingers, palm_normals, closed, options)
 
     def _inside(
-        self, scene: ClosingScene, pose: np.ndarray, placements: list[np.ndarray], options: ClosingOptions
+        self,
+        scene: ClosingScene,
+        depths: list[list[tuple[int, np.ndarray, np.ndarray]]],
+        options: ClosingOptions,
     ) -> tuple[int, str]:
-        """How many scene points lie deeper than `inside_m` in any body, and whose they are."""
+        """How many scene points lie deeper than `inside_m` in any body, and whose they are, from each
+        body's `ClosingScene.depths` (exact inside every body)."""
         count, names = 0, set()
-        for body, placement in zip(self.bodies, placements, strict=True):
-            for number, depth, _ in scene.depths(body, pose @ placement, body.reach, 0.0):
+        for found in depths:
+            for number, depth, _ in found:
                 deep = int((depth < -options.inside_m).sum())
                 if deep:
                     count += deep
@@ -255,10 +263,11 @@ class ClosingModel:
         moving = [b for b in self.bodies if b.finger == index]
         for first in range(0, len(configurations), SWEEP_CHUNK):  # a chunk at a time: most fingers stop early
             worlds = np.einsum("ij,sbjk->sbik", pose, placements[first : first + SWEEP_CHUNK])  # (S, B, 4, 4)
-            step = scene.first_touching_step(moving, worlds, options)
-            if step is not None:
+            found = scene.first_touching_step(moving, worlds, options)
+            if found is not None:
+                step, body = found
                 q[finger.joints] = configurations[first + step][finger.joints]
-                touch = scene.first_touch(moving, list(worlds[step]), options)
+                touch = scene.first_touch([moving[body]], [worlds[step, body]], options)
                 assert touch is not None
                 return FingerContact(
                     finger.tip, touch.body, touch.point, touch.normal, self._joints(finger, q), touch.target
@@ -341,13 +350,21 @@ class ClosingScene:
         """(scene body number, signed distances (k,), point indices (k,)) of each scene body's points
         within `radius` of the gripper body's centre, for the gripper body at `world` (its 4x4 pose);
         distances beyond `exact_within` are lower bounds (`_Body.signed`)."""
-        centre = _centre(body, world)
-        found = []
+        return self.depths_of_many([body], [world], [radius], exact_within)[0]
+
+    def depths_of_many(
+        self, bodies: list[_Body], worlds: list[np.ndarray], radii: list[float], exact_within: float
+    ) -> list[list[tuple[int, np.ndarray, np.ndarray]]]:
+        """`depths` for several gripper bodies at once (one neighbour query per scene body for all of
+        them), in `bodies` order."""
+        centres = np.array([_centre(body, world) for body, world in zip(bodies, worlds, strict=True)])
+        found: list[list[tuple[int, np.ndarray, np.ndarray]]] = [[] for _ in bodies]
         for number, ((_, points), tree) in enumerate(zip(self.bodies, self.trees, strict=True)):
-            near = np.asarray(tree.query_ball_point(centre, radius), dtype=int)
-            if len(near):
-                local = (points[near] - world[:3, 3]) @ world[:3, :3]
-                found.append((number, body.signed(local, exact_within), near))
+            for k, near in enumerate(tree.query_ball_point(centres, np.asarray(radii, dtype=float))):
+                if near:
+                    near = np.asarray(near, dtype=int)
+                    local = (points[near] - worlds[k][:3, 3]) @ worlds[k][:3, :3]
+                    found[k].append((number, bodies[k].signed(local, exact_within), near))
         return found
 
     def below_table(
@@ -368,36 +385,45 @@ class ClosingScene:
 
     def first_touching_step(
         self, bodies: list[_Body], worlds: np.ndarray, options: ClosingOptions
-    ) -> int | None:
+    ) -> tuple[int, int] | None:
         """The first of S steps at which any of the bodies (poses `worlds` (S, B, 4, 4)) touches a
-        point or reaches below the table, or None: each body's whole sweep at once."""
-        first = len(worlds)
-        for b, body in enumerate(bodies):
-            rotations, translations = worlds[:, b, :3, :3], worlds[:, b, :3, 3]
-            if self.table_plane is not None:
-                vertices = np.einsum("sij,vj->svi", rotations, body.vertices) + translations[:, None]
-                below = np.flatnonzero(
-                    (vertices @ self.table_plane[:3] + self.table_plane[3]).min(axis=1) < 0
-                )
+        point or reaches below the table, and the first body (in `bodies` order) that does then; None
+        when none does. Every body's whole sweep at once."""
+        steps, count = worlds.shape[:2]
+        rotations, translations = worlds[:, :, :3, :3], worlds[:, :, :3, 3]  # (S, B, 3, 3), (S, B, 3)
+        firsts = np.full(count, steps)
+        if self.table_plane is not None:
+            # a vertex's height is its dot product with the table normal in the body's frame
+            ups = np.einsum("sbji,j->sbi", rotations, self.table_plane[:3])
+            lifts = translations @ self.table_plane[:3] + self.table_plane[3]  # (S, B)
+            for b, body in enumerate(bodies):
+                below = np.flatnonzero((ups[:, b] @ body.vertices.T).min(axis=1) + lifts[:, b] < 0)
                 if len(below):
-                    first = min(first, int(below[0]))
-            centres = np.einsum("sij,j->si", rotations, body.centre) + translations
-            middle = centres.mean(axis=0)
-            radius = float(np.linalg.norm(centres - middle, axis=1).max()) + body.reach + options.contact_m
-            for (_, points), tree in zip(self.bodies, self.trees, strict=True):
-                near = tree.query_ball_point(middle, radius)
-                if not near:
-                    continue
-                # only the (step, point) pairs within the body's reach of its centre at that step
-                chosen = points[near]
-                steps, index = np.nonzero(cdist(centres, chosen) <= body.reach + options.contact_m)
-                if not len(steps):
-                    continue
-                local = np.einsum("ni,nij->nj", chosen[index] - translations[steps], rotations[steps])
-                touching = steps[body.signed(local, options.contact_m) <= options.contact_m]
-                if len(touching):
-                    first = min(first, int(touching.min()))
-        return first if first < len(worlds) else None
+                    firsts[b] = below[0]
+        centres = np.einsum("sbij,bj->sbi", rotations, np.array([b.centre for b in bodies])) + translations
+        reach = np.array([b.reach for b in bodies]) + options.contact_m
+        flat = centres.reshape(-1, 3)
+        middle = flat.mean(axis=0)
+        radius = float(np.linalg.norm(flat - middle, axis=1).max() + reach.max())
+        for (_, points), tree in zip(self.bodies, self.trees, strict=True):
+            near = tree.query_ball_point(middle, radius)
+            if not near:
+                continue
+            # only the (step, body, point) triples within the body's reach of its centre at that step
+            chosen = points[near]
+            pairs, index = np.nonzero(cdist(flat, chosen) <= np.tile(reach, steps)[:, None])
+            if not len(pairs):
+                continue
+            at, owner = np.divmod(pairs, count)
+            local = np.einsum("ni,nij->nj", chosen[index] - translations[at, owner], rotations[at, owner])
+            for b, body in enumerate(bodies):
+                mine = owner == b
+                if mine.any():
+                    touching = at[mine][body.signed(local[mine], options.contact_m) <= options.contact_m]
+                    if len(touching):
+                        firsts[b] = min(firsts[b], int(touching.min()))
+        step = int(firsts.min(initial=steps))
+        return (step, int(np.argmax(firsts == step))) if step < steps else None
 
     def first_touch(
         self, bodies: list[_Body], worlds: list[np.ndarray], options: ClosingOptions
@@ -411,13 +437,20 @@ class ClosingScene:
                 return touch
         return None
 
-    def touch(self, body: _Body, world: np.ndarray, options: ClosingOptions) -> Touch | None:
+    def touch(
+        self,
+        body: _Body,
+        world: np.ndarray,
+        options: ClosingOptions,
+        depths: list[tuple[int, np.ndarray, np.ndarray]] | None = None,
+    ) -> Touch | None:
         """The scene body one gripper body at `world` touches (points within `contact_m`), the contact
         point, and on the target the inward contact normal (`contact_normal`, for the way the gripper
-        body pushes there: its face's outward normal); None when it touches nothing."""
-        for number, depth, index in self.depths(
-            body, world, body.reach + options.contact_m, options.contact_m
-        ):
+        body pushes there: its face's outward normal); None when it touches nothing. `depths`: the
+        body's `depths` there within reach + `contact_m`, exact to `contact_m`, when already known."""
+        if depths is None:
+            depths = self.depths(body, world, body.reach + options.contact_m, options.contact_m)
+        for number, depth, index in depths:
             touching = depth <= options.contact_m
             if not touching.any():
                 continue

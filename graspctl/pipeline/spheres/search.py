@@ -227,6 +227,10 @@ class _Job:
 
         model, options, positions, points = self.model, self.options, self.positions, self.points
         part = _Part([], 0, {"collision": 0.0, "metrics": 0.0})
+        # the ellipsoids nearest the workspace centroid first: the object is there, so they reject the
+        # most candidates and leave the others fewer to test (the outcome does not depend on the order)
+        nearest = np.argsort(np.linalg.norm(model.ellipsoids.offsets - model.workspace_centroid, axis=1))
+        ellipsoids = [(model.ellipsoids.offsets[e], model.ellipsoids.semi_axes[e]) for e in nearest]
         for rotation in rotations:
             clock = time.perf_counter()
             taus = positions @ rotation - model.workspace_centroid
@@ -239,7 +243,7 @@ class _Job:
                 )
                 keep &= lowest > options.table_clearance_m
             rotated = points @ rotation
-            for centre, semi in zip(model.ellipsoids.offsets, model.ellipsoids.semi_axes, strict=True):
+            for centre, semi in ellipsoids:
                 if not keep.any():
                     break
                 tree = cKDTree((rotated - centre) / semi, balanced_tree=False, compact_nodes=False)
