@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from graspctl.reports.calibration import calibration_workload, calibration_seconds
+from graspctl.reports.calibration import calibration_seconds, calibration_workload
 from graspctl.reports.gate import GateOptions, regressions, speed_scale
 from tests.test_batch_and_reports import DEMO, run
 

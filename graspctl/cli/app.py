@@ -15,6 +15,7 @@ from graspctl.cli import evaluate as evaluate_command
 from graspctl.cli import gripper as gripper_command
 from graspctl.cli import inspect as inspect_command
 from graspctl.cli import plan as plan_command
+from graspctl.cli import poses as poses_command
 from graspctl.cli import register as register_command
 from graspctl.cli import segment as segment_command
 from graspctl.cli import synth as synth_command
@@ -32,6 +33,7 @@ app = typer.Typer(
 app.command("inspect")(inspect_command.inspect)
 app.command("synth")(synth_command.synth)
 app.command("segment")(segment_command.segment_command)
+app.command("estimate-poses")(poses_command.estimate_poses_command)
 app.command("register-views")(register_command.register_views)
 app.command("plan")(plan_command.plan_command)
 app.command("evaluate")(evaluate_command.evaluate_command)

@@ -29,6 +29,7 @@ class Detection:
     score: float = 1.0
     top_flat: bool | None = None
     truncated: bool = False
+    pose_score: float | None = None  # a pose estimator's verification score in [0, 1]
 
     def to_dict(self) -> dict:
         """JSON form; the mask is stored beside the JSON by the writer, not inline."""
@@ -42,20 +43,27 @@ class Detection:
             "score": self.score,
             "top_flat": self.top_flat,
             "truncated": self.truncated,
+            "pose_score": self.pose_score,
         }
 
     @classmethod
     def from_dict(cls, data: dict, mask: np.ndarray | None = None) -> Detection:
         pose = data.get("pose")
+        if pose is not None:
+            pose = np.asarray(pose, dtype=float)
+            if pose.shape != (4, 4) or not np.isfinite(pose).all():
+                raise ValueError("pose must be a finite 4x4 matrix")
+        pose_score = data.get("pose_score")
         return cls(
             object_id=str(data["object_id"]),
             class_name=str(data["class_name"]),
             cuboid=Cuboid.from_dict(data["cuboid"]),
             metallic=bool(data.get("metallic", False)),
-            pose=None if pose is None else np.asarray(pose, dtype=float),
+            pose=pose,
             mesh=data.get("mesh"),
             mask=mask,
             score=float(data.get("score", 1.0)),
             top_flat=data.get("top_flat"),
             truncated=bool(data.get("truncated", False)),
+            pose_score=None if pose_score is None else float(pose_score),
         )

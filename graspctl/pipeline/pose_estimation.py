@@ -1,0 +1,593 @@
+"""Known objects' 6-D poses from detections (`graspctl estimate-poses`): for each detection, the class
+and pose of the known model that best explains its measured points.
+
+Per detection and candidate model (models whose size can hold what the detection shows):
+1. hypotheses: every rotation of a grid over SO(3) (60-degree steps), each placed so that the model's
+   camera-facing side lies on the detection's points and moved by a few symmetric ICP steps, ranked by
+   how near the seen points and the model's seen side lie to each other (`coarse_fit`);
+2. for the models with the nearest hypotheses, ICP refinement of their best few, point to plane,
+   coarse then fine;
+3. verification against the measured depth: the model is rendered from the camera at the pose, and of
+   the pixels where it shows, those within `agree_m` of the measured depth agree, those in front of the
+   measured depth by more than that contradict it (the camera would have seen the model there), and
+   those behind it are hidden by something else and count for nothing. The score is the share of
+   unhidden model pixels that agree times the share of the detection's own pixels the model explains.
+The best-scoring model and pose win; below `min_score` the detection keeps its cuboid and gets no
+model, since a wrong model would mislead the planners' CAD checks more than no model.
+
+A pose is reported modulo the model's symmetry: among the rotations that map the model onto itself
+(found once per model, `model_symmetries`), the one that leaves the pose's rotation nearest to the
+camera's axes is applied, so that equal objects get equal poses.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from graspctl.core.capture import Capture
+from graspctl.core.cuboid import Cuboid
+from graspctl.core.detection import Detection
+from graspctl.core.option_checks import at_least, positive, within
+from graspctl.errors import InputError
+from graspctl.io.mesh_files import read_mesh
+
+MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off")
+YCB_MESH = "textured_simple_reoriented.obj"  # the pybullet YCB folders' visual mesh
+
+
+@dataclass(frozen=True)
+class PoseOptions:
+    voxel_m: float = 0.004  # model and detection points are thinned to this spacing
+    normal_radius_m: float = 0.01
+    orientation_steps: int = 6  # the hypotheses' rotation grid: steps of 360/this about each axis
+    screened: int = 6  # models, those whose hypotheses come nearest the points, refined and verified
+    refined: int = 4  # best hypotheses per model refined by ICP and verified
+    agree_m: float = 0.005  # rendered and measured depth this close agree
+    min_score: float = 0.5  # below this the detection gets no model
+    size_margin: float = 1.3  # a model is tried when the detection's extent fits in its own x this
+    edge_px: int = 2  # mask pixels this near the mask's edge are left out (flying pixels)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        positive("voxel_m", self.voxel_m)
+        positive("normal_radius_m", self.normal_radius_m)
+        within("orientation_steps", self.orientation_steps, 2, 24)
+        within("refined", self.refined, 1, 100)
+        within("screened", self.screened, 1, 1000)
+        positive("agree_m", self.agree_m)
+        within("min_score", self.min_score, 0.0, 1.0)
+        at_least("size_margin", self.size_margin, 1.0)
+        within("edge_px", self.edge_px, 0, 20)
+
+
+@dataclass
+class PoseModel:
+    """One known object: its mesh (model frame, metres), surface samples with normals at the options'
+    spacing, its box and its symmetries (rotations (k, 3, 3) mapping it onto itself)."""
+
+    name: str
+    source: Path
+    vertices: np.ndarray  # (V, 3)
+    triangles: np.ndarray  # (T, 3)
+    points: np.ndarray  # (n, 3) surface samples
+    normals: np.ndarray  # (n, 3)
+    box_extents: np.ndarray  # (3,) the model's smallest box, along the axes of `box_pose`
+    box_pose: np.ndarray  # (4, 4) that box's frame in the model's frame
+    symmetries: np.ndarray = field(default_factory=lambda: np.eye(3)[None])
+    raycasting: Any = None  # Open3D RaycastingScene of the mesh in its own frame, built on first use
+    point_tree: cKDTree | None = None  # over `points`, built on first use
+    field: DistanceField | None = None  # distances to `points` on a grid, built on first use
+
+    def __getstate__(self) -> dict:
+        return self.__dict__ | {
+            "raycasting": None,
+            "point_tree": None,
+            "field": None,
+        }  # a worker builds its own
+
+
+@dataclass(frozen=True)
+class DistanceField:
+    """Distance to the nearest of some points (n, 3), and which one it is, on a voxel grid around them:
+    lookups for many points at once without a tree (exact to half a voxel)."""
+
+    origin: np.ndarray  # (3,) the first voxel's corner
+    voxel_m: float
+    distance: np.ndarray  # (X, Y, Z) float32
+    nearest: np.ndarray  # (X, Y, Z) int32 index into the points
+
+    @classmethod
+    def around(cls, points: np.ndarray, voxel_m: float, margin_m: float) -> DistanceField:
+        from scipy.ndimage import distance_transform_edt
+
+        origin = points.min(axis=0) - margin_m - voxel_m
+        cells = np.floor((points - origin) / voxel_m).astype(int)
+        shape = tuple(int(v) for v in cells.max(axis=0) + int(np.ceil(margin_m / voxel_m)) + 2)
+        owner = np.full(shape, -1, np.int32)
+        owner[tuple(cells.T)] = np.arange(len(points), dtype=np.int32)
+        distance, index = distance_transform_edt(owner < 0, sampling=voxel_m, return_indices=True)
+        nearest = owner[tuple(index)]
+        return cls(origin, voxel_m, distance.astype(np.float32), nearest)
+
+    def query(self, points: np.ndarray, cap: float) -> tuple[np.ndarray, np.ndarray]:
+        """(m,) distances of points (m, 3) to the nearest point, at most `cap` (off the grid: `cap`), and
+        (m,) that point's index (-1 off the grid)."""
+        cells = np.floor((points - self.origin) / self.voxel_m).astype(np.int64)
+        inside = np.all((cells >= 0) & (cells < self.distance.shape), axis=1)
+        distance = np.full(len(points), cap)
+        nearest = np.full(len(points), -1, np.int64)
+        chosen = tuple(cells[inside].T)
+        distance[inside] = np.minimum(self.distance[chosen], cap)
+        nearest[inside] = self.nearest[chosen]
+        return distance, nearest
+
+
+class ModelLibrary:
+    """The known objects: every mesh file in the given folders (named by its stem), and every folder
+    laid out as a pybullet YCB object (`<name>/textured_simple_reoriented.obj` with its URDF scale)."""
+
+    def __init__(self, folders: list[Path], options: PoseOptions = PoseOptions()) -> None:
+        self.options = options
+        self.models: dict[str, PoseModel] = {}
+        for folder in folders:
+            folder = Path(folder)
+            if not folder.is_dir():
+                raise InputError(folder, "models folder not found")
+            found = _model_files(folder)
+            if not found:
+                raise InputError(folder, f"no mesh files ({', '.join(MESH_SUFFIXES)}) or YCB folders")
+            for name, (path, scale) in found.items():
+                vertices, triangles = read_mesh(path)
+                self.models.setdefault(name, _pose_model(name, path, vertices * scale, triangles, options))
+
+    def __len__(self) -> int:
+        return len(self.models)
+
+
+def _model_files(folder: Path) -> dict[str, tuple[Path, float]]:
+    """name -> (mesh file, scale) for the models of one folder."""
+    found: dict[str, tuple[Path, float]] = {}
+    for path in sorted(folder.iterdir()):
+        if path.is_file() and path.suffix.lower() in MESH_SUFFIXES:
+            found[path.stem] = (path, 1.0)
+        elif path.is_dir() and (path / YCB_MESH).is_file():
+            found[path.name] = (path / YCB_MESH, _urdf_scale(path / "model.urdf"))
+    return found
+
+
+def _urdf_scale(urdf: Path) -> float:
+    """The visual mesh's uniform scale in a pybullet object URDF (1 without one)."""
+    if not urdf.is_file():
+        return 1.0
+    import xml.etree.ElementTree as ET
+
+    try:
+        mesh = ET.parse(urdf).getroot().find(".//visual//mesh")
+        values = [float(v) for v in (mesh.get("scale", "1 1 1") if mesh is not None else "1").split()]
+    except (ET.ParseError, ValueError) as err:
+        raise InputError(urdf, f"not a readable object URDF ({err})") from None
+    if not values or any(v <= 0 for v in values) or max(values) - min(values) > 1e-9:
+        raise InputError(urdf, "the mesh scale must be one positive value for all axes")
+    return values[0]
+
+
+def _pose_model(
+    name: str, source: Path, vertices: np.ndarray, triangles: np.ndarray, options: PoseOptions
+) -> PoseModel:
+    import open3d as o3d
+
+    mesh = o3d.geometry.TriangleMesh(
+        o3d.utility.Vector3dVector(vertices), o3d.utility.Vector3iVector(triangles)
+    )
+    area = mesh.get_surface_area()
+    count = int(np.clip(4 * area / options.voxel_m**2, 500, 20_000))
+    o3d.utility.random.seed(options.seed)
+    cloud = mesh.sample_points_uniformly(count, use_triangle_normal=True).voxel_down_sample(options.voxel_m)
+    # the box's axes from the smallest box of the surface samples (a scan's many vertices make that
+    # search slow), its size from every vertex
+    box = o3d.geometry.OrientedBoundingBox.create_from_points_minimal(cloud.points)
+    axes = np.asarray(box.R, dtype=float).copy()
+    if np.linalg.det(axes) < 0:
+        axes[:, 2] *= -1
+    local = vertices @ axes
+    low, high = local.min(axis=0), local.max(axis=0)
+    box_pose = np.eye(4)
+    box_pose[:3, :3], box_pose[:3, 3] = axes, axes @ ((low + high) / 2)
+    model = PoseModel(
+        name,
+        source,
+        vertices,
+        triangles,
+        np.asarray(cloud.points),
+        np.asarray(cloud.normals),
+        high - low,
+        box_pose,
+    )
+    model.symmetries = model_symmetries(model.points, options.voxel_m)
+    return model
+
+
+def model_symmetries(points: np.ndarray, spacing: float) -> np.ndarray:
+    """The rotations (k, 3, 3), identity first, that map a model's surface points (n, 3) onto themselves
+    within `spacing` (95 % of the turned points that near a point of the model): turns in 30-degree
+    steps about its principal axes through its centroid (a box keeps its half turns, a can every
+    step about its axis)."""
+    centre = points.mean(axis=0)
+    local = points - centre
+    _, _, axes = np.linalg.svd(local, full_matrices=False)
+    tree = cKDTree(local)
+    found = [np.eye(3)]
+    for axis in axes:
+        for angle in np.radians(np.arange(30, 360, 30)):
+            rotation = _axis_rotation(axis, angle)
+            distance, _ = tree.query(local @ rotation.T)
+            if np.percentile(distance, 95) < spacing and not any(
+                np.allclose(rotation, r, atol=1e-6) for r in found
+            ):
+                found.append(rotation)
+    return np.array(found)
+
+
+def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    axis = axis / np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
+
+
+@dataclass
+class PoseEstimate:
+    """What the estimator found for one detection: the chosen model (None when none scored
+    `min_score`), its pose (4x4 model to camera), its score and every candidate model's best score."""
+
+    object_id: str
+    model: str | None
+    pose: np.ndarray | None
+    score: float
+    scores: dict[str, float]
+
+
+@dataclass
+class PoseResult:
+    detections: list[Detection]  # the input detections, with class, mesh, pose and cuboid where found
+    estimates: list[PoseEstimate]
+    timing_s: dict[str, float]
+
+
+def estimate_poses(
+    capture: Capture,
+    detections: list[Detection],
+    library: ModelLibrary,
+    options: PoseOptions | None = None,
+    mesh_names: dict[str, str] | None = None,
+) -> PoseResult:
+    """Class and pose of every detection (see the module's description). `mesh_names` maps a model's
+    name to the mesh reference written into its detections (default: the model's file)."""
+    options = options or library.options
+    start = time.perf_counter()
+    out, estimates = [], []
+    for detection in detections:
+        points, pixels = detection_points(capture, detection, options)
+        estimate = _estimate_one(detection.object_id, points, pixels, capture, library, options)
+        estimates.append(estimate)
+        if estimate.model is None or estimate.pose is None:
+            out.append(detection)
+            continue
+        model = library.models[estimate.model]
+        reference = (mesh_names or {}).get(model.name, str(model.source))
+        out.append(
+            replace(
+                detection,
+                class_name=model.name,
+                pose=estimate.pose,
+                mesh=reference,
+                pose_score=estimate.score,
+                cuboid=model_cuboid(model, estimate.pose),
+            )
+        )
+    return PoseResult(out, estimates, {"total": time.perf_counter() - start})
+
+
+def model_cuboid(model: PoseModel, pose: np.ndarray) -> Cuboid:
+    """The model's smallest box at `pose` (4x4 model to camera), in the camera frame."""
+    box = pose @ model.box_pose
+    return Cuboid.from_pose_extents(box[:3, :3], box[:3, 3], model.box_extents)
+
+
+def detection_points(
+    capture: Capture, detection: Detection, options: PoseOptions
+) -> tuple[np.ndarray, np.ndarray]:
+    """The detection's measured points (n, 3) in the camera frame and their pixels (n, 2) as (row,
+    column): its mask less `edge_px` at the border, else the depth inside its cuboid."""
+    import cv2
+
+    cloud = capture.intrinsics.backproject(capture.depth)
+    valid = np.isfinite(capture.depth)
+    if detection.mask is not None and detection.mask.any():
+        mask = detection.mask.astype(bool)
+        if options.edge_px:
+            kernel = np.ones((2 * options.edge_px + 1,) * 2, np.uint8)
+            eroded = cv2.erode(mask.astype(np.uint8), kernel) > 0
+            mask = eroded if eroded.sum() >= 50 else mask
+        chosen = mask & valid
+    else:
+        chosen = valid.copy()
+        chosen[valid] = detection.cuboid.contains(cloud[valid], tol=0.005)
+    rows, cols = np.nonzero(chosen)
+    return cloud[rows, cols].astype(float), np.stack([rows, cols], axis=1)
+
+
+def _estimate_one(
+    object_id: str,
+    points: np.ndarray,
+    pixels: np.ndarray,
+    capture: Capture,
+    library: ModelLibrary,
+    options: PoseOptions,
+) -> PoseEstimate:
+    if len(points) < 30:
+        return PoseEstimate(object_id, None, None, 0.0, {})
+    import open3d as o3d
+
+    scene = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points)).voxel_down_sample(options.voxel_m)
+    scene.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=options.normal_radius_m, max_nn=30))
+    scene.orient_normals_towards_camera_location(np.zeros(3))
+    seen = _seen_extents(np.asarray(scene.points))
+    window = _window(pixels, capture.depth.shape, margin=20)
+    hypotheses = []
+    for model in library.models.values():
+        if np.any(seen > np.sort(model.box_extents)[::-1] * options.size_margin + 2 * options.voxel_m):
+            continue  # the detection shows more than this model holds
+        found = coarse_fit(model, np.asarray(scene.points), _grid(options.orientation_steps), options)
+        hypotheses.append((float(found[2][0]), model.name, found))
+    # only the models whose hypotheses come nearest the points are refined and verified
+    hypotheses.sort(key=lambda h: h[0])
+    fits: dict[str, tuple[float, np.ndarray]] = {}
+    for _, name, (rotations, translations, _) in hypotheses[: options.screened]:
+        model = library.models[name]
+        fits[name] = _refine(model, scene, rotations, translations, capture, pixels, window, options)
+    scores = {name: score for name, (score, _) in fits.items()}
+    if not fits or max(scores.values()) < options.min_score:
+        return PoseEstimate(object_id, None, None, max(scores.values(), default=0.0), scores)
+    name = max(scores, key=lambda n: scores[n])
+    score, pose = fits[name]
+    pose = canonical_pose(pose, library.models[name])
+    return PoseEstimate(object_id, name, pose, score, scores)
+
+
+def _seen_extents(points: np.ndarray) -> np.ndarray:
+    """(3,) the extents of the points along their principal axes, large to small (5th-95th percentile
+    spans, so that stray points do not count)."""
+    local = points - points.mean(axis=0)
+    _, _, axes = np.linalg.svd(local, full_matrices=False)
+    spread = local @ axes.T
+    return np.sort(np.percentile(spread, 97.5, axis=0) - np.percentile(spread, 2.5, axis=0))[::-1]
+
+
+def _refine(
+    model: PoseModel,
+    scene: object,
+    rotations: np.ndarray,
+    translations: np.ndarray,
+    capture: Capture,
+    pixels: np.ndarray,
+    window: tuple[int, int, int, int],
+    options: PoseOptions,
+) -> tuple[float, np.ndarray]:
+    """The best verified model-to-camera pose (4x4) and its score, from the `refined` first of the
+    model's hypotheses (`coarse_fit`'s, best first): each refined by ICP of the detection's points onto
+    the model (the seen points all have a counterpart on the model, not the other way round) and
+    verified against the depth. Stops early once one scores `GOOD_SCORE`."""
+    import open3d as o3d
+
+    registration = o3d.pipelines.registration
+    target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(model.points))
+    target.normals = o3d.utility.Vector3dVector(model.normals)
+    best: tuple[float, np.ndarray] | None = None
+    for rotation, translation in zip(
+        rotations[: options.refined], translations[: options.refined], strict=True
+    ):
+        start = np.eye(4)  # camera to model: the inverse of the hypothesis
+        start[:3, :3], start[:3, 3] = rotation.T, -rotation.T @ translation
+        transform = start
+        for scale in (4.0, 1.5):
+            transform = registration.registration_icp(
+                scene,
+                target,
+                scale * options.voxel_m,
+                transform,
+                registration.TransformationEstimationPointToPlane(),
+                registration.ICPConvergenceCriteria(max_iteration=30),
+            ).transformation
+        pose = np.linalg.inv(np.asarray(transform))
+        score = verify(model, pose, capture, pixels, window, options)
+        if best is None or score > best[0]:
+            best = (score, pose)
+        if score >= GOOD_SCORE:
+            break
+    assert best is not None
+    return best
+
+
+def coarse_fit(
+    model: PoseModel, seen: np.ndarray, rotations: np.ndarray, options: PoseOptions
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Hypotheses for the model at the seen points (n, 3), camera frame, one per rotation (k, 3, 3):
+    placed with the centroid of the model's surface as the camera sees it (points weighted by their
+    normal's cosine with the view, 0 facing away) on the seen points' centroid, then moved by
+    `COARSE_ITERATIONS` symmetric ICP steps (seen points to their nearest model points, and the seen
+    side of the model to its nearest seen points), and scored by the mean distance of the seen points
+    to the model plus the weighted mean distance of the model's seen side to the seen points, each
+    capped at `COARSE_CAP_M`. Returned best first: rotations (k, 3, 3), translations (k, 3),
+    distances (k,)."""
+    centre = seen.mean(axis=0)
+    view = -centre / np.linalg.norm(centre)  # from the object towards the camera
+    rng = np.random.default_rng(options.seed)
+    sample = seen[rng.choice(len(seen), min(len(seen), COARSE_POINTS), replace=False)]  # (s, 3)
+    some = model.points[rng.choice(len(model.points), min(len(model.points), COARSE_POINTS), replace=False)]
+    facing = np.maximum(_view_in_model(rotations, view) @ model.normals.T, 0.0)  # (k, m)
+    shown = facing @ model.points / np.maximum(facing.sum(axis=1, keepdims=True), 1e-9)
+    translations = centre - np.einsum("kij,kj->ki", rotations, shown)
+    if model.point_tree is None:
+        model.point_tree = cKDTree(model.points)
+    if model.field is None:
+        model.field = DistanceField.around(model.points, FIELD_VOXEL_M, COARSE_CAP_M)
+    seen_tree = cKDTree(seen)
+    some_normals = _normals_of(model, some)
+    count = len(rotations)
+    for step in range(COARSE_ITERATIONS + 1):
+        local = np.einsum("ksi,kij->ksj", sample[None] - translations[:, None], rotations)  # R^T (s - t)
+        ahead, to_model = model.field.query(local.reshape(-1, 3), COARSE_CAP_M)
+        placed = np.einsum("kij,mj->kmi", rotations, some) + translations[:, None]  # (k, q, 3)
+        back, to_seen = seen_tree.query(placed.reshape(-1, 3), distance_upper_bound=COARSE_CAP_M)
+        ahead, back = ahead.reshape(count, -1), back.reshape(count, -1)
+        weight = np.maximum(_view_in_model(rotations, view) @ some_normals.T, 0.0)
+        score = np.minimum(ahead, COARSE_CAP_M).mean(axis=1) + (np.minimum(back, COARSE_CAP_M) * weight).sum(
+            axis=1
+        ) / np.maximum(weight.sum(axis=1), 1e-9)
+        if step == COARSE_ITERATIONS:
+            break
+        pairs_model = np.concatenate(
+            [
+                model.points[np.minimum(to_model, len(model.points) - 1)].reshape(count, -1, 3),
+                np.broadcast_to(some, placed.shape),
+            ],
+            axis=1,
+        )
+        pairs_seen = np.concatenate(
+            [
+                np.broadcast_to(sample, (count, *sample.shape)),
+                seen[np.minimum(to_seen, len(seen) - 1)].reshape(count, -1, 3),
+            ],
+            axis=1,
+        )
+        pair_weight = np.concatenate(
+            [(ahead < COARSE_CAP_M).astype(float), weight * np.isfinite(back)], axis=1
+        )
+        rotations, translations = _rigid_fits(pairs_model, pairs_seen, pair_weight)
+    order = np.argsort(score, kind="stable")
+    return rotations[order], translations[order], score[order]
+
+
+def _view_in_model(rotations: np.ndarray, view: np.ndarray) -> np.ndarray:
+    """(k, 3) the camera-frame direction `view` (3,) in the model frame of each rotation (k, 3, 3)."""
+    return np.einsum("kij,i->kj", rotations, view)
+
+
+def _normals_of(model: PoseModel, points: np.ndarray) -> np.ndarray:
+    """(q, 3) the model's normals at some of its own sample points (q, 3)."""
+    assert model.point_tree is not None
+    _, index = model.point_tree.query(points)
+    return model.normals[index]
+
+
+def _rigid_fits(
+    model_points: np.ndarray, seen: np.ndarray, weight: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """For k hypotheses, the rotation (k, 3, 3) and translation (k, 3) that best move model points
+    (k, n, 3) onto their partners (k, n, 3) with weights (k, n) (Kabsch, weighted least squares)."""
+    total = np.maximum(weight.sum(axis=1, keepdims=True), 1e-9)
+    model_mean = np.einsum("kn,kni->ki", weight, model_points) / total
+    seen_mean = np.einsum("kn,kni->ki", weight, seen) / total
+    spread = np.einsum(
+        "kn,kni,knj->kij", weight, model_points - model_mean[:, None], seen - seen_mean[:, None]
+    )
+    u, _, vt = np.linalg.svd(spread)
+    flip = np.ones((len(weight), 3))
+    flip[:, 2] = np.sign(np.linalg.det(np.einsum("kji,klj->kil", vt, u)))
+    rotations = np.einsum("kji,kj,klj->kil", vt, flip, u)  # V diag(1, 1, det) U^T
+    return rotations, seen_mean - np.einsum("kij,kj->ki", rotations, model_mean)
+
+
+def _grid(steps: int) -> np.ndarray:
+    from graspctl.pipeline.spheres.orientations import grid_rotations
+
+    return grid_rotations(steps)
+
+
+GOOD_SCORE = 0.9  # a pose verified this well is not searched further
+RENDER_STEP = 2  # verification looks at every second pixel each way
+COARSE_POINTS = 100  # seen points, and model points, that rank the hypotheses
+COARSE_CAP_M = 0.02  # a seen point farther than this from the model counts as this far
+COARSE_ITERATIONS = 3  # point-to-point steps every hypothesis takes before the ranking
+FIELD_VOXEL_M = 0.002  # the models' distance fields
+
+
+def _window(pixels: np.ndarray, shape: tuple[int, ...], margin: int) -> tuple[int, int, int, int]:
+    """(row0, row1, col0, col1): the pixels' bounding box grown by `margin`, inside the image."""
+    low = np.maximum(pixels.min(axis=0) - margin, 0)
+    high = np.minimum(pixels.max(axis=0) + margin + 1, shape[:2])
+    return int(low[0]), int(high[0]), int(low[1]), int(high[1])
+
+
+def render_depth(
+    model: PoseModel, pose: np.ndarray, capture: Capture, window: tuple[int, int, int, int]
+) -> np.ndarray:
+    """The model's depth (h, w) seen from the camera at `pose` over every `RENDER_STEP`-th pixel of the
+    window in each direction (inf where the model does not show)."""
+    import open3d as o3d
+
+    row0, row1, col0, col1 = window
+    intrinsics = capture.intrinsics
+    rows, cols = np.mgrid[row0:row1:RENDER_STEP, col0:col1:RENDER_STEP]
+    rays_dir = np.stack(
+        [(cols - intrinsics.cx) / intrinsics.fx, (rows - intrinsics.cy) / intrinsics.fy, np.ones(rows.shape)],
+        axis=-1,
+    )
+    if model.raycasting is None:  # built once, in the model's frame; the rays are moved there instead
+        model.raycasting = o3d.t.geometry.RaycastingScene()
+        model.raycasting.add_triangles(model.vertices.astype(np.float32), model.triangles.astype(np.uint32))
+    rotation, translation = pose[:3, :3], pose[:3, 3]
+    origins = np.broadcast_to(-rotation.T @ translation, rays_dir.shape)
+    rays = np.concatenate([origins, rays_dir @ rotation], axis=-1).astype(np.float32)
+    # the directions have unit z in the camera frame, so the hit distance along them is the depth
+    return model.raycasting.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+
+
+def verify(
+    model: PoseModel,
+    pose: np.ndarray,
+    capture: Capture,
+    pixels: np.ndarray,
+    window: tuple[int, int, int, int],
+    options: PoseOptions,
+) -> float:
+    """The pose's score against the measured depth (see the module's description), in [0, 1]."""
+    rendered = render_depth(model, pose, capture, window)
+    row0, row1, col0, col1 = window
+    measured = capture.depth[row0:row1:RENDER_STEP, col0:col1:RENDER_STEP]
+    shows = np.isfinite(rendered) & np.isfinite(measured)
+    agree = shows & (np.abs(rendered - measured) <= options.agree_m)
+    contradicts = shows & (rendered < measured - options.agree_m)
+    unhidden = int(agree.sum() + contradicts.sum())
+    if unhidden == 0 or len(pixels) == 0:
+        return 0.0
+    on_grid = pixels[((pixels[:, 0] - row0) % RENDER_STEP == 0) & ((pixels[:, 1] - col0) % RENDER_STEP == 0)]
+    if len(on_grid) == 0:
+        return 0.0
+    inside = agree[(on_grid[:, 0] - row0) // RENDER_STEP, (on_grid[:, 1] - col0) // RENDER_STEP]
+    return float(agree.sum() / unhidden * inside.mean())
+
+
+def canonical_pose(pose: np.ndarray, model: PoseModel) -> np.ndarray:
+    """The pose (4x4) moved by the model's symmetry that brings its rotation nearest the identity
+    (the camera's axes), about the model's centroid."""
+    if len(model.symmetries) == 1:
+        return pose
+    centre = model.points.mean(axis=0)
+    best, best_trace = pose, -np.inf
+    for symmetry in model.symmetries:
+        rotation = pose[:3, :3] @ symmetry.T
+        trace = float(np.trace(rotation))
+        if trace > best_trace + 1e-9:
+            moved = np.eye(4)
+            moved[:3, :3] = rotation
+            # the centroid stays where it was: R c + t = R' c + t'
+            moved[:3, 3] = pose[:3, :3] @ centre + pose[:3, 3] - rotation @ centre
+            best, best_trace = moved, trace
+    return best

@@ -1,0 +1,172 @@
+"""`estimate-poses`: known models' poses from detections, judged against the data's own poses (the
+synthetic labels' meshes at their poses; YCB-Video's published poses with its own model points)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from graspctl.core import meshes
+from graspctl.io.detections_json import DetectionSet, read_detections, write_detections
+from graspctl.io.mesh_files import read_mesh
+from graspctl.io.sources import open_captures
+from graspctl.pipeline.gt_detections import detections_from_labels
+from graspctl.pipeline.pose_estimation import ModelLibrary, _rigid_fits, estimate_poses, model_symmetries
+from tests.conftest import shared_data
+from tests.test_batch_and_reports import DEMO, run
+
+
+def _add_s(true_points: np.ndarray, estimated_points: np.ndarray) -> float:
+    """Mean distance from each true surface point to the nearest estimated one (ADD-S)."""
+    return float(cKDTree(estimated_points).query(true_points)[0].mean())
+
+
+def test_real_ycb_video_gelatin_box_and_foam_brick_come_within_a_centimetre_of_the_published_poses():
+    """The frame's labelled masks as detections (classes and poses removed), the YCB meshes as the known
+    models. ADD-S is taken between the dataset's own model points at its published pose and the chosen
+    mesh at the estimated pose: two independent models of the same object. The mug has no mesh among
+    the models, so it must get none rather than a wrong one."""
+    frame = shared_data("ycb-video")
+    capture = next(open_captures(frame).captures())
+    detections = [
+        replace(d, pose=None, mesh=None, class_name="unknown")
+        for d in detections_from_labels(capture.labels, capture.instance_mask)
+    ]
+    library = ModelLibrary([shared_data("ycb-meshes")])
+    result = estimate_poses(capture, detections, library)
+    by_class = {
+        obj.class_name: (obj, estimate)
+        for obj, estimate in zip(capture.labels.objects, result.estimates, strict=True)
+    }
+    for labelled, name in (("009_gelatin_box", "gelatin_box"), ("061_foam_brick", "foam_brick")):
+        obj, estimate = by_class[labelled]
+        assert estimate.model == name and estimate.pose is not None
+        truth = np.loadtxt(frame / "models" / labelled / "points.xyz") @ obj.pose[:3, :3].T + obj.pose[:3, 3]
+        model = library.models[name]
+        placed = model.points @ estimate.pose[:3, :3].T + estimate.pose[:3, 3]
+        assert _add_s(truth, placed) < 0.01, labelled
+        assert estimate.score > 0.8
+    mug, estimate = by_class["025_mug"]
+    assert estimate.model is None and estimate.pose is None
+    written = {d.object_id: d for d in result.detections}
+    assert written[mug.object_id].mesh is None and written[mug.object_id].pose_score is None
+
+
+def test_poses_on_synthetic_scenes_and_the_cad_path_through_the_command(tmp_path):
+    """The bundled tabletop scenes' labelled masks written as detections without class, pose or mesh;
+    `graspctl estimate-poses` with the scenes' own mesh folder; each object more than half visible is
+    scored by ADD-S between its labelled mesh at its labelled pose and the chosen mesh at the estimated
+    pose. Then `plan --detections` takes the written models (copied into the output folder)."""
+    data = DEMO / "tabletop"
+    plain = tmp_path / "masks"
+    captures = list(open_captures(data).captures())
+    for capture in captures:
+        detections = [
+            replace(d, pose=None, mesh=None, class_name="unknown")
+            for d in detections_from_labels(capture.labels, capture.instance_mask)
+        ]
+        write_detections(plain, DetectionSet(capture.id, "labels", detections))
+    out = tmp_path / "poses"
+    done = run("estimate-poses", data, "--models", data / "meshes", "--detections", plain, "-o", out, "-q")
+    assert done.returncode == 0, done.stderr
+    judged = good = 0
+    for capture in captures:
+        found = read_detections(out / f"{capture.id}.detections.json")
+        assert found.detector == "estimate-poses"
+        for obj, detection in zip(capture.labels.objects, found.detections, strict=True):
+            if (obj.visible_fraction or 0.0) <= 0.5:
+                continue
+            judged += 1
+            if detection.pose is None:
+                continue
+            vertices, _ = read_mesh(data / obj.mesh)
+            truth = vertices @ obj.pose[:3, :3].T + obj.pose[:3, 3]
+            chosen, _ = read_mesh(out / str(detection.mesh))
+            placed = chosen @ detection.pose[:3, :3].T + detection.pose[:3, 3]
+            good += _add_s(truth, placed) < 0.01
+    assert judged >= 10
+    assert good / judged >= 0.8, f"{good} of {judged} within ADD-S 1 cm"
+    grasps = tmp_path / "grasps"
+    planned = run(
+        "plan", data, "--planner", "multimodal", "--gripper", "hcg", "--detections", out, "-o", grasps
+    )
+    assert planned.returncode == 0, planned.stderr
+    assert len(list(grasps.glob("*.grasps.json"))) == len(captures)
+
+
+def test_a_missing_models_folder_is_one_line_and_exit_2(tmp_path):
+    data = DEMO / "tabletop"
+    result = run(
+        "estimate-poses", data, "--models", tmp_path / "none", "--detections", tmp_path, "-o", tmp_path / "o"
+    )
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "none" in lines[0] and "models folder not found" in lines[0]
+
+
+def test_symmetries_of_a_box_a_cylinder_and_a_box_with_a_knob():
+    """A box of three different sides maps onto itself by the three half turns about its axes only; a
+    cylinder also by every 30-degree turn about its axis; the box with a knob on its top, off every
+    axis, by nothing but the identity."""
+
+    def samples(mesh: meshes.Mesh) -> np.ndarray:
+        import open3d as o3d
+
+        o3d_mesh = o3d.geometry.TriangleMesh(
+            o3d.utility.Vector3dVector(mesh.vertices), o3d.utility.Vector3iVector(mesh.triangles)
+        )
+        o3d.utility.random.seed(0)
+        return np.asarray(o3d_mesh.sample_points_uniformly(20000).voxel_down_sample(0.004).points)
+
+    box = model_symmetries(samples(meshes.box((0.12, 0.08, 0.05))), 0.004)
+    assert len(box) == 4
+    assert all(np.isclose(abs(np.trace(r)), 1.0, atol=1e-6) or np.isclose(np.trace(r), 3.0) for r in box)
+    cylinder = model_symmetries(samples(meshes.cylinder(0.04, 0.12, 96, 12)), 0.004)
+    assert len(cylinder) >= 12
+    knob = meshes.box((0.03, 0.03, 0.03)).transformed(_shift(0.04, 0.02, 0.035))
+    lopsided = model_symmetries(samples(meshes.merged([meshes.box((0.12, 0.08, 0.05)), knob])), 0.004)
+    assert len(lopsided) == 1
+
+
+def _shift(x: float, y: float, z: float) -> np.ndarray:
+    transform = np.eye(4)
+    transform[:3, 3] = [x, y, z]
+    return transform
+
+
+def test_the_batched_rigid_fit_recovers_known_motions():
+    rng = np.random.default_rng(3)
+    model = rng.normal(size=(4, 40, 3))
+    rotations = Rotation.random(4, random_state=5).as_matrix()
+    shifts = rng.normal(size=(4, 3))
+    moved = np.einsum("kij,knj->kni", rotations, model) + shifts[:, None]
+    weight = np.ones((4, 40))
+    weight[:, 30:] = 0.0  # pairs without weight change nothing
+    moved[:, 30:] += 5.0
+    found_rotations, found_shifts = _rigid_fits(model, moved, weight)
+    assert np.allclose(found_rotations, rotations, atol=1e-9)
+    assert np.allclose(found_shifts, shifts, atol=1e-9)
+    assert np.allclose(np.linalg.det(found_rotations), 1.0)
+
+
+@pytest.mark.parametrize("folder_kind", ["mesh files", "ycb folders"])
+def test_the_library_reads_mesh_folders_and_ycb_folders(tmp_path, folder_kind):
+    if folder_kind == "mesh files":
+        library = ModelLibrary([DEMO / "tabletop" / "meshes"])
+        assert set(library.models) == {p.stem for p in (DEMO / "tabletop" / "meshes").glob("*.ply")}
+        box = library.models["box_small"]
+        assert np.allclose(np.sort(box.box_extents), [0.04, 0.05, 0.07], atol=2e-3)
+    else:
+        root = shared_data("ycb-meshes")
+        one = tmp_path / "ycb"
+        one.mkdir()
+        (one / "master_chef_can").symlink_to(root / "master_chef_can")
+        library = ModelLibrary([one])
+        can = library.models["master_chef_can"]
+        raw, _ = read_mesh(root / "master_chef_can" / "textured_simple_reoriented.obj")
+        # the URDF scales this scan by 0.7
+        assert np.allclose(np.ptp(can.vertices, axis=0), 0.7 * np.ptp(raw, axis=0))
