@@ -170,3 +170,57 @@ def test_the_library_reads_mesh_folders_and_ycb_folders(tmp_path, folder_kind):
         raw, _ = read_mesh(root / "master_chef_can" / "textured_simple_reoriented.obj")
         # the URDF scales this scan by 0.7
         assert np.allclose(np.ptp(can.vertices, axis=0), 0.7 * np.ptp(raw, axis=0))
+
+
+def test_add_s_known_answers_on_a_labelled_box():
+    """The labelled box at its own pose is 0 away; half a turn about its own vertical axis maps it onto
+    itself (ADD-S, unlike ADD, does not count that), so only the two samplings of its surface differ:
+    less than their spacing, sqrt(0.0408 m^2 / 4000) = 3.2 mm; moved 0.3 m along x, each of its points
+    lies at least 0.3 m minus the box's 0.12 m length from the moved one."""
+    from graspctl.reports.pose_metrics import pose_error
+
+    data = DEMO / "tabletop"
+    capture = next(
+        c
+        for c in open_captures(data).captures()
+        if any(o.class_name == "box_medium" for o in c.labels.objects)
+    )
+    obj = next(o for o in capture.labels.objects if o.class_name == "box_medium")
+    truth = replace(
+        next(d for d in detections_from_labels(capture.labels) if d.object_id == obj.object_id),
+        pose_score=1.0,
+    )
+    cache: dict = {}
+    assert pose_error(truth, obj, data, data, cache) < 1e-3
+    half_turn = np.diag([-1.0, -1.0, 1.0, 1.0])
+    turned = replace(truth, pose=truth.pose @ half_turn)
+    assert pose_error(turned, obj, data, data, cache) < 0.0032
+    moved = truth.pose.copy()
+    moved[:3, 3] += 0.3 * truth.pose[:3, 0]
+    assert pose_error(replace(truth, pose=moved), obj, data, data, cache) > 0.3 - 0.12
+
+
+def test_evaluate_reports_the_pose_rows_of_estimated_detections(tmp_path):
+    """Detections that carry the labels' own classes, meshes and poses as estimates: every object more
+    than half visible is within 1 cm; the same files without pose scores are no estimates, and the row
+    has no pose columns."""
+    data = DEMO / "tabletop"
+    for folder, score in (("estimated", 1.0), ("plain", None)):
+        for capture in open_captures(data).captures():
+            detections = [
+                replace(d, mesh=str((data / d.mesh).resolve()), pose_score=score)
+                for d in detections_from_labels(capture.labels, capture.instance_mask)
+            ]
+            write_detections(tmp_path / folder, DetectionSet(capture.id, "estimator", detections))
+        done = run(
+            "evaluate", tmp_path / folder, "--labels", data, "-o", tmp_path / f"report_{folder}", "--json"
+        )
+        assert done.returncode == 0, done.stderr
+        import json
+
+        row = next(r for r in json.loads((tmp_path / f"report_{folder}" / "report.json").read_text())["rows"])
+        if score is None:
+            assert "pose_within_1cm_rate" not in row
+        else:
+            assert row["pose_within_1cm_rate"] == 1.0 and row["pose_class_accuracy"] == 1.0
+            assert row["adds_median_m"] < 1e-3 and row["pose_n"] >= 10

@@ -38,6 +38,8 @@ class ObjectResult:
     corner_error_m: float
     mask_iou: float | None
     metallic_correct: bool | None
+    adds_m: float | None = None  # ADD-S of the matched detection's estimated pose (`pose_metrics`)
+    class_correct: bool | None = None  # whether a pose estimate named the labelled class
 
 
 @dataclass

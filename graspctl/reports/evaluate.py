@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from graspctl.core.capture import Capture
+from graspctl.core.detection import Detection
 from graspctl.errors import InputError
 from graspctl.io.dataset import DatasetSource, GroundTruth
 from graspctl.io.detections_json import SUFFIX as DETECTIONS_SUFFIX
@@ -31,6 +32,7 @@ from graspctl.reports.overlays import best_and_worst
 from graspctl.reports.physics_checks import PhysicsOptions
 from graspctl.reports.plots import summary_figures
 from graspctl.reports.points_truth import measured_rest
+from graspctl.reports.pose_metrics import ADD_S_GOOD_M, POSE_MIN_VISIBLE, pose_error
 from graspctl.reports.registration_metrics import score_registration
 from graspctl.reports.report import Report
 from graspctl.reports.views_truth import SCENARIO as VIEWS_SCENARIO
@@ -102,7 +104,7 @@ def evaluate(results: str | Path, labels: str | Path, options: EvaluateOptions =
     detection_files = sorted(results.rglob(f"*{DETECTIONS_SUFFIX}")) if results.is_dir() else [results]
     detection_files = [f for f in detection_files if f.name.endswith(DETECTIONS_SUFFIX)]
     if detection_files:
-        _detections(report, detection_files, truth.by_capture, truth.scenario, options.match)
+        _detections(report, detection_files, truth, options.match)
     registration_files = sorted(results.rglob(REGISTRATION_FILE)) if results.is_dir() else []
     if registration_files:
         _registrations(report, registration_files, truth)
@@ -153,10 +155,10 @@ def _planned_on(files: list[Path], labels: Path, results: Path, report: Report) 
     return kept
 
 
-def _detections(
-    report: Report, files: list[Path], truth: dict[str, GroundTruth], scenario: str, match: MatchOptions
-) -> None:
+def _detections(report: Report, files: list[Path], all_truth: Truth, match: MatchOptions) -> None:
+    truth, scenario = all_truth.by_capture, all_truth.scenario
     by_detector: dict[str, list[tuple[CaptureResult, float | None]]] = defaultdict(list)
+    meshes: dict = {}
     for path in files:
         result = read_detections(path)
         ground = truth.get(result.capture)
@@ -172,6 +174,7 @@ def _detections(
         scored = evaluate_capture(
             result.capture, result.detections, ground.labels, ground.instance_mask, match
         )
+        _score_poses(scored, result.detections, ground, path.parent, all_truth.mesh_root, meshes)
         by_detector[result.detector].append((scored, result.timing_s.get("total")))
     objects = []
     for detector, runs in sorted(by_detector.items()):
@@ -206,11 +209,60 @@ def _detections(
                 "recall": matched / (matched + missed) if matched + missed else float("nan"),
                 "captures_without_result": len(set(truth) - {c.capture for c in captures}),
             }
+            | _pose_fields(captures)
         )
         objects += [
             asdict(o) | {"detector": detector, "scenario": scenario} for c in captures for o in c.objects
         ]
     report.tables["detection_objects"] = pd.DataFrame(objects)
+
+
+def _score_poses(
+    scored: CaptureResult,
+    detections: list[Detection],
+    ground: GroundTruth,
+    folder: Path,
+    mesh_root: Path | None,
+    meshes: dict,
+) -> None:
+    """ADD-S and class of each matched detection that carries a pose estimate, into its object's result."""
+    labels = {o.object_id: o for o in ground.labels.objects}
+    for result in scored.objects:
+        if result.detection is None:
+            continue
+        detection = detections[result.detection]
+        if detection.pose is None or detection.mesh is None or detection.pose_score is None:
+            continue  # the labels' own poses, or none: nothing was estimated
+        obj = labels[result.object_id]
+        if obj.pose is None:
+            continue
+        result.adds_m = pose_error(detection, obj, folder, mesh_root, meshes)
+        result.class_correct = detection.class_name == obj.class_name or obj.class_name.endswith(
+            "_" + detection.class_name
+        )
+
+
+def _pose_fields(captures: list[CaptureResult]) -> dict:
+    """The pose columns of a detections row, when the detector estimated poses: of the objects at least
+    `POSE_MIN_VISIBLE` visible that have a labelled pose, the share whose matched detection's pose lies
+    within `ADD_S_GOOD_M` (ADD-S; a missed object counts as wrong), the median ADD-S and the share of
+    estimates that name the right class."""
+    judged = [
+        o
+        for c in captures
+        for o in c.objects
+        if o.expected and (o.visible_fraction is None or o.visible_fraction >= POSE_MIN_VISIBLE)
+    ]
+    posed = [o for o in judged if o.adds_m is not None]
+    if not posed:
+        return {}
+    errors = np.array([o.adds_m for o in posed], dtype=float)
+    return {
+        "pose_n": len(judged),
+        "pose_within_1cm_rate": float((errors < ADD_S_GOOD_M).sum() / len(judged)),
+        "adds_median_m": float(np.median(errors)),
+        "pose_class_accuracy": float(np.mean([bool(o.class_correct) for o in posed])),
+    }
 
 
 def _registrations(report: Report, files: list[Path], truth: Truth) -> None:
