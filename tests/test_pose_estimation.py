@@ -11,11 +11,14 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from graspctl.core import meshes
+from graspctl.grippers.registry import load_gripper
 from graspctl.io.detections_json import DetectionSet, read_detections, write_detections
 from graspctl.io.mesh_files import read_mesh
 from graspctl.io.sources import open_captures
 from graspctl.pipeline.gt_detections import detections_from_labels
+from graspctl.pipeline.planning import PlanRequest, plan_source
 from graspctl.pipeline.pose_estimation import ModelLibrary, _rigid_fits, estimate_poses, model_symmetries
+from graspctl.reports.evaluate import evaluate
 from tests.conftest import shared_data
 from tests.test_batch_and_reports import DEMO, run
 
@@ -91,10 +94,8 @@ def test_poses_on_synthetic_scenes_and_the_cad_path_through_the_command(tmp_path
     assert judged >= 10
     assert good / judged >= 0.8, f"{good} of {judged} within ADD-S 1 cm"
     grasps = tmp_path / "grasps"
-    planned = run(
-        "plan", data, "--planner", "multimodal", "--gripper", "hcg", "--detections", out, "-o", grasps
-    )
-    assert planned.returncode == 0, planned.stderr
+    planned = plan_source(data, PlanRequest("multimodal", load_gripper("hcg"), out), grasps)
+    assert not planned.failed
     assert len(list(grasps.glob("*.grasps.json"))) == len(captures)
 
 
@@ -212,13 +213,7 @@ def test_evaluate_reports_the_pose_rows_of_estimated_detections(tmp_path):
                 for d in detections_from_labels(capture.labels, capture.instance_mask)
             ]
             write_detections(tmp_path / folder, DetectionSet(capture.id, "estimator", detections))
-        done = run(
-            "evaluate", tmp_path / folder, "--labels", data, "-o", tmp_path / f"report_{folder}", "--json"
-        )
-        assert done.returncode == 0, done.stderr
-        import json
-
-        row = next(r for r in json.loads((tmp_path / f"report_{folder}" / "report.json").read_text())["rows"])
+        row = next(r for r in evaluate(tmp_path / folder, data).rows if r["kind"] == "detections")
         if score is None:
             assert "pose_within_1cm_rate" not in row
         else:
