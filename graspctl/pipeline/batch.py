@@ -16,6 +16,7 @@ from typing import Protocol
 
 from graspctl.core.capture import Capture
 from graspctl.errors import CaptureFailure, InputError, OutputError
+from graspctl.io.failures import write_failures
 from graspctl.io.limits import MAX_PIXELS_VARIABLE, max_pixels
 from graspctl.io.request import same_request
 from graspctl.io.sources import open_captures
@@ -169,6 +170,33 @@ def finished_when_valid(
             return False
 
     return done
+
+
+def run_into_folder(
+    source: str | Path,
+    process: Callable[[Capture], Path],
+    out: Path,
+    output_of: Callable[[str], Path],
+    read: Callable[[Path], Output],
+    request: dict,
+    on_capture: Callable[[str], None] | None = None,
+    jobs: int = 1,
+    resume: bool = False,
+    executor: Executor | None = None,
+) -> BatchResult:
+    """`run_per_capture` for a stage that writes one file per capture into `out`: with `resume`, a
+    capture whose output (`output_of(capture_id)`) reads back valid and records `request` is kept
+    (`finished_when_valid`); the captures that failed are listed in `out`'s `failures.json`."""
+    result = run_per_capture(
+        source,
+        process,
+        on_capture=on_capture,
+        jobs=jobs,
+        finished=finished_when_valid(output_of, read, request) if resume else None,
+        executor=executor,
+    )
+    write_failures(out, result.failed)
+    return result
 
 
 def count_captures(source: str | Path) -> int | None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from concurrent.futures import Executor
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +22,7 @@ from graspctl.io.failures import write_failures
 from graspctl.io.grasp_json import grasps_path, read_grasps, write_grasps
 from graspctl.io.request import request_record
 from graspctl.io.sources import open_captures
-from graspctl.pipeline.batch import BatchResult, finished_when_valid, run_per_capture
+from graspctl.pipeline.batch import BatchResult, run_into_folder
 from graspctl.pipeline.gt_detections import detections_from_labels
 from graspctl.pipeline.planners import PER_VIEW_SET, planner_entry, planner_options
 
@@ -121,18 +122,10 @@ def plan_source(
     task = PlanTask(request, out, mesh_root, source)
     task.planner()  # a gripper the planner cannot use, or a bad checkpoint, is reported before any capture
     output_folder(out)
-    result = run_per_capture(
-        source,
-        task,
-        on_capture=on_capture,
-        jobs=jobs,
-        finished=finished_when_valid(lambda c: grasps_path(out, c), read_grasps, task.record)
-        if resume
-        else None,
-        executor=executor,
+    output_of = partial(grasps_path, out)
+    return run_into_folder(
+        source, task, out, output_of, read_grasps, task.record, on_capture, jobs, resume, executor
     )
-    write_failures(out, result.failed)
-    return result
 
 
 @dataclass(frozen=True)

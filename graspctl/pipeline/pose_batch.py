@@ -7,16 +7,16 @@ from __future__ import annotations
 from collections.abc import Callable
 from concurrent.futures import Executor
 from dataclasses import asdict
+from functools import partial
 from pathlib import Path
 
 from graspctl.core.capture import Capture
 from graspctl.errors import InputError
 from graspctl.io.atomic import output_folder
 from graspctl.io.detections_json import DetectionSet, detections_path, read_detections, write_detections
-from graspctl.io.failures import write_failures
 from graspctl.io.mesh_files import write_mesh_ply
 from graspctl.io.request import request_record
-from graspctl.pipeline.batch import BatchResult, finished_when_valid, run_per_capture
+from graspctl.pipeline.batch import BatchResult, run_into_folder
 from graspctl.pipeline.pose_estimation import ModelLibrary, PoseOptions, estimate_poses
 from graspctl.synth.catalog import mesh_file_name
 
@@ -69,15 +69,7 @@ def estimate_source(
         detections=detections.resolve(),
         models=sorted(str(Path(m).resolve()) for m in models),
     )
-    result = run_per_capture(
-        source,
-        task,
-        on_capture=on_capture,
-        jobs=jobs,
-        finished=finished_when_valid(lambda c: detections_path(out, c), read_detections, task.request)
-        if resume
-        else None,
-        executor=executor,
+    output_of = partial(detections_path, out)
+    return run_into_folder(
+        source, task, out, output_of, read_detections, task.request, on_capture, jobs, resume, executor
     )
-    write_failures(out, result.failed)
-    return result

@@ -5,14 +5,14 @@ from __future__ import annotations
 from collections.abc import Callable
 from concurrent.futures import Executor
 from dataclasses import asdict, dataclass
+from functools import partial
 from pathlib import Path
 
 from graspctl.core.capture import Capture
 from graspctl.io.atomic import output_folder
 from graspctl.io.detections_json import DetectionSet, detections_path, read_detections, write_detections
-from graspctl.io.failures import write_failures
 from graspctl.io.request import request_record
-from graspctl.pipeline.batch import BatchResult, finished_when_valid, run_per_capture
+from graspctl.pipeline.batch import BatchResult, run_into_folder
 from graspctl.pipeline.segmentation import SegmentOptions, segment
 
 DETECTOR_NAME = "segment"
@@ -44,15 +44,8 @@ def segment_source(
     out = Path(out)
     output_folder(out)
     request = request_record(stage="segment", options=asdict(options), source=Path(source).resolve())
-    result = run_per_capture(
-        source,
-        SegmentTask(options, out, request),
-        on_capture=on_capture,
-        jobs=jobs,
-        finished=finished_when_valid(lambda c: detections_path(out, c), read_detections, request)
-        if resume
-        else None,
-        executor=executor,
+    task = SegmentTask(options, out, request)
+    output_of = partial(detections_path, out)
+    return run_into_folder(
+        source, task, out, output_of, read_detections, request, on_capture, jobs, resume, executor
     )
-    write_failures(out, result.failed)
-    return result
