@@ -11,7 +11,7 @@ test: setup
 	.venv/bin/ruff check graspctl tests benchmarks scripts
 	.venv/bin/ruff format --check graspctl tests benchmarks scripts
 	.venv/bin/mypy graspctl
-	.venv/bin/python -m pytest -n 2
+	OMP_NUM_THREADS=1 .venv/bin/python -m pytest -n 2  # two workers on two cores, each one thread
 
 bench: setup
 	.venv/bin/python benchmarks/io.py

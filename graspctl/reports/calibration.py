@@ -9,7 +9,7 @@ import time
 import numpy as np
 from scipy.spatial import cKDTree
 
-CALIBRATION_REPEATS = 5  # the best of these is the machine's speed (the others met interruptions)
+CALIBRATION_REPEATS = 5  # the median of these is the machine's speed at that moment
 _POINTS = 20_000
 
 
@@ -29,12 +29,14 @@ def calibration_workload(rng: np.random.Generator) -> float:
 
 
 def calibration_seconds(repeats: int = CALIBRATION_REPEATS) -> float:
-    """The shortest of `repeats` timings of the fixed workload, in seconds (about 0.05 s on one core of
-    the CI machine)."""
-    best = float("inf")
+    """The median of `repeats` timings of the fixed workload, in seconds (about 0.05 s on one core of
+    the CI machine). The median, not the best: on a machine whose cores other processes share, plans
+    run at the share they get most of the time, and the best of a few short timings catches the rare
+    moment the others paused."""
+    timings = []
     for _ in range(repeats):
         rng = np.random.default_rng(0)
         start = time.perf_counter()
         calibration_workload(rng)
-        best = min(best, time.perf_counter() - start)
-    return best
+        timings.append(time.perf_counter() - start)
+    return float(np.median(timings))
