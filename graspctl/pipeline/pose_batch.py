@@ -59,17 +59,17 @@ def estimate_source(
         raise InputError(detections, "detections folder not found")
     library = ModelLibrary(models, options)
     output_folder(out / MODELS_FOLDER)
-    task = PoseTask(detections, out, library, {})
-    for name, model in library.models.items():
-        write_mesh_ply(out / task.mesh_names[name], model.vertices, model.triangles)
-    task.request = request_record(
+    request = request_record(
         stage="estimate-poses",
         options=asdict(options),
         source=Path(source).resolve(),
         detections=detections.resolve(),
         models=sorted(str(Path(m).resolve()) for m in models),
     )
+    task = PoseTask(detections, out, library, request)
+    for name, model in library.models.items():
+        write_mesh_ply(out / task.mesh_names[name], model.vertices, model.triangles)
     output_of = partial(detections_path, out)
     return run_into_folder(
-        source, task, out, output_of, read_detections, task.request, on_capture, jobs, resume, executor
+        source, task, out, output_of, read_detections, request, on_capture, jobs, resume, executor
     )

@@ -44,7 +44,6 @@ YCB_MESH = "textured_simple_reoriented.obj"  # the pybullet YCB folders' visual 
 @dataclass(frozen=True)
 class PoseOptions:
     voxel_m: float = 0.004  # model and detection points are thinned to this spacing
-    normal_radius_m: float = 0.01
     orientation_steps: int = 6  # the hypotheses' rotation grid: steps of 360/this about each axis
     screened: int = 6  # models, those whose hypotheses come nearest the points, refined and verified
     refined: int = 4  # best hypotheses per model refined by ICP and verified
@@ -56,7 +55,6 @@ class PoseOptions:
 
     def __post_init__(self) -> None:
         positive("voxel_m", self.voxel_m)
-        positive("normal_radius_m", self.normal_radius_m)
         within("orientation_steps", self.orientation_steps, 2, 24)
         within("refined", self.refined, 1, 100)
         within("screened", self.screened, 1, 1000)
@@ -81,13 +79,11 @@ class PoseModel:
     box_pose: np.ndarray  # (4, 4) that box's frame in the model's frame
     symmetries: np.ndarray = field(default_factory=lambda: np.eye(3)[None])
     raycasting: Any = None  # Open3D RaycastingScene of the mesh in its own frame, built on first use
-    point_tree: cKDTree | None = None  # over `points`, built on first use
     field: DistanceField | None = None  # distances to `points` on a grid, built on first use
 
     def __getstate__(self) -> dict:
         return self.__dict__ | {
             "raycasting": None,
-            "point_tree": None,
             "field": None,
         }  # a worker builds its own
 
@@ -271,8 +267,9 @@ def estimate_poses(
     options = options or library.options
     start = time.perf_counter()
     out, estimates = [], []
+    cloud = capture.intrinsics.backproject(capture.depth)  # (H, W, 3), shared by the detections
     for detection in detections:
-        points, pixels = detection_points(capture, detection, options)
+        points, pixels = detection_points(capture, cloud, detection, options)
         estimate = _estimate_one(detection.object_id, points, pixels, capture, library, options)
         estimates.append(estimate)
         if estimate.model is None or estimate.pose is None:
@@ -300,13 +297,13 @@ def model_cuboid(model: PoseModel, pose: np.ndarray) -> Cuboid:
 
 
 def detection_points(
-    capture: Capture, detection: Detection, options: PoseOptions
+    capture: Capture, cloud: np.ndarray, detection: Detection, options: PoseOptions
 ) -> tuple[np.ndarray, np.ndarray]:
     """The detection's measured points (n, 3) in the camera frame and their pixels (n, 2) as (row,
-    column): its mask less `edge_px` at the border, else the depth inside its cuboid."""
+    column), from the capture's back-projected depth `cloud` (H, W, 3): its mask less `edge_px` at the
+    border, else the depth inside its cuboid."""
     import cv2
 
-    cloud = capture.intrinsics.backproject(capture.depth)
     valid = np.isfinite(capture.depth)
     if detection.mask is not None and detection.mask.any():
         mask = detection.mask.astype(bool)
@@ -335,15 +332,14 @@ def _estimate_one(
     import open3d as o3d
 
     scene = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points)).voxel_down_sample(options.voxel_m)
-    scene.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=options.normal_radius_m, max_nn=30))
-    scene.orient_normals_towards_camera_location(np.zeros(3))
     seen = _seen_extents(np.asarray(scene.points))
     window = _window(pixels, capture.depth.shape, margin=20)
+    rotations = _grid(options.orientation_steps)
     hypotheses = []
     for model in library.models.values():
         if np.any(seen > np.sort(model.box_extents)[::-1] * options.size_margin + 2 * options.voxel_m):
             continue  # the detection shows more than this model holds
-        found = coarse_fit(model, np.asarray(scene.points), _grid(options.orientation_steps), options)
+        found = coarse_fit(model, np.asarray(scene.points), rotations, options)
         hypotheses.append((float(found[2][0]), model.name, found))
     # only the models whose hypotheses come nearest the points are refined and verified
     hypotheses.sort(key=lambda h: h[0])
@@ -429,16 +425,14 @@ def coarse_fit(
     view = -centre / np.linalg.norm(centre)  # from the object towards the camera
     rng = np.random.default_rng(options.seed)
     sample = seen[rng.choice(len(seen), min(len(seen), COARSE_POINTS), replace=False)]  # (s, 3)
-    some = model.points[rng.choice(len(model.points), min(len(model.points), COARSE_POINTS), replace=False)]
+    chosen = rng.choice(len(model.points), min(len(model.points), COARSE_POINTS), replace=False)
+    some, some_normals = model.points[chosen], model.normals[chosen]
     facing = np.maximum(_view_in_model(rotations, view) @ model.normals.T, 0.0)  # (k, m)
     shown = facing @ model.points / np.maximum(facing.sum(axis=1, keepdims=True), 1e-9)
     translations = centre - np.einsum("kij,kj->ki", rotations, shown)
-    if model.point_tree is None:
-        model.point_tree = cKDTree(model.points)
     if model.field is None:
         model.field = DistanceField.around(model.points, FIELD_VOXEL_M, COARSE_CAP_M)
     seen_tree = cKDTree(seen)
-    some_normals = _normals_of(model, some)
     count = len(rotations)
     for step in range(COARSE_ITERATIONS + 1):
         local = np.einsum("ksi,kij->ksj", sample[None] - translations[:, None], rotations)  # R^T (s - t)
@@ -477,13 +471,6 @@ def coarse_fit(
 def _view_in_model(rotations: np.ndarray, view: np.ndarray) -> np.ndarray:
     """(k, 3) the camera-frame direction `view` (3,) in the model frame of each rotation (k, 3, 3)."""
     return np.einsum("kij,i->kj", rotations, view)
-
-
-def _normals_of(model: PoseModel, points: np.ndarray) -> np.ndarray:
-    """(q, 3) the model's normals at some of its own sample points (q, 3)."""
-    assert model.point_tree is not None
-    _, index = model.point_tree.query(points)
-    return model.normals[index]
 
 
 def _rigid_fits(
