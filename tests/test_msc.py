@@ -161,7 +161,7 @@ def test_a_training_step_lowers_the_loss_on_a_fixed_batch():
     losses = []
     for _ in range(6):
         (prototypes, outputs), _ = model(sample.image.float()[None])
-        loss, _ = mask_loss(prototypes, outputs, [sample], model.config, rng)
+        loss, _ = mask_loss(prototypes, outputs, [sample.regions()], rng)
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()

@@ -9,9 +9,13 @@ import typer
 
 from graspctl.cli.outcome import ALLOW_FAILURES_HELP, finish_batch, options_named
 from graspctl.cli.progress import progress_bar
+from graspctl.errors import InputError
 from graspctl.pipeline.batch import cluster_executor, count_captures
+from graspctl.pipeline.instances.options import NetSegmentOptions
 from graspctl.pipeline.segment_batch import segment_source
 from graspctl.pipeline.segmentation import SegmentOptions
+
+METHODS = ("geometric", "net")
 
 
 def segment_command(
@@ -20,6 +24,18 @@ def segment_command(
     min_height: Annotated[
         float, typer.Option(help="Height above the table that counts as object (m).")
     ] = 0.0022,
+    method: Annotated[
+        str,
+        typer.Option(
+            help="geometric (the multimodal paper's module) or net (the learned instance segmenter)."
+        ),
+    ] = "geometric",
+    net_input: Annotated[
+        str, typer.Option("--input", help="What the net sees: rgbd, or depth alone (colour ignored).")
+    ] = "rgbd",
+    checkpoint: Annotated[
+        Path | None, typer.Option(help="Segmenter checkpoint for --method net (default: the shipped one).")
+    ] = None,
     jobs: Annotated[
         int, typer.Option("--jobs", "-j", min=1, help="Processes segmenting captures in parallel.")
     ] = 1,
@@ -34,14 +50,22 @@ def segment_command(
 ) -> None:
     """Find the objects of tabletop and bin scenes: table plane, instances, cuboids, flat tops, metal.
 
-    Example: graspctl segment data/tabletop -o out/detections
+    Example: graspctl segment data/tabletop -o out/detections;
+    graspctl segment data/dense --method net -o out/detections
     """
+    if method not in METHODS:
+        raise InputError(Path(method), f"unknown segmentation method; choose one of {', '.join(METHODS)}")
     with options_named("segment"):
         options = SegmentOptions(min_height_m=min_height)
+        net = None
+        if method == "net":
+            net = NetSegmentOptions(
+                checkpoint=None if checkpoint is None else str(checkpoint), input=net_input
+            )
     with progress_bar("segment", count_captures(source), quiet) as advance:
         executor = cluster_executor(cluster) if cluster else None
         result = segment_source(
-            source, out, options, on_capture=advance, jobs=jobs, resume=resume, executor=executor
+            source, out, options, on_capture=advance, jobs=jobs, resume=resume, executor=executor, net=net
         )
     for capture, reason in result.failed:
         typer.echo(f"graspctl: capture {capture} of {source} failed: {reason}", err=True)

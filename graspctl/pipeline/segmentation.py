@@ -74,12 +74,44 @@ class Segmentation:
     timing_s: dict[str, float]
 
 
+@dataclass
+class SceneGeometry:
+    """What the depth says about a tabletop or bin capture before instances are cut. points : (H, W, 3)
+    float camera frame, NaN unknown; valid : (H, W) bool measured; plane : (a, b, c, d) the table, normal
+    towards the camera; height : (H, W) float above it; threshold : the height that counts as object;
+    above : (H, W) bool object pixels (standing over the table, inside the workspace); beyond : (H, W)
+    bool above the plane but not over the table, None without a table region; normals : (H, W, 3);
+    steady : (H, W) bool away from depth steps; support : (H, W) bool the table's support region or None."""
+
+    points: np.ndarray
+    valid: np.ndarray
+    plane: np.ndarray
+    height: np.ndarray
+    threshold: float
+    above: np.ndarray
+    beyond: np.ndarray | None
+    normals: np.ndarray
+    steady: np.ndarray
+    support: np.ndarray | None
+
+
 def segment(capture: Capture, options: SegmentOptions = SegmentOptions()) -> Segmentation:
+    """The geometric module: instances cut at depth steps, creases and chroma edges (`instance_labels`)."""
     clock = StageClock()
+    geometry = scene_geometry(capture, options)
+    clock.lap("table_plane")
+    labels = instance_labels(geometry.points, capture.color, geometry.above, options)
+    clock.lap("instances")
+    detections = detections_from_labels(capture, geometry, labels, options)
+    clock.lap("cuboids")
+    return Segmentation(detections, geometry.plane, clock.laps)
+
+
+def scene_geometry(capture: Capture, options: SegmentOptions) -> SceneGeometry:
+    """The table plane, heights above it and the pixels that stand on it as objects."""
     points = capture.intrinsics.backproject(capture.depth)
     valid = np.isfinite(capture.depth)
     plane = fit_table_plane(points, valid, capture.T_world_camera, options)
-    clock.lap("table_plane")
     height = points @ plane[:3] + plane[3]
     smooth = _smoothed(height, valid)
     threshold = max(options.min_height_m, 4.0 * _table_noise(smooth, valid, options))
@@ -95,49 +127,69 @@ def segment(capture: Capture, options: SegmentOptions = SegmentOptions()) -> Seg
         above &= standing
     if capture.workspace_mask is not None:
         above &= capture.workspace_mask
-    labels = instance_labels(points, capture.color, above, options)
-    normals = _normals(points)
-    steady = ~depth_edges(capture.depth, options.depth_edge_m)
-    support = table_support(region)
-    clock.lap("instances")
+    return SceneGeometry(
+        points,
+        valid,
+        plane,
+        height,
+        threshold,
+        above,
+        beyond,
+        _normals(points),
+        ~depth_edges(capture.depth, options.depth_edge_m),
+        table_support(region),
+    )
+
+
+def detections_from_labels(
+    capture: Capture,
+    geometry: SceneGeometry,
+    labels: np.ndarray,
+    options: SegmentOptions,
+    bottoms: dict[int, float] | None = None,
+) -> list[Detection]:
+    """One detection per instance of `labels` (H, W) int (0 none, i the i-th instance) that stands on
+    the table: its gravity-aligned cuboid, flat top and metallic flag. `bottoms` gives, for instances
+    resting on another object, the height of their own lower face above the table (else the table)."""
+    g = geometry
     detections: list[Detection] = []
-    for index in range(1, labels.max() + 1):
+    for index in range(1, int(labels.max()) + 1):
         mask = labels == index
         # geometry from pixels measured above the table (the mask also covers bridged dropouts and the
         # smoothing's fringe); the lower quarter of the object's height is left to the side walls
-        measured = mask & valid & (height > threshold)
+        measured = mask & g.valid & (g.height > g.threshold)
         # pixels at a depth step mix the two surfaces (flying pixels): they float behind the object,
         # and its footprint would reach back along the camera's rays
-        if (measured & steady).sum() >= options.min_pixels:
-            measured &= steady
+        if (measured & g.steady).sum() >= options.min_pixels:
+            measured &= g.steady
         if measured.sum() < options.min_pixels:
             continue
-        if support is not None and (mask & support).sum() < options.support_share * mask.sum():
+        if g.support is not None and (mask & g.support).sum() < options.support_share * mask.sum():
             continue  # beside the table, not on it: the robot, shelves, the floor
         if (
-            beyond is not None
+            g.beyond is not None
             and at_image_border(mask, options.border_px)
-            and _reaches(mask, beyond, options)
+            and _reaches(mask, g.beyond, options)
         ):
             continue  # comes into view from beyond the table's edge and over it: the robot's own arm
         if capture.workspace_mask is not None and (mask & capture.workspace_mask).sum() < 0.5 * mask.sum():
             continue  # outside the workspace the recording declares
-        top = np.percentile(height[measured], 98)
-        measured &= height > 0.25 * top
+        top = np.percentile(g.height[measured], 98)
+        measured &= g.height > 0.25 * top
         detection = _detection(
             str(len(detections)),
-            points[measured],
-            height[measured],
-            normals[measured],
+            g.points[measured],
+            g.height[measured],
+            g.normals[measured],
             mask,
-            plane,
+            g.plane,
             capture,
             options,
+            (bottoms or {}).get(index, 0.0),
         )
         if detection is not None:
             detections.append(detection)
-    clock.lap("cuboids")
-    return Segmentation(detections, plane, clock.laps)
+    return detections
 
 
 def fit_table_plane(
@@ -336,7 +388,11 @@ def _detection(
     plane: np.ndarray,
     capture: Capture,
     options: SegmentOptions,
+    bottom: float = 0.0,
 ) -> Detection | None:
+    """The detection of one instance from its measured points (n, 3), their heights (n,) above the
+    table and normals (n, 3): a cuboid turned with its upper part's footprint, from `bottom` (the
+    table, or the top of the object it rests on) up to its top."""
     normal = plane[:3]
     u, v = plane_basis(normal)
     flat = np.column_stack([points @ u, points @ v]).astype(np.float32)
@@ -357,9 +413,10 @@ def _detection(
     axis_a = np.cos(theta) * u + np.sin(theta) * v
     axis_b = np.cross(normal, axis_a)
     origin = -plane[3] * normal  # the point of the table plane nearest the camera origin
-    center = origin + cu * u + cv_ * v + normal * (top / 2)
+    bottom = min(bottom, top - options.min_height_m)
+    center = origin + cu * u + cv_ * v + normal * ((top + bottom) / 2)
     rotation = np.column_stack([axis_a, axis_b, normal])
-    cuboid = Cuboid.from_pose_extents(rotation, center, np.array([width, depth, top]))
+    cuboid = Cuboid.from_pose_extents(rotation, center, np.array([width, depth, top - bottom]))
     metallic = False
     if capture.metallic_mask is not None:
         metallic = bool((capture.metallic_mask & mask).sum() >= options.metallic_fraction * mask.sum())

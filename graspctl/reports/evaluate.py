@@ -185,6 +185,8 @@ def _detections(report: Report, files: list[Path], all_truth: Truth, match: Matc
         missed = sum(c.missed for c in captures)
         spurious = sum(c.spurious for c in captures)
         masks = [o.mask_iou for o in found if o.mask_iou is not None]
+        expected = [o for c in captures for o in c.objects if o.expected and o.instance_iou is not None]
+        instance = [o.instance_iou for o in expected if o.instance_iou]
         material = [o.metallic_correct for o in found if o.metallic_correct is not None]
         report.rows.append(
             {
@@ -207,6 +209,9 @@ def _detections(report: Report, files: list[Path], all_truth: Truth, match: Matc
                 "spurious": spurious,
                 "precision": matched / (matched + spurious) if matched + spurious else float("nan"),
                 "recall": matched / (matched + missed) if matched + missed else float("nan"),
+                # instance segmentation (masks matched on mask IoU alone, at MatchOptions.min_mask_iou)
+                "instance_recall": len(instance) / len(expected) if expected else float("nan"),
+                "instance_mask_iou": float(np.mean(instance)) if instance else float("nan"),
                 "captures_without_result": len(set(truth) - {c.capture for c in captures}),
             }
             | _pose_fields(captures)

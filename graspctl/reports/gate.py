@@ -1,9 +1,10 @@
 """Regression gating: a report compared with a baseline report row by row.
 
-Rows match on kind, planner, gripper, scenario and detections. A row regresses when its success rate
-(or, for a baseline evaluated with `--physics`, its physical success rate) fell by more than
-`max_drop`, its median time grew beyond `max_slowdown` times the baseline's, or it is
-missing altogether. Times are compared in units of the calibration workload each report timed on its
+Rows match on kind, planner, gripper, scenario and detections. A row regresses when one of its rates
+(`GATED_RATES`: the success rate, for a baseline evaluated with `--physics` its physical success rate,
+a detector's instance recall, a pose estimator's share within 1 cm) fell by more than `max_drop`, its
+median time grew beyond `max_slowdown` times the baseline's, or it is missing altogether. Times are
+compared in units of the calibration workload each report timed on its
 own machine (`calibration_s`), so that a machine busy with something else, slower at both, does not
 look like a slower planner (a machine that looks faster is compared in seconds); a report without one
 is compared in seconds. A median under `min_time_s`
@@ -22,6 +23,9 @@ from graspctl.io.jsonfile import read_json_object
 from graspctl.reports.report import SCHEMA
 
 KEY_FIELDS = ("kind", "planner", "gripper", "scenario", "detections")
+# the rates a row may not lose: grasp success (geometric, physical), detection recall by 3-D IoU and by
+# mask IoU (instance segmentation), and the share of poses within ADD-S 1 cm
+GATED_RATES = ("success_rate", "physics_success_rate", "instance_recall", "pose_within_1cm_rate")
 
 
 @dataclass(frozen=True)
@@ -54,7 +58,7 @@ def regressions(report: dict, baseline: dict, options: GateOptions) -> list[str]
         if new is None:
             found.append(f"{_name(old)}: missing from the report")
             continue
-        for rate in ("success_rate", "physics_success_rate"):
+        for rate in GATED_RATES:
             before, after = old.get(rate), new.get(rate)
             if _number(before) and not (_number(after) and after >= before - options.max_drop):
                 shown = after if not _number(after) else round(after, 3)

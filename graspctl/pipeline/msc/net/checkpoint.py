@@ -6,7 +6,7 @@ from __future__ import annotations
 import pickle
 import re
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -33,16 +33,27 @@ def plain(value: Any) -> Any:
     return value
 
 
-def save_checkpoint(path: Path, model: MultipleCupSuctionNet, meta: dict) -> None:
-    content = {"schema": SCHEMA, "config": model.config.to_dict(), "state": model.state_dict()} | meta
+def save_checkpoint(
+    path: Path, model: MultipleCupSuctionNet | torch.nn.Module, meta: dict, schema: str = SCHEMA
+) -> None:
+    """Weights, the network's `config` and `meta`, written atomically as plain data."""
+    config = cast(NetConfig, model.config)
+    content = {"schema": schema, "config": config.to_dict(), "state": model.state_dict()} | meta
     with atomic_path(path) as temporary:
         torch.save(plain(content), temporary)
 
 
-def read_checkpoint(path: Path | None) -> dict:
-    path = Path(path) if path is not None else PACKAGED
+def read_checkpoint(
+    path: Path | None, schema: str | tuple[str, ...] = SCHEMA, packaged: Path = PACKAGED, trainer: str = "msc"
+) -> dict:
+    """The checkpoint's entries (loaded weights-only), `packaged` when `path` is None; an input error
+    names the file when it is missing, holds more than tensors and plain data, or is not a `schema`
+    checkpoint (or of one of several schemas; `trainer` names the `graspctl train` model that makes
+    one)."""
+    schemas = (schema,) if isinstance(schema, str) else schema
+    path = Path(path) if path is not None else packaged
     if not path.is_file():
-        hint = " (train one with graspctl train msc)" if path == PACKAGED else ""
+        hint = f" (train one with graspctl train {trainer})" if path == packaged else ""
         raise InputError(path, f"checkpoint not found{hint}")
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
@@ -53,8 +64,8 @@ def read_checkpoint(path: Path | None) -> dict:
         raise InputError(path, problem) from None
     except Exception as err:  # torch raises many kinds for a file that is not a checkpoint
         raise InputError(path, f"not a readable checkpoint ({type(err).__name__})") from None
-    if not isinstance(data, dict) or data.get("schema") != SCHEMA:
-        raise InputError(path, f"not a {SCHEMA} checkpoint")
+    if not isinstance(data, dict) or data.get("schema") not in schemas:
+        raise InputError(path, f"not a {' or '.join(schemas)} checkpoint")
     return data
 
 

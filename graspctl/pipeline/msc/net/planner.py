@@ -26,17 +26,17 @@ from graspctl.pipeline.msc.cups import (
 )
 from graspctl.pipeline.msc.homography import feature_scale
 from graspctl.pipeline.msc.net.checkpoint import load_network
-from graspctl.pipeline.msc.net.model import LEVELS, MultipleCupSuctionNet, surface_grids, warp_features
+from graspctl.pipeline.msc.net.model import surface_grids, warp_features
 from graspctl.pipeline.msc.net.options import NetOptions
-from graspctl.pipeline.msc.net.samples import MASK_STRIDE, network_input
-from graspctl.pipeline.msc.net.targets import decode_boxes, decode_grasps
+from graspctl.pipeline.msc.net.regions import decode_regions
+from graspctl.pipeline.msc.net.samples import network_input
+from graspctl.pipeline.msc.net.targets import decode_grasps
 from graspctl.pipeline.msc.scoring import hand_clear
 from graspctl.pipeline.msc.surfaces import Surface, strided_points, surface_from_mask, up_in_camera
 from graspctl.pipeline.segmentation import SegmentOptions, at_image_border, fit_table_plane
 from graspctl.pipeline.timing import StageClock
 
 PLANNER_NAME = "msc-net"
-PRE_NMS = 200  # the strongest cells that enter non-maximum suppression
 GRID_STRIDE = 2  # depth pixels used for surface planes and the hand's clearance
 
 
@@ -95,7 +95,7 @@ class NetPlanner:
             objects = capture.instance_mask > 0
             region = objects if region is None else region & objects
         support = self._support(capture, grid)
-        for mask, score in detect_masks(self.model, prototypes, outputs, capture.depth.shape, self.options):
+        for mask, score in detect_masks(prototypes, outputs, capture.depth.shape, self.options):
             if region is not None and region[mask].mean() < 0.5:
                 continue
             if at_image_border(mask, self.options.border_px):
@@ -213,67 +213,26 @@ def _shrunk(mask: np.ndarray, margin_px: int) -> np.ndarray:
 
 
 def detect_masks(
-    model: MultipleCupSuctionNet,
     prototypes: torch.Tensor,
     outputs: list[torch.Tensor],
     shape: tuple[int, int],
     options: NetOptions,
 ) -> list[tuple[np.ndarray, float]]:
-    """The mask head's surfaces as (mask (shape), objectness) pairs: cells above the objectness
-    threshold, non-maximum suppression on their boxes, prototypes mixed by their coefficients and
-    cropped to their boxes (YOLACT's assembly), resized to `shape`."""
-    k = model.config.prototypes
-    scores: list[torch.Tensor] = []
-    boxes: list[torch.Tensor] = []
-    coeffs: list[torch.Tensor] = []
-    for level, out in enumerate(outputs):
-        level_score = torch.sigmoid(out[0]).flatten()
-        passing = level_score > options.surface_threshold
-        scores.append(level_score[passing])
-        boxes.append(decode_boxes(out[1:5], LEVELS[level]).reshape(-1, 4)[passing])
-        coeffs.append(out[5 : 5 + k].reshape(k, -1).T[passing])
-    all_scores, all_boxes, all_coeffs = (torch.cat(t).cpu().numpy() for t in (scores, boxes, coeffs))
-    strongest = np.argsort(-all_scores)[:PRE_NMS]
-    score, box, coeff = all_scores[strongest], all_boxes[strongest], all_coeffs[strongest]
-    keep = _nms(box, score, options.nms_iou)[: options.max_surfaces]
-    if not len(keep):
-        return []
-    logits = np.einsum("khw,nk->nhw", prototypes.cpu().numpy(), np.tanh(coeff[keep]))
+    """The mask head's surfaces as (mask (shape), objectness) pairs: `decode_regions`' probabilities
+    resized to `shape` and thresholded (YOLACT's assembly)."""
+    regions = decode_regions(
+        prototypes, outputs, options.surface_threshold, options.nms_iou, options.max_surfaces
+    )
     height, width = shape
     masks = []
-    for index, mask_logits in zip(keep, logits, strict=True):
-        x0, y0, x1, y1 = box[index] / MASK_STRIDE
-        crop = np.zeros_like(mask_logits, dtype=bool)
-        crop[max(int(y0), 0) : int(np.ceil(y1)), max(int(x0), 0) : int(np.ceil(x1))] = True
-        probability: np.ndarray = np.where(crop, 1 / (1 + np.exp(-mask_logits)), 0.0).astype(np.float32)
+    for probability, score in zip(regions.probabilities, regions.scores, strict=True):
         if probability.shape != (height, width):
             probability = cv2.resize(probability, (width, height), interpolation=cv2.INTER_LINEAR)
         mask = probability > options.mask_threshold
         if mask.sum() >= 50 * (height * width) / (480 * 640):
-            masks.append((mask, float(score[index])))
+            masks.append((mask, float(score)))
     return masks
 
 
 def _focal(capture: Capture) -> tuple[float, float]:
     return capture.intrinsics.fx, capture.intrinsics.fy
-
-
-def _nms(boxes: np.ndarray, scores: np.ndarray, threshold: float) -> np.ndarray:
-    """Indices of boxes kept by greedy non-maximum suppression, best first."""
-    order = np.argsort(-scores)
-    kept = []
-    while len(order):
-        first, rest = order[0], order[1:]
-        kept.append(first)
-        x0 = np.maximum(boxes[first, 0], boxes[rest, 0])
-        y0 = np.maximum(boxes[first, 1], boxes[rest, 1])
-        x1 = np.minimum(boxes[first, 2], boxes[rest, 2])
-        y1 = np.minimum(boxes[first, 3], boxes[rest, 3])
-        inter = np.clip(x1 - x0, 0, None) * np.clip(y1 - y0, 0, None)
-        iou = inter / (_area(boxes[first]) + _area(boxes[rest]) - inter + 1e-9)
-        order = rest[iou <= threshold]
-    return np.asarray(kept, dtype=np.int64)
-
-
-def _area(boxes: np.ndarray) -> np.ndarray:
-    return (boxes[..., 2] - boxes[..., 0]) * (boxes[..., 3] - boxes[..., 1])

@@ -17,9 +17,9 @@ from graspctl.pipeline.gt_detections import detections_from_labels
 from graspctl.pipeline.msc.geometric import MscPlanner
 from graspctl.pipeline.msc.homography import SurfaceView
 from graspctl.pipeline.msc.net.model import NetConfig
+from graspctl.pipeline.msc.net.targets import MASK_STRIDE, RegionTargets
 from graspctl.pipeline.msc.surfaces import pixel_normals, strided_points
 
-MASK_STRIDE = 4  # the surface-mask targets are kept at a quarter of the network input's size
 DEPTH_SPAN_M = 0.1  # the depth channel is metres from the image's median depth over this
 
 
@@ -43,6 +43,11 @@ class Sample:
     surfaces: list[SurfaceLabel]
     K: np.ndarray
     image_shape: tuple[int, int]
+
+    def regions(self) -> RegionTargets:
+        """The surfaces as the mask head's targets."""
+        boxes = np.array([s.box for s in self.surfaces], dtype=float).reshape(-1, 4)
+        return RegionTargets(self.surface_map, boxes)
 
     def view(self, index: int, d_off: float) -> SurfaceView:
         label = self.surfaces[index]

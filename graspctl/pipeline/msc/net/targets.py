@@ -9,36 +9,50 @@ are positives for the score and the rotated-IoU loss."""
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
-from graspctl.pipeline.msc.net.model import LEVELS, NetConfig
+from graspctl.pipeline.msc.net.model import LEVELS
 from graspctl.pipeline.msc.net.rotated_iou import rotated_iou_loss
-from graspctl.pipeline.msc.net.samples import MASK_STRIDE, Sample
+
+MASK_STRIDE = 4  # mask targets (and the prototypes) are kept at a quarter of the network input's size
 
 LEVEL_SIZES = (48.0, 112.0)  # surfaces up to this box size (input pixels) go to F3, then F4, else F5
 MAX_MASKS = 48  # positives per image whose masks enter the loss
 
 
-def assign_surfaces(
-    sample: Sample, shapes: list[tuple[int, int]]
+@dataclass(frozen=True)
+class RegionTargets:
+    """What the mask head learns on one image: the regions it should find (msc-net's surfaces, the
+    instance segmenter's objects). region_map : (H / 4, W / 4) int16 of the network input, 0 none,
+    k + 1 region k; boxes : (n, 4) float, region k's box (x0, y0, x1, y1) in input pixels."""
+
+    region_map: np.ndarray
+    boxes: np.ndarray
+
+
+def assign_regions(
+    target: RegionTargets, shapes: list[tuple[int, int]]
 ) -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
-    """Per level: objectness targets (h, w), target boxes (h, w, 4) and surface index (h, w; -1 none)."""
+    """Per level: objectness targets (h, w), target boxes (h, w, 4) and region index (h, w; -1 none)."""
     out = []
-    sizes = [max(s.box[2] - s.box[0], s.box[3] - s.box[1]) for s in sample.surfaces]
+    region_map = target.region_map
+    sizes = [max(b[2] - b[0], b[3] - b[1]) for b in target.boxes]
     levels = np.searchsorted(LEVEL_SIZES, sizes)
     for level, ((height, width), stride) in enumerate(zip(shapes, LEVELS, strict=True)):
         index = np.full((height, width), -1, dtype=np.int64)
         boxes = np.zeros((height, width, 4), dtype=np.float32)
         area = np.full((height, width), np.inf)
         ys, xs = (np.arange(height) + 0.5) * stride, (np.arange(width) + 0.5) * stride
-        map_rows = np.clip((ys / MASK_STRIDE).astype(int), 0, sample.surface_map.shape[0] - 1)
-        map_cols = np.clip((xs / MASK_STRIDE).astype(int), 0, sample.surface_map.shape[1] - 1)
-        on = sample.surface_map[np.ix_(map_rows, map_cols)]
+        map_rows = np.clip((ys / MASK_STRIDE).astype(int), 0, region_map.shape[0] - 1)
+        map_cols = np.clip((xs / MASK_STRIDE).astype(int), 0, region_map.shape[1] - 1)
+        on = region_map[np.ix_(map_rows, map_cols)]
         for k in np.flatnonzero(levels == level):
-            x0, y0, x1, y1 = sample.surfaces[k].box
+            x0, y0, x1, y1 = target.boxes[k]
             cx, cy, w, h = (x0 + x1) / 2, (y0 + y1) / 2, x1 - x0, y1 - y0
             near = (np.abs(xs[None] - cx) < max(stride, w / 4)) & (
                 np.abs(ys[:, None] - cy) < max(stride, h / 4)
@@ -91,22 +105,22 @@ def decode_boxes(raw: torch.Tensor, stride: int) -> torch.Tensor:
 def mask_loss(
     prototypes: torch.Tensor,
     outputs: list[torch.Tensor],
-    samples: list[Sample],
-    config: NetConfig,
+    targets: Sequence[RegionTargets],
     rng: np.random.Generator,
 ) -> tuple[torch.Tensor, dict[str, float]]:
-    """The surface-mask detection loss L_sur = L_bbox + L_obj + L_mask over a batch."""
-    k = config.prototypes
+    """The mask detection loss L_sur = L_bbox + L_obj + L_mask over a batch: prototypes (B, k, h, w)
+    and per level (B, 1 + 4 + k, h_l, w_l) outputs of the mask head, one `RegionTargets` per image."""
+    k = int(prototypes.shape[1])
     shapes = [(int(o.shape[-2]), int(o.shape[-1])) for o in outputs]
     total_obj = total_box = total_mask = torch.zeros(())
     count = 0
-    for b, sample in enumerate(samples):
-        targets = assign_surfaces(sample, shapes)
-        positives = sum(int(t[0].sum()) for t in targets)
+    for b, target in enumerate(targets):
+        assigned = assign_regions(target, shapes)
+        positives = sum(int(t[0].sum()) for t in assigned)
         picked_coeffs: list[torch.Tensor] = []
         picked_index: list[torch.Tensor] = []
         picked_boxes: list[torch.Tensor] = []
-        for level, (objectness, level_boxes, index) in enumerate(targets):
+        for level, (objectness, level_boxes, index) in enumerate(assigned):
             out = outputs[level][b]
             total_obj = total_obj + focal_loss(out[0], objectness, positives)
             cells = index >= 0
@@ -124,7 +138,7 @@ def mask_loss(
                 keep = torch.from_numpy(rng.choice(len(which), MAX_MASKS, replace=False))
                 coeffs, which, boxes = coeffs[keep], which[keep], boxes[keep]
             logits = torch.einsum("khw,nk->nhw", prototypes[b], torch.tanh(coeffs))
-            truth = torch.from_numpy(sample.surface_map).long()[None] == (which[:, None, None] + 1)
+            truth = torch.from_numpy(target.region_map).long()[None] == (which[:, None, None] + 1)
             crop = _box_crop(boxes / MASK_STRIDE, (int(logits.shape[-2]), int(logits.shape[-1])))
             ce = F.binary_cross_entropy_with_logits(logits, truth.float(), reduction="none")
             total_mask = total_mask + ((ce * crop).sum(dim=(1, 2)) / crop.sum(dim=(1, 2)).clamp(min=1)).mean()

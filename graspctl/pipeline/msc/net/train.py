@@ -73,7 +73,7 @@ def train_msc_net(
     datasets = [Path(d) for d in dataset] if isinstance(dataset, list | tuple) else [Path(dataset)]
     progress = progress or Progress()
     config = config or NetConfig()
-    _seed(options.seed)
+    seed_everything(options.seed)
     device = "cuda" if options.device == "auto" and torch.cuda.is_available() else options.device
     device = "cpu" if device == "auto" else device
     layout = CupLayout.of(gripper)
@@ -113,7 +113,7 @@ def train_msc_net(
     return state["history"]
 
 
-def _seed(seed: int) -> None:
+def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed)  # noqa: NPY002  (libraries that draw from numpy's global generator)
     torch.manual_seed(seed)
@@ -164,18 +164,20 @@ def _read_cache(cache: Path, key: dict) -> list[Sample] | None:
         return None
 
 
-def _batches(count: int, size: int, rng: np.random.Generator) -> list[np.ndarray]:
+def shuffled_batches(count: int, size: int, rng: np.random.Generator) -> list[np.ndarray]:
+    """Indices 0..count-1 in `rng`'s order, cut into batches of `size` (the last may be shorter)."""
     order = rng.permutation(count)
     return [order[i : i + size] for i in range(0, count, size)]
 
 
-def _optimiser(
-    parameters: Iterable[torch.nn.Parameter], options: TrainOptions, total_steps: int, state: dict
+def one_cycle_optimiser(
+    parameters: Iterable[torch.nn.Parameter], learning_rate: float, total_steps: int, state: dict
 ) -> tuple[torch.optim.Optimizer, torch.optim.lr_scheduler.OneCycleLR]:
-    """AdamW with a one-cycle schedule, restored from the checkpoint's state when resuming."""
-    optimizer = torch.optim.AdamW(parameters, lr=options.learning_rate, weight_decay=1e-4)
+    """AdamW with a one-cycle schedule peaking at `learning_rate`, restored from `state["optimizer"]`
+    (a checkpoint's) when resuming."""
+    optimizer = torch.optim.AdamW(parameters, lr=learning_rate, weight_decay=1e-4)
     schedule = torch.optim.lr_scheduler.OneCycleLR(
-        optimizer, options.learning_rate, total_steps=total_steps, pct_start=0.1
+        optimizer, learning_rate, total_steps=total_steps, pct_start=0.1
     )
     if state["optimizer"] is not None:
         optimizer.load_state_dict(state["optimizer"]["optimizer"])
@@ -221,16 +223,20 @@ def _train_masks(
         return
     parameters = [p for name, p in model.named_parameters() if not name.startswith("grasp_head")]
     steps_per_epoch = (len(training) + options.batch_size - 1) // options.batch_size
-    optimizer, schedule = _optimiser(parameters, options, steps_per_epoch * options.mask_epochs, state)
+    optimizer, schedule = one_cycle_optimiser(
+        parameters, options.learning_rate, steps_per_epoch * options.mask_epochs, state
+    )
     for epoch in range(state["epoch"], options.mask_epochs):
         rng = np.random.default_rng(options.seed * 1000 + epoch)
         model.train()
         losses = []
-        for step, batch in enumerate(_batches(len(training), options.batch_size, rng)):
+        for step, batch in enumerate(shuffled_batches(len(training), options.batch_size, rng)):
             chosen = [training[i] for i in batch]
             images = torch.stack([s.image.float() for s in chosen]).to(device)
             (prototypes, outputs), _ = model(images)
-            loss, _ = mask_loss(prototypes.cpu(), [o.cpu() for o in outputs], chosen, model.config, rng)
+            loss, _ = mask_loss(
+                prototypes.cpu(), [o.cpu() for o in outputs], [s.regions() for s in chosen], rng
+            )
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
@@ -255,10 +261,10 @@ def validate_masks(model: MultipleCupSuctionNet, samples: list[Sample], device: 
     losses, found, total = [], 0, 0
     for sample in samples:
         (prototypes, outputs), _ = model(sample.image.float()[None].to(device))
-        loss, _ = mask_loss(prototypes.cpu(), [o.cpu() for o in outputs], [sample], model.config, rng)
+        loss, _ = mask_loss(prototypes.cpu(), [o.cpu() for o in outputs], [sample.regions()], rng)
         losses.append(float(loss))
         masks = detect_masks(
-            model, prototypes[0].cpu(), [o[0].cpu() for o in outputs], sample.surface_map.shape, NetOptions()
+            prototypes[0].cpu(), [o[0].cpu() for o in outputs], sample.surface_map.shape, NetOptions()
         )
         truth = [sample.surface_map == k + 1 for k in range(len(sample.surfaces))]
         for true in truth:
@@ -336,14 +342,14 @@ def _train_grasps(
     head = model.grasp_head
     count = len(features[0])
     steps_per_epoch = (count + options.surface_batch - 1) // options.surface_batch
-    optimizer, schedule = _optimiser(
-        head.parameters(), options, steps_per_epoch * options.grasp_epochs, state
+    optimizer, schedule = one_cycle_optimiser(
+        head.parameters(), options.learning_rate, steps_per_epoch * options.grasp_epochs, state
     )
     for epoch in range(state["epoch"], options.grasp_epochs):
         rng = np.random.default_rng(options.seed * 1000 + 500 + epoch)
         head.train()
         losses = []
-        for step, batch in enumerate(_batches(count, options.surface_batch, rng)):
+        for step, batch in enumerate(shuffled_batches(count, options.surface_batch, rng)):
             index = torch.from_numpy(batch)
             raw = [head(f[index].to(device)).cpu() for f in features]
             loss, _ = grasp_loss(raw, [b[index] for b in boxes], priors, period)

@@ -1,0 +1,148 @@
+"""The learned instance segmenter's parts (full-resolution instances from the network's regions, an
+object's own bottom when it rests on another) and evaluate's mask-matched instance figures, each
+against scenes whose answer is known by construction."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from graspctl.core.camera import CameraIntrinsics
+from graspctl.core.capture import Capture
+from graspctl.core.cuboid import Cuboid
+from graspctl.core.detection import Detection
+from graspctl.core.labels import ObjectLabel, SceneLabels
+from graspctl.pipeline.instances.options import NetSegmentOptions
+from graspctl.pipeline.instances.segmenter import instance_map, resting_heights
+from graspctl.pipeline.msc.net.regions import Regions
+from graspctl.pipeline.segmentation import SegmentOptions, detections_from_labels, scene_geometry
+from graspctl.reports.detection_metrics import evaluate_capture
+
+DEMO = Path(__file__).resolve().parents[1] / "graspctl" / "data" / "demo"
+CAMERA = CameraIntrinsics.from_focal(640, 480, 600.0, 600.0, 320.0, 240.0)
+TABLE_Z = 0.8  # an overhead camera 0.8 m above the table
+
+
+def _overhead(boxes: list[tuple[float, float, float, float, float]]) -> tuple[Capture, np.ndarray]:
+    """A capture of boxes seen straight down, each (x0, x1, y0, y1, top height above the table, in
+    metres, in the camera frame): each pixel sees the highest top its ray meets, else the table. Also
+    the labels (H, W) int: i + 1 where box i is seen."""
+    rows, cols = np.indices((CAMERA.height, CAMERA.width))
+    rays_x, rays_y = (cols + 0.5 - CAMERA.cx) / CAMERA.fx, (rows + 0.5 - CAMERA.cy) / CAMERA.fy
+    depth = np.full(rows.shape, TABLE_Z, np.float32)
+    labels = np.zeros(rows.shape, np.int32)
+    for index, (x0, x1, y0, y1, top) in enumerate(boxes):
+        z = TABLE_Z - top
+        hit = (rays_x * z >= x0) & (rays_x * z <= x1) & (rays_y * z >= y0) & (rays_y * z <= y1) & (z < depth)
+        depth[hit], labels[hit] = z, index + 1
+    color = np.full((*rows.shape, 3), 128, np.uint8)
+    return Capture("scene", 0, color, depth, CAMERA), labels
+
+
+def test_an_object_resting_on_another_gets_the_others_top_as_its_bottom():
+    # a 4 cm box on the middle of a 5 cm one; beside them, a 3 cm box on the table
+    capture, labels = _overhead(
+        [
+            (-0.06, 0.06, -0.06, 0.06, 0.05),
+            (-0.025, 0.025, -0.025, 0.025, 0.09),
+            (0.1, 0.16, -0.03, 0.03, 0.03),
+        ]
+    )
+    geometry = scene_geometry(capture, SegmentOptions())
+    bottoms = resting_heights(labels, geometry)
+    assert set(bottoms) == {2}
+    assert bottoms[2] == pytest.approx(0.05, abs=0.002)
+    detections = detections_from_labels(capture, geometry, labels, SegmentOptions(), bottoms)
+    heights = sorted(float(np.ptp(d.cuboid.corners @ geometry.plane[:3])) for d in detections)
+    assert heights == pytest.approx([0.03, 0.04, 0.05], abs=0.003)  # the upper box: 9 cm top, 5 cm bottom
+
+
+def test_boxes_side_by_side_on_the_table_rest_on_nothing():
+    capture, labels = _overhead([(-0.1, -0.02, -0.05, 0.05, 0.08), (-0.02, 0.06, -0.05, 0.05, 0.03)])
+    assert resting_heights(labels, scene_geometry(capture, SegmentOptions())) == {}
+
+
+def test_each_object_pixel_goes_to_its_strongest_region():
+    capture, _ = _overhead([(-0.1, 0.1, -0.05, 0.05, 0.04)])
+    geometry = scene_geometry(capture, SegmentOptions())
+    # two regions on the prototypes' 60 x 80 grid (8 pixels a cell): the left half of the box strongly,
+    # the right half strongly; both reach weakly over the whole box and onto the table
+    probabilities = np.zeros((2, 60, 80), np.float32)
+    probabilities[:, 20:40, 20:60] = 0.35
+    probabilities[0, 20:40, 20:40] = 0.9
+    probabilities[1, 20:40, 40:60] = 0.9
+    regions = Regions(probabilities, np.zeros((2, 4)), np.array([0.9, 0.8]))
+    labels = instance_map(regions, geometry, NetSegmentOptions(), min_pixels=40)
+    box = geometry.above
+    assert set(np.unique(labels)) == {0, 1, 2}
+    assert not labels[~box].any()  # the table is nobody's, however the regions spill onto it
+    cols = np.nonzero(box)[1]
+    middle = (cols.min() + cols.max()) / 2
+    left, right = box & (np.arange(640)[None] < middle - 16), box & (np.arange(640)[None] > middle + 16)
+    assert (labels[left] == 1).all() and (labels[right] == 2).all()
+
+
+def _object(object_id: str, instance_id: int) -> ObjectLabel:
+    box = Cuboid.from_pose_extents(np.eye(3), np.array([0.0, 0.0, 0.8]), np.full(3, 0.05))
+    return ObjectLabel(object_id, "box", np.eye(4), cuboid=box, instance_id=instance_id, visible_fraction=1.0)
+
+
+def _detection(mask: np.ndarray) -> Detection:
+    box = Cuboid.from_pose_extents(np.eye(3), np.array([0.0, 0.0, 0.8]), np.full(3, 0.05))
+    return Detection("d", "unknown", box, mask=mask)
+
+
+def test_instance_recall_matches_masks_one_to_one_above_half_iou():
+    truth = np.zeros((40, 40), np.int32)
+    truth[0:10, 0:10] = 3  # object a: 100 pixels
+    truth[20:30, 20:30] = 7  # object b: 100 pixels
+    exact = truth == 3
+    half = np.zeros_like(exact)
+    half[20:30, 25:35] = True  # 50 of b's pixels and 50 outside: IoU 50 / 150
+    shifted = np.zeros_like(exact)
+    shifted[20:30, 22:32] = True  # 80 of b's: IoU 80 / 120
+    labels = SceneLabels([_object("a", 3), _object("b", 7)])
+    found = evaluate_capture("c", [_detection(exact), _detection(half)], labels, truth).objects
+    assert [o.instance_iou for o in found] == pytest.approx([1.0, 0.0])  # a third of b is no match
+    found = evaluate_capture("c", [_detection(shifted), _detection(exact)], labels, truth).objects
+    assert [o.instance_iou for o in found] == pytest.approx([1.0, 80 / 120])
+
+
+def test_segmenter_training_resumes_where_it_stopped_and_starts_from_msc_net(tmp_path):
+    """Two epochs on the bundled dense scenes, and the same run stopped after the first and resumed,
+    end with the same weights; with no epochs, a network started from msc-net carries msc-net's
+    backbone, neck and mask head weight for weight."""
+    import shutil
+
+    import torch
+
+    from graspctl.pipeline.instances.train import SegmentTrainOptions, train_segmenter
+    from graspctl.pipeline.msc.net.checkpoint import PACKAGED as MSC_NET
+    from graspctl.pipeline.msc.net.train import Progress
+
+    dense = DEMO / "dense"
+    whole = tmp_path / "whole.pt"
+    options = SegmentTrainOptions(epochs=2, batch_size=4, validation_share=0.2, device="cpu")
+
+    def keep_first(record: dict) -> None:
+        if record["epoch"] == 2:
+            shutil.copy(whole, tmp_path / "after-one.pt")  # still the first epoch's checkpoint
+
+    train_segmenter([dense], whole, options, progress=Progress(on_epoch=keep_first))
+    resumed = tmp_path / "resumed.pt"
+    shutil.copy(tmp_path / "after-one.pt", resumed)
+    shutil.copy(whole.with_name("whole.pt.samples.pt"), resumed.with_name("resumed.pt.samples.pt"))
+    history = train_segmenter([dense], resumed, options, resume=True)
+    assert [r["epoch"] for r in history] == [1, 2]
+    first, second = torch.load(whole, weights_only=True), torch.load(resumed, weights_only=True)
+    for name, value in first["state"].items():
+        assert torch.allclose(value.float(), second["state"][name].float(), atol=1e-5), name
+
+    started = tmp_path / "started.pt"
+    train_segmenter([dense], started, SegmentTrainOptions(epochs=0, device="cpu"), start_from=MSC_NET)
+    msc = torch.load(MSC_NET, weights_only=True)["state"]
+    mine = torch.load(started, weights_only=True)["state"]
+    assert set(mine) == {k for k in msc if not k.startswith("grasp_head")}
+    assert all(torch.equal(msc[k], mine[k]) for k in mine)
