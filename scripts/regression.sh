@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # The CI regression benchmark: plan the bundled demo scenes (fixed seed) with the hybrid gripper from
-# ground-truth detections, the multi-cup bin with msc (ground-truth masks) and msc-net (RGB-D), and the
-# three-view objects with the spheres planner (Panda and Allegro, registered inline), each grasp also
-# executed in MuJoCo, and the real
-# captures of ../shared/data (segment, multimodal with hcg, panda and schmalz, msc-net; the GraspNet-1Billion
-# frame scored by its poses alone), the real three-view objects with the spheres planner, and gate each
-# report against its committed baseline in benchmarks/baselines.
+# ground-truth detections (tabletop, dense and bin are also segmented, geometrically and by the learned
+# segmenter, with poses estimated on the latter's detections), the multi-cup bin with msc (ground-truth
+# masks) and msc-net (RGB-D), and the three-view objects with the spheres planner (Panda and Allegro,
+# registered inline), each grasp also executed in MuJoCo; then the real captures of ../shared/data
+# (segment, multimodal with hcg, panda and schmalz, msc-net; the GraspNet-1Billion frame scored by its
+# poses alone) and the real three-view objects with the spheres planner; each report is gated against
+# its committed baseline in benchmarks/baselines.
 # Exit 1 when a row lost more than 2 points of success rate or got more than 2x slower.
 # Refresh the baselines (after an intended change): bash scripts/regression.sh --update
 set -euo pipefail
@@ -25,6 +26,13 @@ for preset in tabletop dense bin double metallic msc-bin single-3view; do
     $G plan "$demo/$preset" --planner msc-net --gripper msc4 -o "$out/$preset/grasps-msc-net" -q
   else
     $G plan "$demo/$preset" --gt-detections --gripper hcg -o "$out/$preset/grasps" -q
+  fi
+  if [ "$preset" = tabletop ] || [ "$preset" = dense ] || [ "$preset" = bin ]; then
+    # perception rows: both segmenters' instance recall, and the poses estimated on the learned one's
+    $G segment "$demo/$preset" -o "$out/$preset/detections" -q
+    $G segment "$demo/$preset" --method net -o "$out/$preset/detections-net" -q
+    $G estimate-poses "$demo/$preset" --models "$demo/$preset/meshes" --detections "$out/$preset/detections-net" \
+      -o "$out/$preset/poses" -q
   fi
   # each rank-0 grasp is also executed in MuJoCo (--physics): the physical success rate is gated too
   if [ "${1:-}" = "--update" ]; then

@@ -4,6 +4,7 @@ against scenes whose answer is known by construction."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +18,12 @@ from graspctl.core.labels import ObjectLabel, SceneLabels
 from graspctl.pipeline.instances.options import NetSegmentOptions
 from graspctl.pipeline.instances.segmenter import instance_map, resting_heights
 from graspctl.pipeline.msc.net.regions import Regions
-from graspctl.pipeline.segmentation import SegmentOptions, detections_from_labels, scene_geometry
+from graspctl.pipeline.segmentation import (
+    Segmentation,
+    SegmentOptions,
+    detections_from_labels,
+    scene_geometry,
+)
 from graspctl.reports.detection_metrics import evaluate_capture
 
 DEMO = Path(__file__).resolve().parents[1] / "graspctl" / "data" / "demo"
@@ -146,3 +152,101 @@ def test_segmenter_training_resumes_where_it_stopped_and_starts_from_msc_net(tmp
     mine = torch.load(started, weights_only=True)["state"]
     assert set(mine) == {k for k in msc if not k.startswith("grasp_head")}
     assert all(torch.equal(msc[k], mine[k]) for k in mine)
+
+
+def test_segment_command_runs_the_learned_segmenter_and_refuses_bad_choices(tmp_path):
+    """`segment --method net` writes `segment-net` detections for each capture, the same with two
+    worker processes; an unknown method, an
+    unknown input or a missing checkpoint is one line naming it, exit 2, and nothing written."""
+    from graspctl.io.detections_json import read_detections
+    from tests.test_cli import run
+
+    done = run("segment", DEMO / "tabletop", "--method", "net", "-o", tmp_path / "net", "-q")
+    assert done.returncode == 0, done.stderr
+    files = sorted((tmp_path / "net").glob("*.detections.json"))
+    assert len(files) == 2 and all(read_detections(f).detector == "segment-net" for f in files)
+    # two worker processes, each with its own network, segment the same
+    done = run("segment", DEMO / "tabletop", "--method", "net", "-j", "2", "-o", tmp_path / "two", "-q")
+    assert done.returncode == 0, done.stderr
+    for one in files:
+        first, second = read_detections(one), read_detections(tmp_path / "two" / one.name)
+        assert [d.cuboid.corners.tolist() for d in first.detections] == [
+            d.cuboid.corners.tolist() for d in second.detections
+        ]
+    for bad, expected in (
+        (["--method", "magic"], "unknown segmentation method"),
+        (["--method", "net", "--input", "infrared"], "input must be one of rgbd, depth"),
+        (["--method", "net", "--checkpoint", str(tmp_path / "none.pt")], "none.pt: checkpoint not found"),
+    ):
+        failed = run("segment", DEMO / "tabletop", *bad, "-o", tmp_path / "bad", "-q")
+        assert failed.returncode == 2 and expected in failed.stderr, failed.stderr
+        assert len(failed.stderr.strip().splitlines()) == 1
+        assert not (tmp_path / "bad").exists() or not any((tmp_path / "bad").glob("*.json"))
+
+
+def _instance_recall(run: Callable[[Capture], Segmentation], captures: list[Capture]) -> tuple[int, int]:
+    """Labelled objects found at mask IoU 0.5 by the segmenter `run`, and those expected."""
+    found = total = 0
+    for capture in captures:
+        scored = evaluate_capture(capture.id, run(capture).detections, capture.labels, capture.instance_mask)
+        expected = [o for o in scored.objects if o.expected]
+        found += sum(bool(o.instance_iou) for o in expected)
+        total += len(expected)
+    return found, total
+
+
+def test_the_shipped_segmenter_separates_the_bundled_bins_objects():
+    """The bundled bin scenes (objects piled against each other in a bin): the learned segmenter finds
+    most labelled objects at mask IoU 0.5, and more than the geometric module, whose cuts merge objects
+    touching at one height."""
+    from graspctl.io.sources import every_capture, open_captures
+    from graspctl.pipeline.instances.segmenter import NetSegmenter
+    from graspctl.pipeline.segmentation import segment
+
+    captures = list(every_capture(open_captures(DEMO / "bin")))
+    learned, total = _instance_recall(NetSegmenter().segment, captures)
+    geometric, _ = _instance_recall(segment, captures)
+    assert learned >= 0.6 * total
+    assert learned > geometric
+
+
+def test_the_shipped_segmenter_finds_the_objects_of_real_frames():
+    """Real frames, the shipped checkpoint: on YCB-Video each labelled object (the gelatin box, the mug
+    that the geometric module merges with the keyboard behind it, the foam brick) at mask IoU >= 0.8
+    against the published label image; on Dex-Net's clutter frame each of the four connected
+    components of the published foreground mask is one detection of mask IoU >= 0.7; on the
+    GraspNet-1Billion frame every detection lies inside the published workspace mask, and no detection
+    holds two of the labelled objects' origins."""
+    import cv2
+
+    from graspctl.io.sources import every_capture, open_captures
+    from graspctl.pipeline.instances.segmenter import NetSegmenter
+    from tests.conftest import shared_data
+
+    segmenter = NetSegmenter()
+    ycb = next(iter(every_capture(open_captures(shared_data("ycb-video")))))
+    scored = evaluate_capture(ycb.id, segmenter.segment(ycb).detections, ycb.labels, ycb.instance_mask)
+    assert {o.class_name: o.instance_iou >= 0.8 for o in scored.objects if o.instance_iou is not None} == {
+        "009_gelatin_box": True,
+        "025_mug": True,
+        "061_foam_brick": True,
+    }
+
+    folder = shared_data("dexnet-clutter")
+    dexnet = next(c for c in every_capture(open_captures(folder)) if c.id == "0")
+    masks = [d.mask for d in segmenter.segment(dexnet).detections if d.mask is not None]
+    foreground = cv2.imread(str(folder / "segmask_0.png"), cv2.IMREAD_GRAYSCALE) > 0
+    count, components = cv2.connectedComponents(foreground.astype(np.uint8))
+    objects = [components == k for k in range(1, count) if (components == k).sum() >= 100]
+    assert len(objects) == 4
+    for obj in objects:
+        assert max((obj & m).sum() / (obj | m).sum() for m in masks) >= 0.7
+
+    graspnet = next(iter(every_capture(open_captures(shared_data("graspnet-example")))))
+    found = [d.mask for d in segmenter.segment(graspnet).detections if d.mask is not None]
+    assert found and graspnet.workspace_mask is not None
+    assert all((m & graspnet.workspace_mask).sum() >= 0.9 * m.sum() for m in found)
+    k = graspnet.intrinsics
+    origins = [o.pose[:3, 3] for o in graspnet.labels.objects]
+    pixels = [(round(k.fy * y / z + k.cy), round(k.fx * x / z + k.cx)) for x, y, z in origins]
+    assert all(sum(bool(m[r, c]) for r, c in pixels) <= 1 for m in found)

@@ -31,8 +31,8 @@ def segment_command(
         ),
     ] = "geometric",
     net_input: Annotated[
-        str, typer.Option("--input", help="What the net sees: rgbd, or depth alone (colour ignored).")
-    ] = "rgbd",
+        str, typer.Option("--input", help="What the net sees: depth alone (colour ignored), or rgbd.")
+    ] = "depth",
     checkpoint: Annotated[
         Path | None, typer.Option(help="Segmenter checkpoint for --method net (default: the shipped one).")
     ] = None,

@@ -69,14 +69,16 @@ def segment_source(
     """Segment every capture of `source` into `out`, geometrically or, with `net`, by the learned
     segmenter (whose masks feed the same cuboid fitting)."""
     out = Path(out)
-    output_folder(out)
     recorded = asdict(options) | ({"method": "net", "net": net.to_dict()} if net else {"method": "geometric"})
     request = request_record(stage="segment", options=recorded, source=Path(source).resolve())
-    if net is not None:
-        from graspctl.pipeline.instances.segmenter import NetSegmenter
-
-        NetSegmenter(net)  # a bad checkpoint is an input error before any capture, not one per capture
     task = SegmentTask(options, out, request, net)
+    if net is not None:
+        from graspctl.pipeline.instances.segmenter import read_segmenter_checkpoint
+
+        # a bad checkpoint is an input error before any capture, not one per capture; the network itself
+        # is built in the process that runs it (a forked worker cannot run one its parent has run)
+        read_segmenter_checkpoint(net)
+    output_folder(out)
     output_of = partial(detections_path, out)
     return run_into_folder(
         source, task, out, output_of, read_detections, request, on_capture, jobs, resume, executor

@@ -100,7 +100,7 @@ def segment(capture: Capture, options: SegmentOptions = SegmentOptions()) -> Seg
     clock = StageClock()
     geometry = scene_geometry(capture, options)
     clock.lap("table_plane")
-    labels = instance_labels(geometry.points, capture.color, geometry.above, options)
+    labels = instance_labels(geometry.points, capture.color, geometry.above, options, geometry.normals)
     clock.lap("instances")
     detections = detections_from_labels(capture, geometry, labels, options)
     clock.lap("cuboids")
@@ -252,14 +252,19 @@ def _table_noise(smooth: np.ndarray, valid: np.ndarray, options: SegmentOptions)
 
 
 def instance_labels(
-    points: np.ndarray, color: np.ndarray, above: np.ndarray, options: SegmentOptions
+    points: np.ndarray,
+    color: np.ndarray,
+    above: np.ndarray,
+    options: SegmentOptions,
+    normals: np.ndarray | None = None,
 ) -> np.ndarray:
     """Object instances: `above` is cut into surface regions at depth steps, creases and chroma edges;
     regions that meet at a convex edge (the faces of one box) are merged again, regions that meet at a
-    concave one (an object against another) are not; cut pixels then rejoin the nearest region."""
+    concave one (an object against another) are not; cut pixels then rejoin the nearest region.
+    `normals` (H, W, 3) are the depth's, when the caller has them (`SceneGeometry.normals`)."""
     # bridge isolated dropouts (dark or shiny pixels) so that they do not break an object apart
     above = cv2.morphologyEx(above.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)).astype(bool)
-    normals = _normals(points)
+    normals = _normals(points) if normals is None else normals
     cut = _depth_steps(points[..., 2], options) | _creases(normals, options) | _chroma_edges(color, options)
     count, regions = cv2.connectedComponents((above & ~cut).astype(np.uint8), connectivity=4)
     sizes = np.bincount(regions.ravel(), minlength=count)

@@ -14,7 +14,11 @@ INPUTS = ("rgbd", "depth")
 @dataclass(frozen=True)
 class NetSegmentOptions:
     checkpoint: str | None = None  # None: the checkpoint that ships with graspctl
-    input: str = "rgbd"  # or "depth": the colour channels blanked, as in training's colour dropout
+    # "depth": the colour channels blanked (as in training's colour dropout), or "rgbd". On the real
+    # frames of ../shared/data depth alone transfers better (the YCB-Video mug 0.84 mask IoU against 0,
+    # Dex-Net's four objects 0.74-0.85 against 0.45-0.77); on synthetic scenes RGB-D finds a few points
+    # more of the dense and bin objects
+    input: str = "depth"
     score_threshold: float = 0.3  # objectness above which a region is an object
     nms_iou: float = 0.5
     max_instances: int = 60

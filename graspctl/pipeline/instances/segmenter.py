@@ -14,6 +14,7 @@ from scipy import ndimage
 from graspctl.core.camera import CameraIntrinsics
 from graspctl.core.capture import Capture
 from graspctl.core.transforms import plane_basis
+from graspctl.errors import InputError
 from graspctl.pipeline.instances.model import SCHEMA, InstanceNet
 from graspctl.pipeline.instances.options import NetSegmentOptions
 from graspctl.pipeline.instances.train import COLOUR_CHANNELS
@@ -39,6 +40,17 @@ JOIN_SHARE = 0.7  # touching geometric instances one network instance covers thi
 PART_SHARE = 0.3  # an instance keeps its connected parts at least this share of its largest part
 RESTING_SHARE = 0.5  # an object rests on another when this share of the seen ground around it is that other
 RESTING_GAP_M = 0.005  # whose points there lie this far below the object's lowest points
+RESTING_STRIDE = 2  # resting is judged on every second pixel in each direction
+
+
+def read_segmenter_checkpoint(options: NetSegmentOptions) -> dict:
+    """The checkpoint `options` names (the shipped one by default), read weights-only; an input error
+    names it when it is missing or not a segmenter checkpoint."""
+    path = None if options.checkpoint is None else Path(options.checkpoint)
+    data = read_checkpoint(path, SCHEMA, PACKAGED, "segment")
+    if not isinstance(data.get("config"), dict) or not isinstance(data.get("state"), dict):
+        raise InputError(path or PACKAGED, "the checkpoint holds no network configuration and weights")
+    return data
 
 
 class NetSegmenter:
@@ -50,8 +62,7 @@ class NetSegmenter:
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
         self.device = device
-        path = None if options.checkpoint is None else Path(options.checkpoint)
-        data = read_checkpoint(path, SCHEMA, PACKAGED, "segment")
+        data = read_segmenter_checkpoint(options)
         self.model = InstanceNet(NetConfig.from_dict(data["config"]))
         self.model.load_state_dict(data["state"])
         self.model.to(device).eval()
@@ -86,7 +97,7 @@ class NetSegmenter:
         clock.lap("network")
         labels = instance_map(regions, geometry, self.options, options.min_region_pixels)
         if self.options.combine:
-            grown = instance_labels(geometry.points, capture.color, geometry.above, options)
+            grown = instance_labels(geometry.points, capture.color, geometry.above, options, geometry.normals)
             labels = combined_instances(grown, labels, options.min_pixels)
         clock.lap("instances")
         bottoms = resting_heights(labels, geometry)
@@ -159,15 +170,19 @@ def _main_parts(labels: np.ndarray, count: int) -> np.ndarray:
 def combined_instances(geometric: np.ndarray, learned: np.ndarray, min_pixels: int) -> np.ndarray:
     """The geometric module's instances (H, W) int, split where the network sees several objects in
     one and joined where it sees one object in several that touch; `learned` (H, W) int is
-    `instance_map`'s. A geometric instance holding at least SPLIT_SHARE of its pixels (and
-    `min_pixels`) in each of two or more network instances is split between them (its other pixels
-    go to the nearest); touching geometric instances that one network instance covers for
-    JOIN_SHARE of each are joined. What the network does not see stays as the geometric module cut it:
-    depth steps, creases and colour edges hold on real frames where a network trained on synthetic
-    scenes may merge objects apart or miss them."""
+    `instance_map`'s.
+
+    A network instance is a part of a geometric one when it holds SPLIT_SHARE of its pixels, or lies
+    in it for OWN_SHARE of its own (and `min_pixels` either way); what no part covers is one more part
+    when its body (the rest opened by 5 x 5 pixels) is as large. A geometric instance of two or more
+    parts is split between them (its other pixels go to the nearest part); touching geometric
+    instances that one network instance covers for JOIN_SHARE of each are joined. What the network does
+    not see stays as the geometric module cut it: depth steps, creases and colour edges hold on real
+    frames, where a network trained on synthetic scenes may merge objects apart or miss them."""
     out = np.zeros_like(geometric, dtype=np.int32)
     count = 0
     owner_of: dict[int, int] = {}  # geometric instance -> the network instance covering it (joins)
+    learned_sizes = np.bincount(learned.ravel())
     for index, window in enumerate(ndimage.find_objects(geometric), start=1):
         if window is None:
             continue
@@ -175,16 +190,19 @@ def combined_instances(geometric: np.ndarray, learned: np.ndarray, min_pixels: i
         inside = learned[window][mine]
         area = int(mine.sum())
         labels, counts = np.unique(inside[inside > 0], return_counts=True)
-        sizes = np.bincount(learned[window].ravel(), minlength=int(learned.max()) + 1)[labels]
         # a network instance is a part of this one when it holds a good share of it, or lies in it
-        share = (counts >= SPLIT_SHARE * area) | (counts >= OWN_SHARE * np.bincount(learned.ravel())[labels])
+        share = (counts >= SPLIT_SHARE * area) | (counts >= OWN_SHARE * learned_sizes[labels])
         parts = labels[share & (counts >= min_pixels)]
         rest = mine & ~np.isin(learned[window], parts)
-        whole_rest = rest.sum() >= max(SPLIT_SHARE * area, min_pixels)
+        # what no part covers is one more object when it is a body, not the parts' thin fringe
+        core = ndimage.binary_opening(rest, np.ones((5, 5), bool))
+        pieces_of_rest, found = ndimage.label(core)
+        largest = np.bincount(pieces_of_rest.ravel())[1:].max() if found else 0
+        whole_rest = bool(largest >= max(SPLIT_SHARE * area, min_pixels))
         if len(parts) + whole_rest >= 2:
             pieces = np.where(mine & ~rest, learned[window], 0)
             if whole_rest:
-                pieces[rest] = -1  # what no part covers is one more object
+                pieces[core] = -1
             _, (rows, cols) = ndimage.distance_transform_edt(pieces == 0, return_indices=True)
             nearest = pieces[rows, cols]
             for part in [*parts, -1][: len(parts) + whole_rest]:
@@ -235,8 +253,10 @@ def resting_heights(labels: np.ndarray, geometry: SceneGeometry) -> dict[int, fl
     height. labels : (H, W) int as `instance_map`."""
     g = geometry
     u, v = plane_basis(g.plane[:3])
-    valid = g.valid
-    points, heights, owners = g.points[valid], g.height[valid], labels[valid]
+    # every other pixel each way: still several to a footprint cell at the working distances
+    step = (slice(None, None, RESTING_STRIDE), slice(None, None, RESTING_STRIDE))
+    valid = g.valid[step]
+    points, heights, owners = g.points[step][valid], g.height[step][valid], labels[step][valid]
     if not (owners > 0).any():
         return {}
     cells = np.floor(np.column_stack([points @ u, points @ v]) / FOOTPRINT_CELL_M).astype(np.int64)
