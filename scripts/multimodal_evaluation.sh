@@ -47,16 +47,15 @@ detection_columns = ["instance_recall", "instance_mask_iou", "recall", "iou3d_me
                      "adds_median_m", "time_median_s"]
 columns = ["success_rate", "physics_success_rate", "physics_n", "physics_main_failure", "object_coverage", "time_median_s", "time_p95_s", "n_two_finger", "n_suction",
            "n_double_suction", "n_double_object_suction", "n_magnetic", "objects_magnetic", "no_grasp"]
-print(f"{'run':22s} " + " ".join(f"{c[:12]:>12s}" for c in columns))
-for report in sorted(Path(sys.argv[1]).glob("*/report.json")):
-    for row in json.loads(report.read_text())["rows"]:
-        if row["kind"] == "grasps":
-            cells = [row.get(c) for c in columns]
-            print(f"{report.parent.name:22s} " + " ".join(f"{v:12.3f}" if isinstance(v, float) else f"{v!s:>12s}" for v in cells))
-print(f"\n{'detections':22s} " + " ".join(f"{c[:12]:>12s}" for c in detection_columns))
-for report in sorted(Path(sys.argv[1]).glob("*-detections/report.json")):
-    for row in json.loads(report.read_text())["rows"]:
-        if row["kind"] == "detections":
-            cells = [row.get(c) for c in detection_columns]
-            print(f"{report.parent.name:22s} " + " ".join(f"{v:12.3f}" if isinstance(v, float) else f"{v!s:>12s}" for v in cells))
+def table(title, reports, kind, names):
+    print(f"{title:22s} " + " ".join(f"{c[:12]:>12s}" for c in names))
+    for report in reports:
+        for row in json.loads(report.read_text())["rows"]:
+            if row["kind"] == kind:
+                cells = [row.get(c) for c in names]
+                print(f"{report.parent.name:22s} " + " ".join(f"{v:12.3f}" if isinstance(v, float) else f"{v!s:>12s}" for v in cells))
+folder = Path(sys.argv[1])
+table("run", sorted(folder.glob("*/report.json")), "grasps", columns)
+print()
+table("detections", sorted(folder.glob("*-detections/report.json")), "detections", detection_columns)
 PY

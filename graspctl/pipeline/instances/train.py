@@ -5,6 +5,7 @@ fixed; a checkpoint is written after every epoch and `resume` continues from it.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -12,10 +13,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from graspctl.core.capture import Capture
 from graspctl.errors import InputError
-from graspctl.io.atomic import atomic_path
-from graspctl.io.source_base import every_capture
-from graspctl.io.sources import open_captures
 from graspctl.pipeline.instances.model import SCHEMA, InstanceNet
 from graspctl.pipeline.instances.samples import InstanceSample, label_source
 from graspctl.pipeline.msc.net.checkpoint import SCHEMA as MSC_SCHEMA
@@ -23,7 +22,14 @@ from graspctl.pipeline.msc.net.checkpoint import read_checkpoint, save_checkpoin
 from graspctl.pipeline.msc.net.model import NetConfig
 from graspctl.pipeline.msc.net.regions import decode_regions
 from graspctl.pipeline.msc.net.targets import mask_loss
-from graspctl.pipeline.msc.net.train import Progress, one_cycle_optimiser, seed_everything, shuffled_batches
+from graspctl.pipeline.msc.net.train import (
+    Progress,
+    cached_samples,
+    one_cycle_optimiser,
+    seed_everything,
+    shuffled_batches,
+    take_step,
+)
 
 COLOUR_CHANNELS = 3  # the first channels of `network_input`
 
@@ -103,11 +109,7 @@ def train_segmenter(
             loss, _ = mask_loss(
                 prototypes.cpu(), [o.cpu() for o in outputs], [s.regions() for s in chosen], rng
             )
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
-            schedule.step()
-            losses.append(loss.item())
+            losses.append(take_step(loss, optimizer, schedule))
             progress.on_step("segment", step + 1, steps_per_epoch)
         record = {"stage": "segment", "epoch": epoch + 1, "train_loss": float(np.mean(losses))}
         record |= validate(model, validation, device)
@@ -160,36 +162,9 @@ def _samples(
     datasets: list[Path], checkpoint: Path, config: NetConfig, progress: Progress
 ) -> list[InstanceSample]:
     """Labelled samples of every dataset, cached beside the checkpoint."""
-    cache = checkpoint.with_name(checkpoint.name + ".samples.pt")
     key = {"datasets": [str(d.resolve()) for d in datasets], "config": config.to_dict()}
-    cached = _read_cache(cache, key) if cache.is_file() else None
-    if cached is not None:
-        return cached
-    samples: list[InstanceSample] = []
-    for dataset in datasets:
-        if not dataset.exists():
-            raise InputError(dataset, "dataset not found")
-        source = open_captures(dataset)
-        try:
-            samples += label_source(every_capture(source), config, progress.on_label)
-        except ValueError as err:
-            raise InputError(dataset, str(err)) from None
-        finally:
-            source.close()
-    if len(samples) < 2:
-        raise InputError(datasets[0], "too few captures to train on (need at least two)")
-    with atomic_path(cache) as temporary:
-        torch.save({"key": key, "samples": [s.to_plain() for s in samples]}, temporary)
-    return samples
 
+    def label(captures: Iterator[Capture]) -> list[InstanceSample]:
+        return label_source(captures, config, progress.on_label)
 
-def _read_cache(cache: Path, key: dict) -> list[InstanceSample] | None:
-    """The cached samples when made for `key`, else None. Loaded weights-only: a planted cache cannot
-    run code."""
-    try:
-        stored = torch.load(cache, map_location="cpu", weights_only=True)
-        if not isinstance(stored, dict) or stored.get("key") != key:
-            return None
-        return [InstanceSample.from_plain(d) for d in stored["samples"]]
-    except Exception:  # torch raises many kinds for a file that is not its archive; a bad entry too
-        return None
+    return cached_samples(datasets, checkpoint, key, label, InstanceSample.from_plain)

@@ -7,14 +7,15 @@ from __future__ import annotations
 
 import os
 import random
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 import torch
 
+from graspctl.core.capture import Capture
 from graspctl.errors import InputError
 from graspctl.grippers.spec import GripperSpec
 from graspctl.io.atomic import atomic_path
@@ -30,6 +31,13 @@ from graspctl.pipeline.msc.net.samples import Sample, label_source
 from graspctl.pipeline.msc.net.targets import decode_grasps, grasp_box_in_window, grasp_loss, mask_loss
 
 STAGES = ("mask", "grasp")
+
+
+class Plain(Protocol):
+    def to_plain(self) -> dict: ...
+
+
+PlainSample = TypeVar("PlainSample", bound=Plain)  # a training sample that caches as plain data
 
 
 @dataclass(frozen=True)
@@ -125,22 +133,46 @@ def _samples(
 ) -> list[Sample]:
     """Labelled samples of every dataset, cached beside the checkpoint (labelling runs the geometric
     planner)."""
-    cache = checkpoint.with_name(checkpoint.name + ".samples.pt")
     named = [str(d.resolve()) for d in datasets]
     key = {
         "dataset": named[0] if len(named) == 1 else named,
         "gripper": gripper.name,
         "config": config.to_dict(),
     }
-    cached = _read_cache(cache, key) if cache.is_file() else None
-    if cached is not None:
-        return cached
-    samples: list[Sample] = []
     planner = MscPlanner(gripper, MscOptions())
+
+    def label(captures: Iterator[Capture]) -> list[Sample]:
+        return label_source(captures, planner, config, progress.on_label)
+
+    return cached_samples(datasets, checkpoint, key, label, Sample.from_plain)
+
+
+def cached_samples(
+    datasets: list[Path],
+    checkpoint: Path,
+    key: dict,
+    label: Callable[[Iterator[Capture]], list[PlainSample]],
+    from_plain: Callable[[dict], PlainSample],
+) -> list[PlainSample]:
+    """The training samples of `datasets` (their captures pooled, each labelled by `label`), read from
+    the cache beside `checkpoint` when it was made for `key`, else labelled and cached there. The cache
+    holds plain data only and is loaded weights-only, so that a planted cache cannot run code; one
+    that does not load is labelled again."""
+    cache = checkpoint.with_name(checkpoint.name + ".samples.pt")
+    if cache.is_file():
+        try:
+            stored = torch.load(cache, map_location="cpu", weights_only=True)
+            if isinstance(stored, dict) and stored.get("key") == key:
+                return [from_plain(d) for d in stored["samples"]]
+        except Exception:  # torch raises many kinds for a file that is not its archive; a bad entry too
+            pass
+    samples: list[PlainSample] = []
     for dataset in datasets:
+        if not dataset.exists():
+            raise InputError(dataset, "dataset not found")
         source = open_captures(dataset)
         try:
-            samples += label_source(every_capture(source), planner, config, progress.on_label)
+            samples += label(every_capture(source))
         except ValueError as err:
             raise InputError(dataset, str(err)) from None
         finally:
@@ -150,18 +182,6 @@ def _samples(
     with atomic_path(cache) as temporary:
         torch.save({"key": key, "samples": [s.to_plain() for s in samples]}, temporary)
     return samples
-
-
-def _read_cache(cache: Path, key: dict) -> list[Sample] | None:
-    """The cached samples when the cache was made for `key`, else None (they are then labelled again).
-    Loaded weights-only, so that a planted cache cannot run code."""
-    try:
-        stored = torch.load(cache, map_location="cpu", weights_only=True)
-        if not isinstance(stored, dict) or stored.get("key") != key:
-            return None
-        return [Sample.from_plain(d) for d in stored["samples"]]
-    except Exception:  # torch raises many kinds for a file that is not its archive; a bad entry too
-        return None
 
 
 def shuffled_batches(count: int, size: int, rng: np.random.Generator) -> list[np.ndarray]:
@@ -183,6 +203,17 @@ def one_cycle_optimiser(
         optimizer.load_state_dict(state["optimizer"]["optimizer"])
         schedule.load_state_dict(state["optimizer"]["schedule"])
     return optimizer, schedule
+
+
+def take_step(
+    loss: torch.Tensor, optimizer: torch.optim.Optimizer, schedule: torch.optim.lr_scheduler.LRScheduler
+) -> float:
+    """One optimisation step on `loss` (gradients, the optimiser, the schedule); the loss's value."""
+    optimizer.zero_grad()
+    loss.backward()
+    optimizer.step()
+    schedule.step()
+    return loss.item()
 
 
 def _end_epoch(
@@ -237,11 +268,7 @@ def _train_masks(
             loss, _ = mask_loss(
                 prototypes.cpu(), [o.cpu() for o in outputs], [s.regions() for s in chosen], rng
             )
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
-            schedule.step()
-            losses.append(loss.item())
+            losses.append(take_step(loss, optimizer, schedule))
             progress.on_step("mask", step + 1, steps_per_epoch)
         figures = validate_masks(model, validation, device)
         _end_epoch(
@@ -353,11 +380,7 @@ def _train_grasps(
             index = torch.from_numpy(batch)
             raw = [head(f[index].to(device)).cpu() for f in features]
             loss, _ = grasp_loss(raw, [b[index] for b in boxes], priors, period)
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
-            schedule.step()
-            losses.append(loss.item())
+            losses.append(take_step(loss, optimizer, schedule))
             progress.on_step("grasp", step + 1, steps_per_epoch)
         figures = validate_grasps(head, held_features, held_boxes, priors, period, device)
         _end_epoch(
