@@ -18,7 +18,7 @@ from graspctl.errors import InputError
 from graspctl.pipeline.instances.model import SCHEMA, InstanceNet
 from graspctl.pipeline.instances.options import NetSegmentOptions
 from graspctl.pipeline.instances.train import COLOUR_CHANNELS
-from graspctl.pipeline.msc.net.checkpoint import read_checkpoint
+from graspctl.pipeline.msc.net.checkpoint import read_checkpoint, resolve_device
 from graspctl.pipeline.msc.net.model import NetConfig
 from graspctl.pipeline.msc.net.regions import Regions, decode_regions
 from graspctl.pipeline.msc.net.samples import network_input
@@ -58,10 +58,7 @@ class NetSegmenter:
 
     def __init__(self, options: NetSegmentOptions | None = None) -> None:
         self.options = options = options or NetSegmentOptions()
-        device = options.device
-        if device == "auto":
-            device = "cuda" if torch.cuda.is_available() else "cpu"
-        self.device = device
+        self.device = device = resolve_device(options.device)
         data = read_segmenter_checkpoint(options)
         self.model = InstanceNet(NetConfig.from_dict(data["config"]))
         self.model.load_state_dict(data["state"])

@@ -16,9 +16,10 @@ import torch
 from graspctl.core.capture import Capture
 from graspctl.errors import InputError
 from graspctl.pipeline.instances.model import SCHEMA, InstanceNet
+from graspctl.pipeline.instances.options import NetSegmentOptions
 from graspctl.pipeline.instances.samples import InstanceSample, label_source
 from graspctl.pipeline.msc.net.checkpoint import SCHEMA as MSC_SCHEMA
-from graspctl.pipeline.msc.net.checkpoint import read_checkpoint, save_checkpoint
+from graspctl.pipeline.msc.net.checkpoint import read_checkpoint, resolve_device, save_checkpoint
 from graspctl.pipeline.msc.net.model import NetConfig
 from graspctl.pipeline.msc.net.regions import decode_regions
 from graspctl.pipeline.msc.net.targets import mask_loss
@@ -66,8 +67,7 @@ def train_segmenter(
     progress = progress or Progress()
     config = config or NetConfig()
     seed_everything(options.seed)
-    device = "cuda" if options.device == "auto" and torch.cuda.is_available() else options.device
-    device = "cpu" if device == "auto" else device
+    device = resolve_device(options.device)
     initial = None
     if start_from is not None and not (resume and checkpoint.is_file()):
         initial = read_checkpoint(start_from, (SCHEMA, MSC_SCHEMA), start_from, "segment")
@@ -141,14 +141,21 @@ def validate(model: InstanceNet, samples: list[InstanceSample], device: str) -> 
     """Loss and instance recall (the share of labelled objects that a detected region covers with IoU
     >= 0.5, at the mask head's resolution) on held-out samples."""
     model.eval()
+    found_at = NetSegmentOptions()  # the thresholds `segment --method net` decodes with
     rng = np.random.default_rng(0)
     losses, found, total = [], 0, 0
     for sample in samples:
         prototypes, outputs = model(sample.image.float()[None].to(device))
         loss, _ = mask_loss(prototypes.cpu(), [o.cpu() for o in outputs], [sample.regions()], rng)
         losses.append(float(loss))
-        regions = decode_regions(prototypes[0].cpu(), [o[0].cpu() for o in outputs], 0.3, 0.5, 60)
-        masks = regions.probabilities > 0.5
+        regions = decode_regions(
+            prototypes[0].cpu(),
+            [o[0].cpu() for o in outputs],
+            found_at.score_threshold,
+            found_at.nms_iou,
+            found_at.max_instances,
+        )
+        masks = regions.probabilities > found_at.mask_probability
         for k in range(len(sample.boxes)):
             true = sample.region_map == k + 1
             total += 1

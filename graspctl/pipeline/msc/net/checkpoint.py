@@ -19,6 +19,13 @@ SCHEMA = "graspctl.msc-net/1"
 PACKAGED = Path(__file__).resolve().parents[3] / "data" / "msc_net.pt"
 
 
+def resolve_device(device: str) -> str:
+    """`device` as torch names it: "auto" is the GPU when there is one, else the CPU."""
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    return device
+
+
 def plain(value: Any) -> Any:
     """`value` with numpy scalars and arrays turned into Python numbers and tensors, so that the file
     loads with `torch.load(weights_only=True)`, which admits only tensors and plain data."""

@@ -25,7 +25,7 @@ from graspctl.pipeline.msc.cups import (
     on_mask_ratios,
 )
 from graspctl.pipeline.msc.homography import feature_scale
-from graspctl.pipeline.msc.net.checkpoint import load_network
+from graspctl.pipeline.msc.net.checkpoint import load_network, resolve_device
 from graspctl.pipeline.msc.net.model import surface_grids, warp_features
 from graspctl.pipeline.msc.net.options import NetOptions
 from graspctl.pipeline.msc.net.regions import decode_regions
@@ -51,10 +51,7 @@ class NetPlanner:
     def __init__(self, gripper: GripperSpec, options: NetOptions | None = None) -> None:
         self.gripper, self.options = gripper, options or NetOptions()
         self.layout = CupLayout.of(gripper)
-        device = self.options.device
-        if device == "auto":
-            device = "cuda" if torch.cuda.is_available() else "cpu"
-        self.device = device
+        self.device = device = resolve_device(self.options.device)
         checkpoint = None if self.options.checkpoint is None else Path(self.options.checkpoint)
         self.model, meta = load_network(checkpoint, device)
         self.period = float(meta.get("theta_period", self.layout.symmetry_period()))

@@ -24,7 +24,7 @@ from graspctl.io.sources import open_captures
 from graspctl.pipeline.msc.cups import CupLayout
 from graspctl.pipeline.msc.geometric import MscOptions, MscPlanner
 from graspctl.pipeline.msc.homography import feature_scale
-from graspctl.pipeline.msc.net.checkpoint import read_checkpoint, save_checkpoint
+from graspctl.pipeline.msc.net.checkpoint import read_checkpoint, resolve_device, save_checkpoint
 from graspctl.pipeline.msc.net.model import MultipleCupSuctionNet, NetConfig, surface_grids, warp_features
 from graspctl.pipeline.msc.net.rotated_iou import rotated_iou
 from graspctl.pipeline.msc.net.samples import Sample, label_source
@@ -82,8 +82,7 @@ def train_msc_net(
     progress = progress or Progress()
     config = config or NetConfig()
     seed_everything(options.seed)
-    device = "cuda" if options.device == "auto" and torch.cuda.is_available() else options.device
-    device = "cpu" if device == "auto" else device
+    device = resolve_device(options.device)
     layout = CupLayout.of(gripper)
     samples = _samples(datasets, checkpoint, gripper, config, progress)
     order = np.random.default_rng(options.seed).permutation(len(samples))
