@@ -185,6 +185,48 @@ def test_only_points_over_the_tables_extent_can_be_objects():
     assert over_table(points, plane, largest_region(sliver))[100, 97]
 
 
+def test_the_row_extremes_span_the_whole_masks_convex_hull():
+    """An L of pixels (a 40-row bar 10 wide, and a 10-row foot 50 wide) with a hole and stray pixels:
+    the hull of each row's first and last pixel fills the same polygon as the hull of every pixel,
+    and is 2 points a row."""
+    import cv2
+
+    from graspctl.pipeline.segmentation import row_extremes
+
+    mask = np.zeros((60, 80), bool)
+    mask[5:45, 10:20] = True
+    mask[35:45, 10:60] = True
+    mask[20:25, 12:15] = False  # a hole changes nothing
+    mask[50, 70] = mask[2, 3] = True  # strays are hull vertices
+    extremes = row_extremes(mask)
+    assert extremes.shape == (2 * 42, 2)
+    rows, cols = np.nonzero(mask)
+    every = np.column_stack([cols, rows]).astype(np.int32)
+    filled = [np.zeros(mask.shape, np.uint8) for _ in range(2)]
+    cv2.fillConvexPoly(filled[0], cv2.convexHull(extremes), 1)
+    cv2.fillConvexPoly(filled[1], cv2.convexHull(every), 1)
+    assert np.array_equal(filled[0], filled[1]) and filled[0][mask].all()
+
+
+def test_normals_of_a_tilted_plane_face_the_camera():
+    """Points of the plane z = 1 + 0.5 x seen from the origin: its unit normal (-0.5, 0, 1) / 1.118,
+    turned towards the camera (negative z), whichever way round the tangents are given; NaN where a
+    tangent is unknown."""
+    from graspctl.core.camera import facing_normals
+
+    x, y = np.meshgrid(np.linspace(-0.2, 0.2, 9), np.linspace(-0.1, 0.1, 5))
+    points = np.stack([x, y, 1 + 0.5 * x], axis=-1)
+    along_cols, along_rows = np.zeros_like(points), np.zeros_like(points)
+    along_cols[:, 1:-1] = points[:, 2:] - points[:, :-2]
+    along_rows[1:-1] = points[2:] - points[:-2]
+    along_rows[0] = np.nan
+    expected = np.array([0.5, 0.0, -1.0]) / np.sqrt(1.25)
+    for first, second in ((along_cols, along_rows), (along_rows, along_cols)):
+        normals = facing_normals(first, second, points)
+        assert np.allclose(normals[1:-1, 1:-1], expected)
+        assert np.isnan(normals[0]).all()
+
+
 def test_the_robot_coming_into_view_is_no_object_on_the_real_dexnet_frame():
     """Dex-Net's clutter frame 0: the robot's hardware stands along the bottom edge, 15 cm above the
     board, entering the view from beyond it. The right-hand part reaches past the board's extent and

@@ -98,3 +98,21 @@ def _padded(values: np.ndarray, size: int = 8) -> np.ndarray:
     out = np.zeros(max(size, values.size))
     out[: values.size] = values
     return out
+
+
+def facing_normals(
+    along_cols: np.ndarray, along_rows: np.ndarray, points: np.ndarray, eps: float = 0.0
+) -> np.ndarray:
+    """Unit surface normals (h, w, 3) of an image's point grid, turned to face the camera at the
+    origin: the cross product of the surface's tangents along the image's columns and rows
+    `along_cols`, `along_rows` (h, w, 3), normalised (the length plus `eps`), flipped where it points
+    away from the camera as seen from `points` (h, w, 3). NaN where a tangent is unknown, and where a
+    zero-length normal meets `eps` = 0."""
+    (ux, uy, uz), (vx, vy, vz) = np.moveaxis(along_cols, -1, 0), np.moveaxis(along_rows, -1, 0)
+    normals = np.stack([uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx], axis=-1)
+    nx, ny, nz = np.moveaxis(normals, -1, 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        normals /= (np.sqrt(nx * nx + ny * ny + nz * nz) + eps)[..., None]
+        away = np.einsum("hwk,hwk->hw", normals, points) > 0
+    np.negative(normals, out=normals, where=away[..., None])
+    return normals

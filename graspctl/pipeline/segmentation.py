@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
+from graspctl.core.camera import facing_normals
 from graspctl.core.capture import Capture
 from graspctl.core.cuboid import Cuboid
 from graspctl.core.detection import Detection
@@ -153,34 +154,42 @@ def detections_from_labels(
     resting on another object, the height of their own lower face above the table (else the table)."""
     g = geometry
     detections: list[Detection] = []
-    for index in range(1, int(labels.max()) + 1):
-        mask = labels == index
+    for index, window in enumerate(ndimage.find_objects(labels), start=1):
+        if window is None:
+            continue
+        mine = labels[window] == index
+        height = g.height[window]
         # geometry from pixels measured above the table (the mask also covers bridged dropouts and the
         # smoothing's fringe); the lower quarter of the object's height is left to the side walls
-        measured = mask & g.valid & (g.height > g.threshold)
+        measured = mine & g.valid[window] & (height > g.threshold)
         # pixels at a depth step mix the two surfaces (flying pixels): they float behind the object,
         # and its footprint would reach back along the camera's rays
-        if (measured & g.steady).sum() >= options.min_pixels:
-            measured &= g.steady
+        steady = measured & g.steady[window]
+        if steady.sum() >= options.min_pixels:
+            measured = steady
         if measured.sum() < options.min_pixels:
             continue
-        if g.support is not None and (mask & g.support).sum() < options.support_share * mask.sum():
+        area = mine.sum()
+        if g.support is not None and (mine & g.support[window]).sum() < options.support_share * area:
             continue  # beside the table, not on it: the robot, shelves, the floor
+        mask = np.zeros(labels.shape, bool)
+        mask[window] = mine
         if (
             g.beyond is not None
             and at_image_border(mask, options.border_px)
             and _reaches(mask, g.beyond, options)
         ):
             continue  # comes into view from beyond the table's edge and over it: the robot's own arm
-        if capture.workspace_mask is not None and (mask & capture.workspace_mask).sum() < 0.5 * mask.sum():
+        workspace = capture.workspace_mask
+        if workspace is not None and (mine & workspace[window]).sum() < 0.5 * area:
             continue  # outside the workspace the recording declares
-        top = np.percentile(g.height[measured], 98)
-        measured &= g.height > 0.25 * top
+        top = np.percentile(height[measured], 98)
+        measured &= height > 0.25 * top
         detection = _detection(
             str(len(detections)),
-            g.points[measured],
-            g.height[measured],
-            g.normals[measured],
+            g.points[window][measured],
+            height[measured],
+            g.normals[window][measured],
             mask,
             g.plane,
             capture,
@@ -214,9 +223,13 @@ def fit_table_plane(
         normals, offsets = normals[level], offsets[level]
     if len(normals) == 0:
         raise ValueError("no table plane found")
-    inliers = np.abs(sample @ normals.T + offsets) < options.plane_threshold_m
-    best = int(np.argmax(inliers.sum(axis=0)))
-    members = sample[inliers[:, best]]
+    # inliers counted in single precision for every hypothesis (it can only reorder hypotheses whose
+    # counts differ by a point or two), the winner's found in double
+    distance = sample.astype(np.float32) @ normals.T.astype(np.float32)
+    distance += offsets.astype(np.float32)
+    np.abs(distance, out=distance)
+    best = int(np.argmax(np.count_nonzero(distance < options.plane_threshold_m, axis=0)))
+    members = sample[np.abs(sample @ normals[best] + offsets[best]) < options.plane_threshold_m]
     center = members.mean(axis=0)
     normal = np.linalg.svd(members - center, full_matrices=False)[2][2]
     if normal @ normals[best] < 0:
@@ -272,8 +285,10 @@ def instance_labels(
     labels = _merge_convex(regions, points, normals, options)
     missing = above & (labels == 0)
     if missing.any() and labels.max() > 0:
-        _, (rows, cols) = ndimage.distance_transform_edt(labels == 0, return_indices=True)
-        labels[missing] = labels[rows[missing], cols[missing]]
+        window = ndimage.find_objects(above.astype(np.uint8))[0]  # holds every labelled pixel
+        crop, gaps = labels[window], missing[window]
+        _, (rows, cols) = ndimage.distance_transform_edt(crop == 0, return_indices=True)
+        crop[gaps] = crop[rows[gaps], cols[gaps]]
     return labels
 
 
@@ -285,12 +300,7 @@ def _normals(points: np.ndarray) -> np.ndarray:
     dv = np.zeros_like(smooth)
     du[:, 1:-1] = smooth[:, 2:] - smooth[:, :-2]
     dv[1:-1] = smooth[2:] - smooth[:-2]
-    normals = np.cross(du, dv)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        normals /= np.linalg.norm(normals, axis=-1, keepdims=True)
-        facing = np.einsum("hwk,hwk->hw", normals, smooth) > 0
-    normals[facing] *= -1
-    return normals
+    return facing_normals(du, dv, smooth)
 
 
 def _depth_steps(depth: np.ndarray, options: SegmentOptions) -> np.ndarray:
@@ -328,22 +338,19 @@ def _merge_convex(
 ) -> np.ndarray:
     """Union of neighbouring regions whose junction is convex (LCCP's criterion on region centroids and
     mean normals: (n_a - n_b) . (x_a - x_b) > 0), when they touch in 3-D across the cut."""
-    inverse: np.ndarray = np.unique(regions, return_inverse=True)[1]
-    regions = inverse.reshape(points.shape[0], points.shape[1])
+    present = np.bincount(regions.ravel()) > 0
+    regions = (np.cumsum(present) - 1)[regions]  # numbered 0, 1, ... without gaps, in the same order
     count = int(regions.max()) + 1
     if count <= 2:
         return regions.astype(np.int32)
     flat = regions.ravel()
     finite = np.isfinite(points[..., 2]).ravel() & np.isfinite(normals[..., 0]).ravel() & (flat > 0)
-    weights = np.bincount(flat[finite], minlength=count).astype(float)[:, None]
+    owners = flat[finite]
+    weights = np.bincount(owners, minlength=count).astype(float)[:, None]
     safe = np.maximum(weights, 1)
-    centroid = (
-        np.stack([np.bincount(flat[finite], points.reshape(-1, 3)[finite, k], count) for k in range(3)], 1)
-        / safe
-    )
-    normal: np.ndarray = np.stack(
-        [np.bincount(flat[finite], normals.reshape(-1, 3)[finite, k], count) for k in range(3)], 1
-    )
+    seen_points, seen_normals = points.reshape(-1, 3)[finite], normals.reshape(-1, 3)[finite]
+    centroid = np.stack([np.bincount(owners, seen_points[:, k], count) for k in range(3)], 1) / safe
+    normal: np.ndarray = np.stack([np.bincount(owners, seen_normals[:, k], count) for k in range(3)], 1)
     normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-9)
     pairs = set()
     gap = options.merge_gap_px
@@ -363,10 +370,11 @@ def _merge_convex(
             if dc >= 0
             else points[dr:, : regions.shape[1] + dc]
         )
+        touching = (a > 0) & (b > 0) & (a != b)
         with np.errstate(invalid="ignore"):
-            close = np.linalg.norm(pa - pb, axis=-1) < options.merge_distance_m
-        touching = (a > 0) & (b > 0) & (a != b) & close
-        pairs |= set(zip(a[touching].tolist(), b[touching].tolist(), strict=True))
+            gaps = np.linalg.norm(pa[touching] - pb[touching], axis=-1)
+        close = gaps < options.merge_distance_m
+        pairs |= set(zip(a[touching][close].tolist(), b[touching][close].tolist(), strict=True))
     parent = list(range(count))
 
     def root(i: int) -> int:
@@ -453,24 +461,26 @@ def over_table(points: np.ndarray, plane: np.ndarray, region: np.ndarray | None)
     if region is None:
         return np.ones(points.shape[:2], bool)
     u, v = plane_basis(plane[:3])
-    flat = np.stack([points @ u, points @ v], axis=-1)  # (H, W, 2): the position along the table
-    cells = np.floor(flat / FOOTPRINT_CELL_M)
-    hull_cells = cells[region]
-    hull_cells = hull_cells[np.isfinite(hull_cells).all(axis=1)]
-    low = hull_cells.min(axis=0)
-    size = (hull_cells.max(axis=0) - low + 1).astype(int)
-    grid = np.zeros((size[1], size[0]), np.uint8)
-    hull = cv2.convexHull((hull_cells - low).astype(np.int32))
-    cv2.fillConvexPoly(grid, hull, 1)
+    # each pixel's cell along the table, in cells of FOOTPRINT_CELL_M: (H, W) each, NaN unknown
+    col = np.floor((points @ u) / FOOTPRINT_CELL_M)
+    row = np.floor((points @ v) / FOOTPRINT_CELL_M)
+    known = np.isfinite(col) & np.isfinite(row)
+    on_table = region & known
+    table_cols, table_rows = col[on_table], row[on_table]
+    low_col, low_row = table_cols.min(), table_rows.min()
+    width = int(table_cols.max() - low_col) + 1
+    height = int(table_rows.max() - low_row) + 1
+    seen = np.zeros((height, width), bool)
+    seen[(table_rows - low_row).astype(int), (table_cols - low_col).astype(int)] = True
+    hull = np.zeros((height, width), np.uint8)
+    cv2.fillConvexPoly(hull, cv2.convexHull(row_extremes(seen)), 1)
     margin = round(FOOTPRINT_MARGIN_M / FOOTPRINT_CELL_M)
-    eroded = cv2.erode(grid, np.ones((2 * margin + 1, 2 * margin + 1), np.uint8), borderValue=0)
-    grid = eroded if eroded.any() else grid  # a table seen as a sliver keeps its whole extent
+    eroded = cv2.erode(hull, np.ones((2 * margin + 1, 2 * margin + 1), np.uint8), borderValue=0)
+    extent = (eroded if eroded.any() else hull).astype(bool)  # a sliver of table keeps its whole extent
     with np.errstate(invalid="ignore"):
-        index = cells - low
-        inside = np.isfinite(index).all(axis=-1) & (index >= 0).all(axis=-1) & (index < size).all(axis=-1)
-    cols = np.where(inside, index[..., 0], 0).astype(int)
-    rows = np.where(inside, index[..., 1], 0).astype(int)
-    return inside & grid[rows, cols].astype(bool)
+        cols, rows = col - low_col, row - low_row
+        inside = known & (cols >= 0) & (rows >= 0) & (cols < width) & (rows < height)
+    return inside & extent[np.where(inside, rows, 0).astype(int), np.where(inside, cols, 0).astype(int)]
 
 
 def table_support(region: np.ndarray | None) -> np.ndarray | None:
@@ -480,10 +490,17 @@ def table_support(region: np.ndarray | None) -> np.ndarray | None:
     if region is None:
         return None
     support = np.zeros(region.shape, np.uint8)
-    rows, cols = np.nonzero(region)
-    hull = cv2.convexHull(np.column_stack([cols, rows]).astype(np.int32))
-    cv2.fillConvexPoly(support, hull, 1)
+    cv2.fillConvexPoly(support, cv2.convexHull(row_extremes(region)), 1)
     return support.astype(bool)
+
+
+def row_extremes(mask: np.ndarray) -> np.ndarray:
+    """The first and last true pixel of each row of `mask` (H, W) bool, as (n, 2) int32 (column, row):
+    the points whose convex hull is the whole mask's (every vertex of the hull is one of them)."""
+    rows = np.flatnonzero(mask.any(axis=1))
+    first = mask[rows].argmax(axis=1)
+    last = mask.shape[1] - 1 - mask[rows, ::-1].argmax(axis=1)
+    return np.concatenate([np.column_stack([first, rows]), np.column_stack([last, rows])]).astype(np.int32)
 
 
 def _reaches(mask: np.ndarray, beyond: np.ndarray, options: SegmentOptions) -> bool:

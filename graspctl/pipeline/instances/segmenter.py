@@ -192,7 +192,9 @@ def combined_instances(geometric: np.ndarray, learned: np.ndarray, min_pixels: i
         parts = labels[share & (counts >= min_pixels)]
         rest = mine & ~np.isin(learned[window], parts)
         # what no part covers is one more object when it is a body, not the parts' thin fringe
-        core = ndimage.binary_opening(rest, np.ones((5, 5), bool))
+        core = cv2.morphologyEx(
+            rest.astype(np.uint8), cv2.MORPH_OPEN, np.ones((5, 5), np.uint8), borderValue=0
+        ).astype(bool)
         pieces_of_rest, found = ndimage.label(core)
         largest = np.bincount(pieces_of_rest.ravel())[1:].max() if found else 0
         whole_rest = bool(largest >= max(SPLIT_SHARE * area, min_pixels))

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from graspctl.core.camera import CameraIntrinsics
+from graspctl.core.camera import CameraIntrinsics, facing_normals
 from graspctl.pipeline.msc.homography import SurfaceView
 
 
@@ -60,11 +60,7 @@ def pixel_normals(points: np.ndarray) -> np.ndarray:
     right = np.zeros_like(points) * np.nan
     down[1:-1] = points[2:] - points[:-2]
     right[:, 1:-1] = points[:, 2:] - points[:, :-2]
-    normals = np.cross(right, down)
-    normals /= np.linalg.norm(normals, axis=-1, keepdims=True) + 1e-12
-    flip = np.einsum("hwc,hwc->hw", normals, points) > 0
-    normals[flip] *= -1
-    return normals
+    return facing_normals(right, down, points, eps=1e-12)
 
 
 def fit_plane(
