@@ -154,6 +154,28 @@ def test_the_batched_rigid_fit_recovers_known_motions():
     assert np.allclose(np.linalg.det(found_rotations), 1.0)
 
 
+def test_the_distance_field_answers_as_a_tree_does_to_a_voxel():
+    """Points off a random cloud: the field's distance to the nearest cloud point is a tree's within a
+    voxel's diagonal (the query and the cloud point each lie somewhere in their voxels), capped; its
+    nearest point is at most two diagonals farther than the true nearest; off the grid: the cap, -1."""
+    from graspctl.pipeline.pose_estimation import DistanceField
+
+    rng = np.random.default_rng(4)
+    cloud = rng.uniform(-0.05, 0.05, (300, 3))
+    field = DistanceField.around(cloud, 0.002, 0.02)
+    queries = rng.uniform(-0.07, 0.07, (2000, 3))
+    distance, nearest = field.query(queries, 0.015)
+    exact = cKDTree(cloud).query(queries)[0]
+    diagonal = 0.002 * np.sqrt(3)
+    assert np.all(np.abs(distance - np.minimum(exact, 0.015)) <= diagonal + 1e-6)
+    found = nearest >= 0
+    assert found.mean() > 0.9
+    chosen = np.linalg.norm(cloud[nearest[found]] - queries[found], axis=1)
+    assert np.all(chosen <= exact[found] + 2 * diagonal)
+    far, none = field.query(np.array([[1.0, 0.0, 0.0]]), 0.015)
+    assert far[0] == 0.015 and none[0] == -1
+
+
 @pytest.mark.parametrize("folder_kind", ["mesh files", "ycb folders"])
 def test_the_library_reads_mesh_folders_and_ycb_folders(tmp_path, folder_kind):
     if folder_kind == "mesh files":

@@ -91,7 +91,7 @@ class PoseModel:
 @dataclass(frozen=True)
 class DistanceField:
     """Distance to the nearest of some points (n, 3), and which one it is, on a voxel grid around them:
-    lookups for many points at once without a tree (exact to half a voxel)."""
+    lookups for many points at once without a tree (true to a voxel's diagonal)."""
 
     origin: np.ndarray  # (3,) the first voxel's corner
     voxel_m: float
@@ -114,13 +114,12 @@ class DistanceField:
     def query(self, points: np.ndarray, cap: float) -> tuple[np.ndarray, np.ndarray]:
         """(m,) distances of points (m, 3) to the nearest point, at most `cap` (off the grid: `cap`), and
         (m,) that point's index (-1 off the grid)."""
-        cells = np.floor((points - self.origin) / self.voxel_m).astype(np.int64)
-        inside = np.all((cells >= 0) & (cells < self.distance.shape), axis=1)
-        distance = np.full(len(points), cap)
-        nearest = np.full(len(points), -1, np.int64)
-        chosen = tuple(cells[inside].T)
-        distance[inside] = np.minimum(self.distance[chosen], cap)
-        nearest[inside] = self.nearest[chosen]
+        x, y, z = np.floor((points - self.origin) / self.voxel_m).astype(np.int64).T
+        size_x, size_y, size_z = self.distance.shape
+        inside = (x >= 0) & (x < size_x) & (y >= 0) & (y < size_y) & (z >= 0) & (z < size_z)
+        cell = np.where(inside, (x * size_y + y) * size_z + z, 0)
+        distance = np.where(inside, np.minimum(self.distance.ravel()[cell], cap), cap)
+        nearest = np.where(inside, self.nearest.ravel()[cell], -1)
         return distance, nearest
 
 
@@ -332,14 +331,16 @@ def _estimate_one(
     import open3d as o3d
 
     scene = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points)).voxel_down_sample(options.voxel_m)
-    seen = _seen_extents(np.asarray(scene.points))
+    seen_points = np.asarray(scene.points)
+    seen = _seen_extents(seen_points)
+    seen_field = seen_distances(seen_points)
     window = _window(pixels, capture.depth.shape, margin=20)
     rotations = _grid(options.orientation_steps)
     hypotheses = []
     for model in library.models.values():
         if np.any(seen > np.sort(model.box_extents)[::-1] * options.size_margin + 2 * options.voxel_m):
             continue  # the detection shows more than this model holds
-        found = coarse_fit(model, np.asarray(scene.points), rotations, options)
+        found = coarse_fit(model, seen_points, rotations, options, seen_field)
         hypotheses.append((float(found[2][0]), model.name, found))
     # only the models whose hypotheses come nearest the points are refined and verified
     hypotheses.sort(key=lambda h: h[0])
@@ -398,7 +399,7 @@ def _refine(
                 scale * options.voxel_m,
                 transform,
                 registration.TransformationEstimationPointToPlane(),
-                registration.ICPConvergenceCriteria(max_iteration=30),
+                registration.ICPConvergenceCriteria(max_iteration=ICP_ITERATIONS),
             ).transformation
         pose = np.linalg.inv(np.asarray(transform))
         score = verify(model, pose, capture, pixels, window, options)
@@ -410,8 +411,20 @@ def _refine(
     return best
 
 
+def seen_distances(seen: np.ndarray) -> DistanceField:
+    """The distance field of a detection's points (n, 3), out to `COARSE_CAP_M` around them, at
+    `FIELD_VOXEL_M` or coarser for a large detection (at most about `SEEN_FIELD_CELLS` voxels)."""
+    span = float(np.ptp(seen, axis=0).max()) + 2 * COARSE_CAP_M
+    voxel = max(FIELD_VOXEL_M, span / SEEN_FIELD_CELLS ** (1 / 3))
+    return DistanceField.around(seen, voxel, COARSE_CAP_M)
+
+
 def coarse_fit(
-    model: PoseModel, seen: np.ndarray, rotations: np.ndarray, options: PoseOptions
+    model: PoseModel,
+    seen: np.ndarray,
+    rotations: np.ndarray,
+    options: PoseOptions,
+    seen_field: DistanceField | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Hypotheses for the model at the seen points (n, 3), camera frame, one per rotation (k, 3, 3):
     placed with the centroid of the model's surface as the camera sees it (points weighted by their
@@ -419,8 +432,9 @@ def coarse_fit(
     `COARSE_ITERATIONS` symmetric ICP steps (seen points to their nearest model points, and the seen
     side of the model to its nearest seen points), and scored by the mean distance of the seen points
     to the model plus the weighted mean distance of the model's seen side to the seen points, each
-    capped at `COARSE_CAP_M`. Returned best first: rotations (k, 3, 3), translations (k, 3),
-    distances (k,)."""
+    capped at `COARSE_CAP_M`. `seen_field` is `seen_distances(seen)`, when the caller fits several
+    models to the same points. Returned best first: rotations (k, 3, 3), translations (k, 3), distances
+    (k,)."""
     centre = seen.mean(axis=0)
     view = -centre / np.linalg.norm(centre)  # from the object towards the camera
     rng = np.random.default_rng(options.seed)
@@ -432,13 +446,15 @@ def coarse_fit(
     translations = centre - np.einsum("kij,kj->ki", rotations, shown)
     if model.field is None:
         model.field = DistanceField.around(model.points, FIELD_VOXEL_M, COARSE_CAP_M)
-    seen_tree = cKDTree(seen)
+    if seen_field is None:
+        seen_field = seen_distances(seen)
     count = len(rotations)
     for step in range(COARSE_ITERATIONS + 1):
-        local = np.einsum("ksi,kij->ksj", sample[None] - translations[:, None], rotations)  # R^T (s - t)
+        local = (sample[None] - translations[:, None]) @ rotations  # R^T (s - t), (k, s, 3)
         ahead, to_model = model.field.query(local.reshape(-1, 3), COARSE_CAP_M)
-        placed = np.einsum("kij,mj->kmi", rotations, some) + translations[:, None]  # (k, q, 3)
-        back, to_seen = seen_tree.query(placed.reshape(-1, 3), distance_upper_bound=COARSE_CAP_M)
+        placed = (rotations.reshape(-1, 3) @ some.T).reshape(count, 3, -1).transpose(0, 2, 1)
+        placed += translations[:, None]  # R q + t, (k, q, 3)
+        back, to_seen = seen_field.query(placed.reshape(-1, 3), COARSE_CAP_M)
         ahead, back = ahead.reshape(count, -1), back.reshape(count, -1)
         weight = np.maximum(_view_in_model(rotations, view) @ some_normals.T, 0.0)
         score = np.minimum(ahead, COARSE_CAP_M).mean(axis=1) + (np.minimum(back, COARSE_CAP_M) * weight).sum(
@@ -461,7 +477,7 @@ def coarse_fit(
             axis=1,
         )
         pair_weight = np.concatenate(
-            [(ahead < COARSE_CAP_M).astype(float), weight * np.isfinite(back)], axis=1
+            [(ahead < COARSE_CAP_M).astype(float), weight * (back < COARSE_CAP_M)], axis=1
         )
         rotations, translations = _rigid_fits(pairs_model, pairs_seen, pair_weight)
     order = np.argsort(score, kind="stable")
@@ -470,7 +486,7 @@ def coarse_fit(
 
 def _view_in_model(rotations: np.ndarray, view: np.ndarray) -> np.ndarray:
     """(k, 3) the camera-frame direction `view` (3,) in the model frame of each rotation (k, 3, 3)."""
-    return np.einsum("kij,i->kj", rotations, view)
+    return view @ rotations
 
 
 def _rigid_fits(
@@ -479,11 +495,10 @@ def _rigid_fits(
     """For k hypotheses, the rotation (k, 3, 3) and translation (k, 3) that best move model points
     (k, n, 3) onto their partners (k, n, 3) with weights (k, n) (Kabsch, weighted least squares)."""
     total = np.maximum(weight.sum(axis=1, keepdims=True), 1e-9)
-    model_mean = np.einsum("kn,kni->ki", weight, model_points) / total
-    seen_mean = np.einsum("kn,kni->ki", weight, seen) / total
-    spread = np.einsum(
-        "kn,kni,knj->kij", weight, model_points - model_mean[:, None], seen - seen_mean[:, None]
-    )
+    model_mean = (weight[:, None] @ model_points)[:, 0] / total
+    seen_mean = (weight[:, None] @ seen)[:, 0] / total
+    weighted = (model_points - model_mean[:, None]) * weight[..., None]
+    spread = weighted.transpose(0, 2, 1) @ (seen - seen_mean[:, None])  # (k, 3, 3)
     u, _, vt = np.linalg.svd(spread)
     flip = np.ones((len(weight), 3))
     flip[:, 2] = np.sign(np.linalg.det(np.einsum("kji,klj->kil", vt, u)))
@@ -502,7 +517,11 @@ RENDER_STEP = 2  # verification looks at every second pixel each way
 COARSE_POINTS = 100  # seen points, and model points, that rank the hypotheses
 COARSE_CAP_M = 0.02  # a seen point farther than this from the model counts as this far
 COARSE_ITERATIONS = 3  # point-to-point steps every hypothesis takes before the ranking
-FIELD_VOXEL_M = 0.002  # the models' distance fields
+FIELD_VOXEL_M = 0.002  # the models' and the detections' distance fields
+ICP_ITERATIONS = (
+    12  # ICP steps per refinement stage (30 found no more poses within 1 cm: benchmarks/poses.py)
+)
+SEEN_FIELD_CELLS = 2_000_000  # a detection's field is coarser than FIELD_VOXEL_M beyond this many voxels
 
 
 def _window(pixels: np.ndarray, shape: tuple[int, ...], margin: int) -> tuple[int, int, int, int]:
