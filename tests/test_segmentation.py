@@ -169,7 +169,7 @@ def test_only_points_over_the_tables_extent_can_be_objects():
     """A camera 1 m above a 40 cm table (plane z = 0 in the world, the camera looking straight down):
     points 10 cm up over the table's middle are over it; points as high just beyond its edge (a robot's
     base beside the table) are not; a table seen as a 2 cm sliver keeps its whole extent."""
-    from graspctl.pipeline.segmentation import largest_region, over_table
+    from graspctl.pipeline.segmentation import over_table, table_region
 
     rows, cols = np.mgrid[0:200, 0:200]
     x, y = (cols - 100) * 0.004, (rows - 100) * 0.004  # 4 mm a pixel, 80 cm across
@@ -178,11 +178,11 @@ def test_only_points_over_the_tables_extent_can_be_objects():
     points = np.stack([x, -y, 1.0 - height], axis=-1)
     plane = np.array([0.0, 0.0, -1.0, 1.0])
     table = height == 0.0
-    inside = over_table(points, plane, largest_region(table))
+    inside = over_table(points, plane, table_region(table))
     assert inside[100, 100] and not inside[100, 195] and not inside[5, 5]
     sliver = np.zeros_like(table)
     sliver[100, 95:100] = True  # 2 cm of table: less than the 1 cm margin on each side leaves nothing
-    assert over_table(points, plane, largest_region(sliver))[100, 97]
+    assert over_table(points, plane, table_region(sliver))[100, 97]
 
 
 def test_the_row_extremes_span_the_whole_masks_convex_hull():

@@ -26,6 +26,7 @@ from graspctl.pipeline.timing import StageClock
 MIN_TOP_POINTS = 20  # fewer measured points on a top cannot tell flat from curved
 YAW_SHARE = 0.5  # the cuboid turns with the object's upper part, above this share of its height
 FOOTPRINT_CELL_M = 0.005  # the table's extent is drawn in cells this size, in the table's plane,
+TABLE_PART_SHARE = 0.1  # the table is every seen part of its plane at least this share of the largest
 FOOTPRINT_MARGIN_M = 0.01  # less this margin: the side wall of a structure stands on the table's edge
 
 
@@ -120,7 +121,7 @@ def scene_geometry(capture: Capture, options: SegmentOptions) -> SceneGeometry:
     table = valid & (np.abs(smooth) < options.plane_threshold_m)
     # structure beside the table (a robot's base, a shelf) that touches an object must not absorb it:
     # only what stands over the table, or inside the workspace the recording declares, can be an object
-    region = largest_region(table) if options.support_share else None
+    region = table_region(table) if options.support_share else None
     beyond = None  # standing above the table's plane, but not over the table
     if region is not None:
         standing = over_table(points, plane, region)
@@ -444,19 +445,22 @@ def _detection(
     )
 
 
-def largest_region(table: np.ndarray) -> np.ndarray | None:
-    """The largest connected (8-neighbour) region (H, W) bool of table-plane pixels `table` (H, W)
-    bool; None when there are none."""
+def table_region(table: np.ndarray, part_share: float = TABLE_PART_SHARE) -> np.ndarray | None:
+    """The table's seen region (H, W) bool: the connected (8-neighbour) regions of table-plane pixels
+    `table` (H, W) bool at least `part_share` of the largest one's size (the table seen between and
+    beyond the objects on it, not specks of noise); None when there are none."""
     count, components, stats, _ = cv2.connectedComponentsWithStats(table.astype(np.uint8), connectivity=8)
     if count < 2:
         return None
-    return components == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    parts = np.flatnonzero(areas >= part_share * areas.max()) + 1
+    return np.isin(components, parts)
 
 
 def over_table(points: np.ndarray, plane: np.ndarray, region: np.ndarray | None) -> np.ndarray:
     """Pixels (H, W) bool whose point, dropped straight down onto the table `plane` (a, b, c, d), lands
     inside the table's extent: the convex hull, in the plane, of the table's pixels `region` (H, W)
-    bool (`largest_region`; None: everywhere). An object standing on the table does; a robot's base
+    bool (`table_region`; None: everywhere). An object standing on the table does; a robot's base
     or a shelf beside it, however high, does not. points : (H, W, 3) float, NaN unknown."""
     if region is None:
         return np.ones(points.shape[:2], bool)
@@ -485,7 +489,7 @@ def over_table(points: np.ndarray, plane: np.ndarray, region: np.ndarray | None)
 
 def table_support(region: np.ndarray | None) -> np.ndarray | None:
     """The table's support region (H, W) bool: the convex hull, in the image, of the table's pixels
-    `region` (H, W) bool (`largest_region`; None: no table seen, no support region). Objects standing
+    `region` (H, W) bool (`table_region`; None: no table seen, no support region). Objects standing
     on the table lie inside it; the robot's own parts, shelves and the floor beside the table do not."""
     if region is None:
         return None
