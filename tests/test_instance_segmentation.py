@@ -70,6 +70,73 @@ def test_boxes_side_by_side_on_the_table_rest_on_nothing():
     assert resting_heights(labels, scene_geometry(capture, SegmentOptions())) == {}
 
 
+def test_a_box_lying_on_a_smaller_one_rests_on_it_though_the_table_shows_around_it():
+    """A 16 x 8 cm box lying from 4 to 9 cm on a 4 x 3 cm block 4 cm high, seen from its front: the
+    table shows all round it, so the ring rule finds too little of the block there; but its points
+    beside the table (its top, its front side from 4 to 9 cm) all stand 4 cm or more above the table
+    while the block's front face, 1 cm before it, runs down to the table. It rests: its lower face is
+    put at the median height of the block's points seen below it (the face's, 0.3-3.5 cm), above the
+    block's own bottom, so the planner sees the block covered. A box standing there instead, its front
+    side seen down to the table, rests on nothing. Points are given directly in the table's frame
+    (height = z), each on 2 x 2 pixels."""
+    from graspctl.pipeline.segmentation import SceneGeometry
+
+    def grid(x0: float, x1: float, y0: float, y1: float) -> np.ndarray:
+        x, y = np.meshgrid(np.arange(x0, x1, 0.002), np.arange(y0, y1, 0.002))
+        return np.column_stack([x.ravel(), y.ravel()])
+
+    def wall(x0: float, x1: float, y: float, z0: float, z1: float) -> np.ndarray:
+        x, z = np.meshgrid(np.arange(x0, x1, 0.002), np.arange(z0, z1, 0.002))
+        return np.column_stack([x.ravel(), np.full(x.size, y), z.ravel()])
+
+    def scene(upper_bottom: float) -> tuple[SceneGeometry, np.ndarray]:
+        table = grid(-0.2, 0.2, -0.2, 0.2)
+        upper_xy = (np.abs(table[:, 0]) <= 0.08) & (np.abs(table[:, 1]) <= 0.04)
+        block_xy = (np.abs(table[:, 0]) <= 0.02) & (table[:, 1] >= -0.05) & (table[:, 1] <= -0.04)
+        table = np.column_stack([table[~upper_xy & ~block_xy], np.zeros((~upper_xy & ~block_xy).sum())])
+        upper = np.vstack(
+            [
+                np.column_stack(
+                    [grid(-0.08, 0.08, -0.04, 0.04), np.full(len(grid(-0.08, 0.08, -0.04, 0.04)), 0.09)]
+                ),
+                wall(-0.08, 0.08, -0.04, upper_bottom, 0.09),
+            ]
+        )
+        block = np.vstack(
+            [
+                np.column_stack(
+                    [grid(-0.02, 0.02, -0.05, -0.04), np.full(len(grid(-0.02, 0.02, -0.05, -0.04)), 0.04)]
+                ),
+                wall(-0.02, 0.02, -0.05, 0.0, 0.04),
+            ]
+        )
+        points = np.vstack([table, upper, block])
+        owners = np.concatenate([np.zeros(len(table)), np.full(len(upper), 2), np.full(len(block), 1)])
+        image = np.repeat(np.repeat(points[:, None, :], 2, axis=0), 2, axis=1)  # (2n, 2, 3)
+        labels = np.repeat(np.repeat(owners.astype(np.int32)[:, None], 2, axis=0), 2, axis=1)
+        shape = labels.shape
+        height = image[..., 2]
+        geometry = SceneGeometry(
+            image,
+            np.ones(shape, bool),
+            np.array([0.0, 0.0, 1.0, 0.0]),
+            height,
+            0.003,
+            height > 0.003,
+            None,
+            np.zeros(image.shape),
+            np.ones(shape, bool),
+            None,
+        )
+        return geometry, labels
+
+    geometry, labels = scene(upper_bottom=0.04)  # lying on the block
+    bottoms = resting_heights(labels, geometry)
+    assert set(bottoms) == {2} and 0.015 < bottoms[2] < 0.03
+    geometry, labels = scene(upper_bottom=0.0)  # standing on the table, its side seen down to it
+    assert resting_heights(labels, geometry) == {}
+
+
 def test_each_object_pixel_goes_to_its_strongest_region():
     capture, _ = _overhead([(-0.1, 0.1, -0.05, 0.05, 0.04)])
     geometry = scene_geometry(capture, SegmentOptions())

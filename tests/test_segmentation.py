@@ -185,6 +185,29 @@ def test_only_points_over_the_tables_extent_can_be_objects():
     assert over_table(points, plane, table_region(sliver))[100, 97]
 
 
+def test_the_table_seen_in_pieces_is_the_whole_table():
+    """The 40 cm table of the test above, seen past a 10 cm wall of objects standing across it at
+    y = 4-14 cm: its part behind them (6 cm deep, a quarter of the 24 cm part in front) is table too,
+    so a box 5 cm high standing there is over the table (the part in front alone does not reach it);
+    a 2 x 2 pixel speck of plane-high points out on the structure is no part of the table."""
+    from graspctl.pipeline.segmentation import over_table, table_region
+
+    rows, cols = np.mgrid[0:200, 0:200]
+    x, y = (cols - 100) * 0.004, (rows - 100) * 0.004
+    height = np.where((np.abs(x) > 0.2) | (np.abs(y) > 0.2), 0.1, 0.0)
+    height[(y >= 0.04) & (y < 0.14) & (np.abs(x) <= 0.2)] = 0.1  # the wall of objects
+    height[140:146, 97:103] = 0.05  # the box behind it
+    height[5:7, 5:7] = 0.0  # the speck
+    points = np.stack([x, -y, 1.0 - height], axis=-1)
+    plane = np.array([0.0, 0.0, -1.0, 1.0])
+    region = table_region(height == 0.0)
+    assert region is not None and region[148, 100] and region[100, 100] and not region[5, 5]
+    inside = over_table(points, plane, region)
+    assert inside[143, 100] and not inside[100, 195] and not inside[5, 5]
+    in_front = region & (y < 0.04)
+    assert not over_table(points, plane, in_front)[143, 100]
+
+
 def test_the_row_extremes_span_the_whole_masks_convex_hull():
     """An L of pixels (a 40-row bar 10 wide, and a 10-row foot 50 wide) with a hole and stray pixels:
     the hull of each row's first and last pixel fills the same polygon as the hull of every pixel,

@@ -518,9 +518,7 @@ COARSE_POINTS = 100  # seen points, and model points, that rank the hypotheses
 COARSE_CAP_M = 0.02  # a seen point farther than this from the model counts as this far
 COARSE_ITERATIONS = 3  # point-to-point steps every hypothesis takes before the ranking
 FIELD_VOXEL_M = 0.002  # the models' and the detections' distance fields
-ICP_ITERATIONS = (
-    12  # ICP steps per refinement stage (30 found no more poses within 1 cm: benchmarks/poses.py)
-)
+ICP_ITERATIONS = 12  # ICP steps per refinement stage (30 found no more poses within 1 cm)
 SEEN_FIELD_CELLS = 2_000_000  # a detection's field is coarser than FIELD_VOXEL_M beyond this many voxels
 
 

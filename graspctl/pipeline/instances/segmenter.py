@@ -41,6 +41,8 @@ PART_SHARE = 0.3  # an instance keeps its connected parts at least this share of
 RESTING_SHARE = 0.5  # an object rests on another when this share of the seen ground around it is that other
 RESTING_GAP_M = 0.005  # whose points there lie this far below the object's lowest points
 RESTING_STRIDE = 2  # resting is judged on every second pixel in each direction
+MIN_EDGE_POINTS = 5  # fewer of its points beside the seen table tell nothing
+RESTING_EDGE_M = 0.03  # or when its points beside the seen table all stand this high above it
 
 
 def read_segmenter_checkpoint(options: NetSegmentOptions) -> dict:
@@ -249,7 +251,13 @@ def resting_heights(labels: np.ndarray, geometry: SceneGeometry) -> dict[int, fl
     anything (the rest is hidden behind the instance), an instance resting on another sees more than
     RESTING_SHARE covered by other instances' points at least RESTING_GAP_M below its own lowest points
     (an object on the table sees the table there, or neighbours); its lower face is then at their median
-    height. labels : (H, W) int as `instance_map`."""
+    height. An instance resting on a smaller object sees the table around it instead: it rests too when
+    other instances' points lie in its ring that low and its own points within two cells of the seen
+    table all stand more than RESTING_EDGE_M above it (5th percentile; an object on the table reaches
+    down to it there, where its side is seen), when its side is seen at all (its points span more than
+    RESTING_EDGE_M in height: seen from straight above, only its top is); its lower face is then at
+    the lower of their median height and its own lowest points. labels : (H, W) int as
+    `instance_map`."""
     g = geometry
     u, v = plane_basis(g.plane[:3])
     # every other pixel each way: still several to a footprint cell at the working distances
@@ -267,6 +275,10 @@ def resting_heights(labels: np.ndarray, geometry: SceneGeometry) -> dict[int, fl
     observed = np.zeros(shape, bool)
     observed[cells[:, 0], cells[:, 1]] = True
     objects = (owners > 0) & (heights > g.threshold)
+    table = np.zeros(shape, np.uint8)
+    seen_table = (owners == 0) & (heights < g.threshold)
+    table[cells[seen_table, 0], cells[seen_table, 1]] = 1
+    beside_table = cv2.dilate(table, np.ones((5, 5), np.uint8)).astype(bool)[cells[:, 0], cells[:, 1]]
     bottoms: dict[int, float] = {}
     for index in np.unique(owners[objects]):
         mine = objects & (owners == index)
@@ -283,4 +295,9 @@ def resting_heights(labels: np.ndarray, geometry: SceneGeometry) -> dict[int, fl
         carried[cells[below, 0], cells[below, 1]] = True
         if carried.sum() > RESTING_SHARE * (ring & observed).sum():
             bottoms[int(index)] = float(np.median(heights[below]))
+            continue
+        edge = mine & beside_table
+        side_seen = np.percentile(heights[mine], 98) - lowest > RESTING_EDGE_M
+        if side_seen and edge.sum() >= MIN_EDGE_POINTS and np.percentile(heights[edge], 5) > RESTING_EDGE_M:
+            bottoms[int(index)] = min(float(np.median(heights[below])), lowest)
     return bottoms
