@@ -6,7 +6,9 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from graspctl.pipeline.instances.options import NetSegmentOptions
 from graspctl.pipeline.msc.net.model import Backbone, MaskHead, Neck, NetConfig
+from graspctl.pipeline.msc.net.regions import Regions, decode_regions
 
 SCHEMA = "graspctl.segment-net/1"
 
@@ -28,3 +30,17 @@ class InstanceNet(nn.Module):
         features = self.neck(*self.backbone(image))
         prototypes, outputs = self.mask_head(features)
         return prototypes, outputs
+
+
+def instance_regions(
+    prototypes: torch.Tensor, outputs: list[torch.Tensor], options: NetSegmentOptions
+) -> Regions:
+    """The object regions of one image from InstanceNet's prototypes (k, h, w) and per-level head
+    outputs, decoded with the thresholds `segment --method net` uses (training's validation too)."""
+    return decode_regions(
+        prototypes.cpu(),
+        [out.cpu() for out in outputs],
+        options.score_threshold,
+        options.nms_iou,
+        options.max_instances,
+    )

@@ -15,12 +15,12 @@ from graspctl.core.camera import CameraIntrinsics
 from graspctl.core.capture import Capture
 from graspctl.core.transforms import plane_basis
 from graspctl.errors import InputError
-from graspctl.pipeline.instances.model import SCHEMA, InstanceNet
+from graspctl.pipeline.instances.model import SCHEMA, InstanceNet, instance_regions
 from graspctl.pipeline.instances.options import NetSegmentOptions
 from graspctl.pipeline.instances.train import COLOUR_CHANNELS
 from graspctl.pipeline.msc.net.checkpoint import read_checkpoint, resolve_device
 from graspctl.pipeline.msc.net.model import NetConfig
-from graspctl.pipeline.msc.net.regions import Regions, decode_regions
+from graspctl.pipeline.msc.net.regions import Regions
 from graspctl.pipeline.msc.net.samples import network_input
 from graspctl.pipeline.segmentation import (
     FOOTPRINT_CELL_M,
@@ -75,14 +75,7 @@ class NetSegmenter:
         if self.options.input == "depth":
             image[:, :COLOUR_CHANNELS] = 0.0
         prototypes, outputs = self.model(image.to(self.device))
-        o = self.options
-        found = decode_regions(
-            prototypes[0].cpu(),
-            [out[0].cpu() for out in outputs],
-            o.score_threshold,
-            o.nms_iou,
-            o.max_instances,
-        )
+        found = instance_regions(prototypes[0], [out[0] for out in outputs], self.options)
         rows = round(found.probabilities.shape[1] * kept[0])
         cols = round(found.probabilities.shape[2] * kept[1])
         return Regions(found.probabilities[:, :rows, :cols], found.boxes, found.scores)

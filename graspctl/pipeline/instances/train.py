@@ -15,13 +15,12 @@ import torch
 
 from graspctl.core.capture import Capture
 from graspctl.errors import InputError
-from graspctl.pipeline.instances.model import SCHEMA, InstanceNet
+from graspctl.pipeline.instances.model import SCHEMA, InstanceNet, instance_regions
 from graspctl.pipeline.instances.options import NetSegmentOptions
 from graspctl.pipeline.instances.samples import InstanceSample, label_source
 from graspctl.pipeline.msc.net.checkpoint import SCHEMA as MSC_SCHEMA
 from graspctl.pipeline.msc.net.checkpoint import read_checkpoint, resolve_device, save_checkpoint
 from graspctl.pipeline.msc.net.model import NetConfig
-from graspctl.pipeline.msc.net.regions import decode_regions
 from graspctl.pipeline.msc.net.targets import mask_loss
 from graspctl.pipeline.msc.net.train import (
     Progress,
@@ -148,13 +147,7 @@ def validate(model: InstanceNet, samples: list[InstanceSample], device: str) -> 
         prototypes, outputs = model(sample.image.float()[None].to(device))
         loss, _ = mask_loss(prototypes.cpu(), [o.cpu() for o in outputs], [sample.regions()], rng)
         losses.append(float(loss))
-        regions = decode_regions(
-            prototypes[0].cpu(),
-            [o[0].cpu() for o in outputs],
-            found_at.score_threshold,
-            found_at.nms_iou,
-            found_at.max_instances,
-        )
+        regions = instance_regions(prototypes[0], [o[0] for o in outputs], found_at)
         masks = regions.probabilities > found_at.mask_probability
         for k in range(len(sample.boxes)):
             true = sample.region_map == k + 1
