@@ -205,6 +205,62 @@ def test_sparse_faces_of_published_points_are_closed_without_thickening():
     assert names_out == [None] and not np.isfinite(outside[0])
 
 
+def _measured_plane(spacing: float, hole: float = 0.0) -> PointsGroundTruthScene:
+    """A measured surface alone (no labelled object near it): the plane z = 0.5 m in the camera frame,
+    10 x 10 cm, sampled every `spacing`, less a square hole `hole` wide at its centre."""
+    grid = np.arange(-0.05, 0.05 + 1e-9, spacing)
+    x, y = (a.ravel() for a in np.meshgrid(grid, grid))
+    keep = (np.abs(x) > hole / 2) | (np.abs(y) > hole / 2)
+    rest = np.column_stack([x[keep], y[keep], np.full(keep.sum(), 0.5)])
+    far = np.eye(4)
+    far[:3, 3] = (1.0, 1.0, 1.0)
+    labels = SceneLabels([ObjectLabel("far", "far", far, points=np.zeros((1, 3)))])
+    return PointsGroundTruthScene(labels, rest)
+
+
+def test_a_ray_stopping_above_a_measured_surface_does_not_meet_it():
+    """A densely measured plane (1 mm apart; the points' balls 2 mm): a fingertip's ray coming straight
+    down and stopping 3.5 mm above it meets nothing, though the retry for gaps tries balls twice as
+    large; one stopping 1.5 mm above it touches it; one going on meets it at the plane."""
+    scene = _measured_plane(0.001)
+    down = np.array([0.0, 0.0, 1.0])
+    start = np.array([[0.0003, 0.0004, 0.4]])
+    assert scene.radius[-1] == pytest.approx(0.002)
+    stopping, names, _ = scene.cast(start, down, 0.0965)
+    assert names == [None] and not np.isfinite(stopping[0])
+    touching, names, _ = scene.cast(start, down, 0.0985)
+    assert names == ["measured"] and touching[0] == pytest.approx(0.098, abs=0.0006)  # 2 mm short
+    through, names, _ = scene.cast(start, down, 0.2)
+    assert names == ["measured"] and through[0] == pytest.approx(0.1, abs=0.0005)
+
+
+def test_a_ray_through_a_gap_in_the_measured_surface_meets_it():
+    """The same plane sampled every 2 mm (balls of 3 mm) with an 8 mm hole: a ray down the hole's
+    middle passes 4 mm or more from every point, misses the balls, and is caught by the retry's wider
+    discs at the plane's depth; a ray parallel to the plane 4 mm above it meets nothing."""
+    scene = _measured_plane(0.002, hole=0.0085)
+    t, names, _ = scene.cast(np.array([[0.0, 0.0, 0.4]]), np.array([0.0, 0.0, 1.0]), 0.2)
+    assert names == ["measured"] and t[0] == pytest.approx(0.1, abs=0.001)
+    over, names, _ = scene.cast(np.array([[-0.04, 0.0, 0.496]]), np.array([1.0, 0.0, 0.0]), 0.08)
+    assert names == [None] and not np.isfinite(over[0])
+
+
+def test_a_pinch_square_to_the_line_of_sight_meets_the_seen_outline():
+    """On a body whose points cover the seen side only, a contact reached moving towards the camera
+    (a finger closing on the body from behind) is unobserved; one reached moving square to the line of
+    sight, or 10 degrees off it (a pinch under a camera looking down), lies on the outline the camera
+    saw edge-on and is observed."""
+    pose = np.eye(4)
+    seen = ObjectLabel("seen", "seen", pose, points=np.array([[0.0, 0.0, 0.5]]), points_partial=True)
+    scene = PointsGroundTruthScene(SceneLabels([seen]))
+    contact = np.array([[0.0, 0.0, 0.5]])
+    towards_camera = np.array([0.0, -np.sin(np.radians(45)), -np.cos(np.radians(45))])
+    slightly = np.array([np.cos(np.radians(10)), 0.0, -np.sin(np.radians(10))])
+    assert scene.unobserved(contact, ["seen"], towards_camera).tolist() == [True]
+    assert scene.unobserved(contact, ["seen"], np.array([1.0, 0.0, 0.0])).tolist() == [False]
+    assert scene.unobserved(contact, ["seen"], slightly).tolist() == [False]
+
+
 def test_a_cup_on_the_real_foam_brick_top_lands_on_its_sparse_points():
     """YCB-Video's foam brick model points leave a 12 mm hole in the middle of its top: the Schmalz
     30 mm cup straight down on the top's centre still lands on the brick and seals."""

@@ -37,7 +37,7 @@ if TYPE_CHECKING:
 
 MEASURED_ID = "measured"
 POINT_RADIUS_M = 0.002  # the smallest ball around a ground-truth point
-GAP_FACTOR = 2.0  # a ray through a gap in the points is tried again with balls this much larger
+GAP_FACTOR = 2.0  # a ray through a gap in the points is tried again with discs this much wider
 # and meets the surface the points span, their alpha shape: published model points are sampled unevenly
 # (YCB-Video's points.xyz are dense on curves and leave holes of 5-14 mm on flat faces); the shape closes
 # holes and concavities narrower than about ALPHA_M and never reaches beyond the points' convex hull
@@ -46,6 +46,9 @@ JOGGLE_M = 1e-6
 SQUARE_COSINE = 0.5  # rays within 60 degrees of a surface's normal get the surface's exact distance
 NORMAL_NEIGHBOURS = 16
 EXCLUSION_M = 0.01  # measured points this close to a labelled object's points belong to it (or its edge)
+# a contact reached moving towards the camera by less than this sine (15 degrees off square to the line
+# of sight) lies on the outline the camera saw edge-on, not on the unseen side
+GRAZING_SINE = 0.26
 MEASURED_VOXEL_M = 0.0015  # the measured rest of the scene is thinned to one point per voxel this size
 
 
@@ -119,7 +122,10 @@ class PointsGroundTruthScene:
         nothing within `length`), body id per ray (None for no hit), unit normals facing the ray (N, 3).
 
         Rays march in steps of a quarter of the smallest ball radius; a ray that passes between the
-        balls (a gap in a sensor's cloud) is marched again with balls `GAP_FACTOR` times larger."""
+        balls (a gap in a sensor's cloud) is marched again with discs `GAP_FACTOR` times wider: balls of
+        that radius cut to a ball's radius either side of the point's tangent plane, so that the ray
+        must reach the surface through the gap, and one that stops or runs just above a densely
+        measured surface (a fingertip 4 mm over the table) does not meet it."""
         origins = np.asarray(origins, dtype=float).reshape(-1, 3)
         directions = np.ascontiguousarray(np.broadcast_to(np.asarray(direction, dtype=float), origins.shape))
         t = np.full(len(origins), np.inf)
@@ -175,8 +181,8 @@ class PointsGroundTruthScene:
     def _march(
         self, origins: np.ndarray, directions: np.ndarray, length: float, scale: float
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Distance to the first ball (radii times `scale`) along each ray, inf for none, and the index
-        of its point."""
+        """Distance to the first ball along each ray (radii times `scale`, which above 1 are discs on
+        the points' tangent planes), inf for none, and the index of its point."""
         step = self.radius.min() / 4
         steps = np.arange(0.0, length + step, step)
         samples = origins[:, None] + directions[:, None] * steps[None, :, None]
@@ -186,8 +192,16 @@ class PointsGroundTruthScene:
         index = index.reshape(len(origins), len(steps))
         distance = distance.reshape(index.shape)
         found = np.isfinite(distance)
-        bodies = np.where(found, self.body[np.minimum(index, len(self.body) - 1)], 0)
+        nearest = np.minimum(index, len(self.body) - 1)
+        bodies = np.where(found, self.body[nearest], 0)
         hit = found & (distance <= scale * self.radius[bodies])
+        if scale > 1.0:  # a larger ball is a disc: the ray must reach the point's tangent plane
+            offset = np.einsum(
+                "nsk,nsk->ns",
+                samples - self.points[nearest].reshape(samples.shape),
+                self.normals[nearest].reshape(samples.shape),
+            )
+            hit &= np.abs(offset) <= self.radius[bodies]
         first = np.argmax(hit, axis=1)
         rows = np.arange(len(origins))
         return np.where(hit.any(axis=1), steps[first], np.inf), np.where(
@@ -196,15 +210,17 @@ class PointsGroundTruthScene:
 
     def unobserved(self, points: np.ndarray, names: list[str | None], direction: np.ndarray) -> np.ndarray:
         """Which hits (points (N, 3) where rays along `direction` first touched `names`) reached a
-        partial body's seen surface from behind, moving towards the camera: the real contact lies on
-        the object's unseen side, somewhere before it."""
+        partial body's seen surface from behind, moving towards the camera by more than
+        `GRAZING_SINE` of their length: the real contact lies on the object's unseen side, somewhere
+        before it. A ray closing square to the line of sight (a pinch under a camera looking down)
+        meets the body at its outline, which the camera saw edge-on."""
         points = np.asarray(points, dtype=float).reshape(-1, 3)
         out = np.zeros(len(points), bool)
         for k, name in enumerate(names):
             if name is None or not self.partial[self.ids.index(name)]:
                 continue
             towards_camera = -points[k] / max(np.linalg.norm(points[k]), 1e-9)
-            out[k] = float(np.asarray(direction, dtype=float) @ towards_camera) > 0
+            out[k] = float(np.asarray(direction, dtype=float) @ towards_camera) > GRAZING_SINE
         return out
 
     def is_free(self, object_id: str, options: CheckOptions) -> bool:
