@@ -195,6 +195,36 @@ def test_the_library_reads_mesh_folders_and_ycb_folders(tmp_path, folder_kind):
         assert np.allclose(np.ptp(can.vertices, axis=0), 0.7 * np.ptp(raw, axis=0))
 
 
+def test_a_models_samples_are_computed_once_and_read_back(tmp_path, monkeypatch):
+    """The second library of the same meshes reads its models from the cache folder, equal to the first
+    library's; a damaged entry is computed again, and the same."""
+    monkeypatch.setenv("GRASPCTL_CACHE", str(tmp_path / "cache"))
+    folder = tmp_path / "models"
+    folder.mkdir()
+    (folder / "box.ply").symlink_to(DEMO / "tabletop" / "meshes" / "box_small.ply")
+    first = ModelLibrary([folder]).models["box"]
+    entries = list((tmp_path / "cache" / "pose_models").glob("*.npz"))
+    assert len(entries) == 1
+    import graspctl.pipeline.pose_estimation as pose_estimation
+
+    computed = pose_estimation.model_samples
+
+    def refused(*args, **kwargs):
+        raise AssertionError("computed again, not read from the cache")
+
+    monkeypatch.setattr(pose_estimation, "model_samples", refused)
+    second = ModelLibrary([folder]).models["box"]
+    monkeypatch.setattr(pose_estimation, "model_samples", computed)
+    entries[0].write_bytes(b"not an npz file")
+    third = ModelLibrary([folder]).models["box"]
+    for model in (second, third):
+        assert np.array_equal(model.points, first.points) and np.array_equal(model.normals, first.normals)
+        assert np.array_equal(model.box_pose, first.box_pose)
+        assert np.array_equal(model.box_extents, first.box_extents)
+        assert np.array_equal(model.symmetries, first.symmetries)
+    assert len(first.symmetries) >= 4  # a box keeps its half turns about each axis
+
+
 def test_add_s_known_answers_on_a_labelled_box():
     """The labelled box at its own pose is 0 away; half a turn about its own vertical axis maps it onto
     itself (ADD-S, unlike ADD, does not count that), so only the two samplings of its surface differ:

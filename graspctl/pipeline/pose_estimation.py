@@ -22,6 +22,7 @@ camera's axes is applied, so that equal objects get equal poses.
 
 from __future__ import annotations
 
+import hashlib
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -34,7 +35,8 @@ from graspctl.core.capture import Capture
 from graspctl.core.cuboid import Cuboid
 from graspctl.core.detection import Detection
 from graspctl.core.option_checks import at_least, positive, within
-from graspctl.errors import InputError
+from graspctl.errors import InputError, OutputError
+from graspctl.io.cache import cache_folder
 from graspctl.io.mesh_files import read_mesh
 
 MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off")
@@ -175,6 +177,43 @@ def _urdf_scale(urdf: Path) -> float:
 def _pose_model(
     name: str, source: Path, vertices: np.ndarray, triangles: np.ndarray, options: PoseOptions
 ) -> PoseModel:
+    """The model of one mesh: its surface samples, box and symmetries computed once and then kept in
+    the cache folder (`$GRASPCTL_CACHE`, else ~/.cache/graspctl), keyed by the mesh and the options."""
+    digest = hashlib.sha256(f"{MODEL_CACHE_VERSION}|{options.voxel_m}|{options.seed}".encode())
+    digest.update(np.ascontiguousarray(vertices, dtype=float).tobytes())
+    digest.update(np.ascontiguousarray(triangles, dtype=np.int64).tobytes())
+    path = cache_folder() / "pose_models" / f"{digest.hexdigest()[:20]}.npz"
+    samples = _read_samples(path)
+    if samples is None:
+        samples = model_samples(vertices, triangles, options)
+        _write_samples(path, samples)
+    return PoseModel(
+        name,
+        source,
+        vertices,
+        triangles,
+        samples.points,
+        samples.normals,
+        samples.box_extents,
+        samples.box_pose,
+        samples.symmetries,
+    )
+
+
+@dataclass(frozen=True)
+class ModelSamples:
+    """What pose estimation computes from a mesh once (`model_samples`)."""
+
+    points: np.ndarray  # (n, 3) surface samples at the options' spacing
+    normals: np.ndarray  # (n, 3)
+    box_extents: np.ndarray  # (3,)
+    box_pose: np.ndarray  # (4, 4) the smallest box's frame in the model's frame
+    symmetries: np.ndarray  # (k, 3, 3), identity first
+
+
+def model_samples(vertices: np.ndarray, triangles: np.ndarray, options: PoseOptions) -> ModelSamples:
+    """A mesh's (vertices (V, 3), triangles (T, 3)) surface samples with normals (about four per
+    `voxel_m` square, thinned to one per `voxel_m` voxel), its smallest box and its symmetries."""
     import open3d as o3d
 
     mesh = o3d.geometry.TriangleMesh(
@@ -194,18 +233,46 @@ def _pose_model(
     low, high = local.min(axis=0), local.max(axis=0)
     box_pose = np.eye(4)
     box_pose[:3, :3], box_pose[:3, 3] = axes, axes @ ((low + high) / 2)
-    model = PoseModel(
-        name,
-        source,
-        vertices,
-        triangles,
-        np.asarray(cloud.points),
-        np.asarray(cloud.normals),
-        high - low,
-        box_pose,
+    points = np.asarray(cloud.points)
+    return ModelSamples(
+        points, np.asarray(cloud.normals), high - low, box_pose, model_symmetries(points, options.voxel_m)
     )
-    model.symmetries = model_symmetries(model.points, options.voxel_m)
-    return model
+
+
+def _write_samples(path: Path, samples: ModelSamples) -> None:
+    """Best effort: a read-only cache folder only costs the computation next time."""
+    from graspctl.io.atomic import atomic_path
+
+    try:
+        with atomic_path(path) as temporary, open(temporary, "wb") as handle:
+            np.savez(handle, **{name: getattr(samples, name) for name in ModelSamples.__dataclass_fields__})
+    except (OSError, OutputError):
+        pass
+
+
+def _read_samples(path: Path) -> ModelSamples | None:
+    """The cached samples, or None when there are none or the entry is damaged (then computed again)."""
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path) as data:
+            samples = ModelSamples(
+                **{name: np.asarray(data[name], dtype=float) for name in ModelSamples.__dataclass_fields__}
+            )
+    except (OSError, KeyError, ValueError, TypeError):
+        return None
+    shapes_ok = (
+        samples.points.ndim == 2
+        and samples.points.shape[1:] == (3,)
+        and samples.normals.shape == samples.points.shape
+        and len(samples.points) > 0
+        and samples.box_extents.shape == (3,)
+        and samples.box_pose.shape == (4, 4)
+        and samples.symmetries.ndim == 3
+        and samples.symmetries.shape[1:] == (3, 3)
+        and len(samples.symmetries) > 0
+    )
+    return samples if shapes_ok else None
 
 
 def model_symmetries(points: np.ndarray, spacing: float) -> np.ndarray:
@@ -345,9 +412,10 @@ def _estimate_one(
     # only the models whose hypotheses come nearest the points are refined and verified
     hypotheses.sort(key=lambda h: h[0])
     fits: dict[str, tuple[float, np.ndarray]] = {}
+    moving = _thinned(scene, ICP_POINTS, options.seed)
     for _, name, (rotations, translations, _) in hypotheses[: options.screened]:
         model = library.models[name]
-        fits[name] = _refine(model, scene, rotations, translations, capture, pixels, window, options)
+        fits[name] = _refine(model, moving, rotations, translations, capture, pixels, window, options)
     scores = {name: score for name, (score, _) in fits.items()}
     if not fits or max(scores.values()) < options.min_score:
         return PoseEstimate(object_id, None, None, max(scores.values(), default=0.0), scores)
@@ -355,6 +423,17 @@ def _estimate_one(
     score, pose = fits[name]
     pose = canonical_pose(pose, library.models[name])
     return PoseEstimate(object_id, name, pose, score, scores)
+
+
+def _thinned(cloud: Any, count: int, seed: int) -> Any:
+    """The Open3D point cloud, or `count` of its points drawn at random (the same for the same seed)."""
+    import open3d as o3d
+
+    points = np.asarray(cloud.points)
+    if len(points) <= count:
+        return cloud
+    chosen = np.sort(np.random.default_rng(seed).choice(len(points), count, replace=False))
+    return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points[chosen]))
 
 
 def _seen_extents(points: np.ndarray) -> np.ndarray:
@@ -518,6 +597,8 @@ COARSE_POINTS = 100  # seen points, and model points, that rank the hypotheses
 COARSE_CAP_M = 0.02  # a seen point farther than this from the model counts as this far
 COARSE_ITERATIONS = 3  # point-to-point steps every hypothesis takes before the ranking
 FIELD_VOXEL_M = 0.002  # the models' and the detections' distance fields
+MODEL_CACHE_VERSION = 1  # raise when `model_samples` changes
+ICP_POINTS = 500  # a detection's points that ICP moves onto a model, at most (its cost grows with them)
 ICP_ITERATIONS = 12  # ICP steps per refinement stage (30 found no more poses within 1 cm)
 SEEN_FIELD_CELLS = 2_000_000  # a detection's field is coarser than FIELD_VOXEL_M beyond this many voxels
 
