@@ -17,7 +17,13 @@ from graspctl.io.mesh_files import read_mesh
 from graspctl.io.sources import open_captures
 from graspctl.pipeline.gt_detections import detections_from_labels
 from graspctl.pipeline.planning import PlanRequest, plan_source
-from graspctl.pipeline.pose_estimation import ModelLibrary, _rigid_fits, estimate_poses, model_symmetries
+from graspctl.pipeline.pose_estimation import (
+    ModelLibrary,
+    _rigid_fits,
+    distinct_rotations,
+    estimate_poses,
+    model_symmetries,
+)
 from graspctl.reports.evaluate import evaluate
 from tests.conftest import shared_data
 from tests.test_batch_and_reports import DEMO, run
@@ -131,6 +137,35 @@ def test_symmetries_of_a_box_a_cylinder_and_a_box_with_a_knob():
     knob = meshes.box((0.03, 0.03, 0.03)).transformed(_shift(0.04, 0.02, 0.035))
     lopsided = model_symmetries(samples(meshes.merged([meshes.box((0.12, 0.08, 0.05)), knob])), 0.004)
     assert len(lopsided) == 1
+
+
+def test_rotations_that_place_a_symmetric_model_alike_are_one_hypothesis():
+    """The 24 rotations that map a cube's axes onto each other, for a box whose symmetries are its
+    three half turns: each placement of the box is reached by 4 of them (R, R S for the 3 half turns),
+    so 24 / 4 = 6 remain, no two a half turn apart, and every dropped one is a kept one turned by a
+    half turn. Without symmetries all 24 remain; a rotation 10 degrees off a kept one is the same
+    hypothesis, 30 degrees off it is not."""
+    import itertools
+
+    cube = []
+    for order in itertools.permutations(range(3)):
+        for signs in itertools.product((1.0, -1.0), repeat=3):
+            rotation = np.eye(3)[list(order)] * np.array(signs)[:, None]
+            if np.linalg.det(rotation) > 0:
+                cube.append(rotation)
+    cube = np.array(cube)
+    half_turns = np.array([np.eye(3), np.diag([1.0, -1, -1]), np.diag([-1.0, 1, -1]), np.diag([-1.0, -1, 1])])
+    kept = distinct_rotations(cube, half_turns)
+    assert len(kept) == 6
+    for a, b in itertools.combinations(kept, 2):
+        assert not any(np.allclose(a, b @ s) for s in half_turns)
+    for rotation in cube:
+        assert any(np.allclose(rotation, k @ s) for k in kept for s in half_turns)
+    assert len(distinct_rotations(cube, np.eye(3)[None])) == 24
+    near = Rotation.from_euler("z", 10, degrees=True).as_matrix()
+    far = Rotation.from_euler("z", 30, degrees=True).as_matrix()
+    assert len(distinct_rotations(np.array([np.eye(3), near]), np.eye(3)[None])) == 1
+    assert len(distinct_rotations(np.array([np.eye(3), far]), np.eye(3)[None])) == 2
 
 
 def _shift(x: float, y: float, z: float) -> np.ndarray:

@@ -80,6 +80,8 @@ class PoseModel:
     box_extents: np.ndarray  # (3,) the model's smallest box, along the axes of `box_pose`
     box_pose: np.ndarray  # (4, 4) that box's frame in the model's frame
     symmetries: np.ndarray = field(default_factory=lambda: np.eye(3)[None])
+    # the rotation grid's rotations that differ once the symmetries are allowed for, by grid steps
+    orientations: dict[int, np.ndarray] = field(default_factory=dict)
     raycasting: Any = None  # Open3D RaycastingScene of the mesh in its own frame, built on first use
     field: DistanceField | None = None  # distances to `points` on a grid, built on first use
 
@@ -296,6 +298,20 @@ def model_symmetries(points: np.ndarray, spacing: float) -> np.ndarray:
     return np.array(found)
 
 
+def distinct_rotations(rotations: np.ndarray, symmetries: np.ndarray) -> np.ndarray:
+    """Of the model-to-camera rotations (k, 3, 3), those that place the model differently: a rotation
+    within `SAME_ROTATION_RAD` of an earlier one turned by one of the model's symmetries (s, 3, 3),
+    R_j S, puts the same surface in the same place and is dropped. Returns (k', 3, 3), in order."""
+    # the angle between R_i and R_j S from the trace of R_i^T R_j S
+    traces = np.einsum("iab,jac,sbc->ijs", rotations, rotations, symmetries, optimize=True)
+    same = traces.max(axis=2) > 1 + 2 * np.cos(SAME_ROTATION_RAD)
+    kept: list[int] = []
+    for i in range(len(rotations)):
+        if not any(same[i, j] for j in kept):
+            kept.append(i)
+    return rotations[kept]
+
+
 def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
     axis = axis / np.linalg.norm(axis)
     k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
@@ -407,7 +423,11 @@ def _estimate_one(
     for model in library.models.values():
         if np.any(seen > np.sort(model.box_extents)[::-1] * options.size_margin + 2 * options.voxel_m):
             continue  # the detection shows more than this model holds
-        found = coarse_fit(model, seen_points, rotations, options, seen_field)
+        if options.orientation_steps not in model.orientations:
+            model.orientations[options.orientation_steps] = distinct_rotations(rotations, model.symmetries)
+        found = coarse_fit(
+            model, seen_points, model.orientations[options.orientation_steps], options, seen_field
+        )
         hypotheses.append((float(found[2][0]), model.name, found))
     # only the models whose hypotheses come nearest the points are refined and verified
     hypotheses.sort(key=lambda h: h[0])
@@ -597,6 +617,7 @@ COARSE_POINTS = 100  # seen points, and model points, that rank the hypotheses
 COARSE_CAP_M = 0.02  # a seen point farther than this from the model counts as this far
 COARSE_ITERATIONS = 3  # point-to-point steps every hypothesis takes before the ranking
 FIELD_VOXEL_M = 0.002  # the models' and the detections' distance fields
+SAME_ROTATION_RAD = np.radians(15)  # rotations this close are one hypothesis (the grid's step is 60)
 MODEL_CACHE_VERSION = 1  # raise when `model_samples` changes
 ICP_POINTS = 500  # a detection's points that ICP moves onto a model, at most (its cost grows with them)
 ICP_ITERATIONS = 12  # ICP steps per refinement stage (30 found no more poses within 1 cm)
