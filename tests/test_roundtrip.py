@@ -134,3 +134,27 @@ def test_real_lidar_clouds_round_trip(tmp_path, container):
         assert set(b.fields) == set(a.fields)
         for name, values in a.fields.items():
             assert b.fields[name].dtype == values.dtype and np.array_equal(b.fields[name], values)
+
+
+def test_cache_entries_read_back_and_damaged_ones_read_as_none(tmp_path):
+    """A cache entry reads back as written; a missing entry, a damaged one, one lacking a named array
+    and one holding a pickled object read as None; a cache folder that cannot be written raises
+    nothing."""
+    from graspctl.io.cache import read_entry, write_entry
+
+    entry = tmp_path / "cache" / "models" / "a.npz"
+    arrays = {"points": np.arange(12.0).reshape(4, 3), "counts": np.array([1, 3])}
+    write_entry(entry, arrays)
+    read = read_entry(entry, ["points", "counts"])
+    assert read is not None and all(np.array_equal(read[k], v) for k, v in arrays.items())
+    assert read_entry(tmp_path / "none.npz", ["points"]) is None
+    assert read_entry(entry, ["points", "normals"]) is None
+    entry.write_bytes(b"PK\x03\x04 not a zip")
+    assert read_entry(entry, ["points"]) is None
+    with open(entry, "wb") as handle:
+        np.savez(handle, points=np.array([{"code": "x"}], dtype=object))
+    assert read_entry(entry, ["points"]) is None  # object arrays need pickles, which are refused
+    blocked = tmp_path / "file"
+    blocked.write_text("a file where the cache folder would be")
+    write_entry(blocked / "models" / "b.npz", arrays)
+    assert blocked.is_file()

@@ -35,8 +35,8 @@ from graspctl.core.capture import Capture
 from graspctl.core.cuboid import Cuboid
 from graspctl.core.detection import Detection
 from graspctl.core.option_checks import at_least, positive, within
-from graspctl.errors import InputError, OutputError
-from graspctl.io.cache import cache_folder
+from graspctl.errors import InputError
+from graspctl.io.cache import cache_folder, read_entry, write_entry
 from graspctl.io.mesh_files import read_mesh
 
 MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off")
@@ -242,26 +242,17 @@ def model_samples(vertices: np.ndarray, triangles: np.ndarray, options: PoseOpti
 
 
 def _write_samples(path: Path, samples: ModelSamples) -> None:
-    """Best effort: a read-only cache folder only costs the computation next time."""
-    from graspctl.io.atomic import atomic_path
-
-    try:
-        with atomic_path(path) as temporary, open(temporary, "wb") as handle:
-            np.savez(handle, **{name: getattr(samples, name) for name in ModelSamples.__dataclass_fields__})
-    except (OSError, OutputError):
-        pass
+    write_entry(path, {name: getattr(samples, name) for name in ModelSamples.__dataclass_fields__})
 
 
 def _read_samples(path: Path) -> ModelSamples | None:
     """The cached samples, or None when there are none or the entry is damaged (then computed again)."""
-    if not path.is_file():
+    arrays = read_entry(path, ModelSamples.__dataclass_fields__)
+    if arrays is None:
         return None
     try:
-        with np.load(path) as data:
-            samples = ModelSamples(
-                **{name: np.asarray(data[name], dtype=float) for name in ModelSamples.__dataclass_fields__}
-            )
-    except (OSError, KeyError, ValueError, TypeError):
+        samples = ModelSamples(**{name: array.astype(float) for name, array in arrays.items()})
+    except (TypeError, ValueError):
         return None
     shapes_ok = (
         samples.points.ndim == 2

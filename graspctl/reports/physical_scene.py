@@ -34,7 +34,7 @@ from graspctl.core.labels import ObjectLabel, SceneLabels
 from graspctl.core.meshes import Mesh
 from graspctl.core.transforms import table_frame
 from graspctl.grippers.simulation import SimObject, StaticBox
-from graspctl.io.cache import cache_folder
+from graspctl.io.cache import cache_folder, read_entry, write_entry
 from graspctl.reports.grasp_checks import object_mesh
 
 FRICTION = {"metal": 0.4, "cardboard": 0.6, "foam": 0.9, "organic": 0.6, "plastic": 0.5}
@@ -138,24 +138,15 @@ def _decompose(vertices: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray,
 
 
 def _write_parts(path: Path, parts: tuple[np.ndarray, ...]) -> None:
-    """Best effort: a read-only cache folder only costs the decomposition next time."""
-    from graspctl.io.atomic import atomic_path
-
-    try:
-        with atomic_path(path) as temporary, open(temporary, "wb") as handle:
-            np.savez(handle, vertices=np.concatenate(parts), counts=np.array([len(p) for p in parts]))
-    except OSError:
-        pass
+    write_entry(path, {"vertices": np.concatenate(parts), "counts": np.array([len(p) for p in parts])})
 
 
 def _read_parts(path: Path) -> tuple[np.ndarray, ...] | None:
-    if not path.is_file():
+    """The cached parts, or None when there are none or the entry is damaged (then decomposed again)."""
+    data = read_entry(path, ("vertices", "counts"))
+    if data is None:
         return None
-    try:
-        with np.load(path) as data:
-            vertices, counts = data["vertices"], data["counts"]
-    except (OSError, KeyError, ValueError):
-        return None  # a damaged entry is decomposed again
+    vertices, counts = data["vertices"], data["counts"]
     if counts.sum() != len(vertices) or vertices.ndim != 2 or vertices.shape[1] != 3:
         return None
     return tuple(np.split(vertices, np.cumsum(counts)[:-1]))

@@ -18,7 +18,7 @@ from graspctl.grippers.drawing import collision_bodies
 from graspctl.grippers.kinematics import GripperKinematics, finger_frames
 from graspctl.grippers.registry import load_gripper
 from graspctl.grippers.spec import GripperSpec
-from graspctl.io.cache import cache_folder
+from graspctl.io.cache import cache_folder, read_entry, write_entry
 from graspctl.pipeline.spheres.special_ellipsoid import SpecialEllipsoids, enclosing
 
 CLOUD_POINTS = 500  # n_g
@@ -242,51 +242,41 @@ def _model_key(spec: GripperSpec) -> str:
     return digest.hexdigest()[:16]
 
 
-def _write_model(path: Path, model: HandModel) -> None:
-    """Best effort: a read-only home only costs the rebuild next time."""
-    from graspctl.io.atomic import atomic_path
+_SHAPES = ("ellipsoids", "support")
+_ARRAYS = ("q_open", "cloud", "sphere_centres", "sphere_radii", "finger_centroids", "workspace_centroid")
+_ENTRY = (
+    "name",
+    "joint_names",
+    *_ARRAYS,
+    *(f"{prefix}_{part}" for prefix in _SHAPES for part in ("offsets", "semi_axes", "rotations")),
+)
 
-    arrays: dict[str, Any] = {
-        "q_open": model.q_open,
-        "cloud": model.cloud,
-        "sphere_centres": model.sphere_centres,
-        "sphere_radii": model.sphere_radii,
-        "finger_centroids": model.finger_centroids,
-        "workspace_centroid": model.workspace_centroid,
-    }
-    for prefix, shapes in (("ellipsoids", model.ellipsoids), ("support", model.support)):
+
+def _write_model(path: Path, model: HandModel) -> None:
+    arrays: dict[str, Any] = {name: getattr(model, name) for name in _ARRAYS}
+    for prefix in _SHAPES:
+        shapes = getattr(model, prefix)
         arrays |= {f"{prefix}_offsets": shapes.offsets, f"{prefix}_semi_axes": shapes.semi_axes}
         arrays[f"{prefix}_rotations"] = shapes.rotations
-    try:
-        with atomic_path(path) as temporary, open(temporary, "wb") as handle:
-            arrays |= {"name": np.array(model.name), "joint_names": np.array(model.joint_names)}
-            np.savez(handle, **arrays)
-    except OSError:
-        pass
+    arrays |= {"name": np.array(model.name), "joint_names": np.array(model.joint_names)}
+    write_entry(path, arrays)
 
 
 def _read_model(path: Path) -> HandModel | None:
-    if not path.is_file():
+    """The cached model, or None when there is none or the entry is damaged (then rebuilt)."""
+    data = read_entry(path, _ENTRY)
+    if data is None:
         return None
-    try:
-        with np.load(path) as data:
-            shapes = {
-                prefix: SpecialEllipsoids(
-                    data[f"{prefix}_offsets"], data[f"{prefix}_semi_axes"], data[f"{prefix}_rotations"]
-                )
-                for prefix in ("ellipsoids", "support")
-            }
-            return HandModel(
-                name=str(data["name"]),
-                joint_names=[str(n) for n in data["joint_names"]],
-                q_open=data["q_open"],
-                cloud=data["cloud"],
-                ellipsoids=shapes["ellipsoids"],
-                support=shapes["support"],
-                sphere_centres=data["sphere_centres"],
-                sphere_radii=data["sphere_radii"],
-                finger_centroids=data["finger_centroids"],
-                workspace_centroid=data["workspace_centroid"],
-            )
-    except (OSError, KeyError, ValueError):
-        return None  # a damaged cache entry is rebuilt
+    shapes = {
+        prefix: SpecialEllipsoids(
+            data[f"{prefix}_offsets"], data[f"{prefix}_semi_axes"], data[f"{prefix}_rotations"]
+        )
+        for prefix in _SHAPES
+    }
+    return HandModel(
+        name=str(data["name"]),
+        joint_names=[str(n) for n in data["joint_names"]],
+        ellipsoids=shapes["ellipsoids"],
+        support=shapes["support"],
+        **{name: data[name] for name in _ARRAYS},
+    )
