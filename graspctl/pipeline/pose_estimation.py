@@ -80,10 +80,16 @@ class PoseModel:
     box_extents: np.ndarray  # (3,) the model's smallest box, along the axes of `box_pose`
     box_pose: np.ndarray  # (4, 4) that box's frame in the model's frame
     symmetries: np.ndarray = field(default_factory=lambda: np.eye(3)[None])
-    # the rotation grid's rotations that differ once the symmetries are allowed for, by grid steps
-    orientations: dict[int, np.ndarray] = field(default_factory=dict)
+    orientations: dict[int, np.ndarray] = field(default_factory=dict)  # `start_rotations`, by grid steps
     raycasting: Any = None  # Open3D RaycastingScene of the mesh in its own frame, built on first use
     field: DistanceField | None = None  # distances to `points` on a grid, built on first use
+
+    def start_rotations(self, steps: int) -> np.ndarray:
+        """(k, 3, 3) the rotations the coarse fit starts from: the grid of `steps` per turn, less those
+        that place this model as an earlier one does (`distinct_rotations`); found once per grid."""
+        if steps not in self.orientations:
+            self.orientations[steps] = distinct_rotations(_grid(steps), self.symmetries)
+        return self.orientations[steps]
 
     def __getstate__(self) -> dict:
         return self.__dict__ | {
@@ -409,16 +415,12 @@ def _estimate_one(
     seen = _seen_extents(seen_points)
     seen_field = seen_distances(seen_points)
     window = _window(pixels, capture.depth.shape, margin=20)
-    rotations = _grid(options.orientation_steps)
     hypotheses = []
     for model in library.models.values():
         if np.any(seen > np.sort(model.box_extents)[::-1] * options.size_margin + 2 * options.voxel_m):
             continue  # the detection shows more than this model holds
-        if options.orientation_steps not in model.orientations:
-            model.orientations[options.orientation_steps] = distinct_rotations(rotations, model.symmetries)
-        found = coarse_fit(
-            model, seen_points, model.orientations[options.orientation_steps], options, seen_field
-        )
+        rotations = model.start_rotations(options.orientation_steps)
+        found = coarse_fit(model, seen_points, rotations, options, seen_field)
         hypotheses.append((float(found[2][0]), model.name, found))
     # only the models whose hypotheses come nearest the points are refined and verified
     hypotheses.sort(key=lambda h: h[0])

@@ -46,9 +46,9 @@ JOGGLE_M = 1e-6
 SQUARE_COSINE = 0.5  # rays within 60 degrees of a surface's normal get the surface's exact distance
 NORMAL_NEIGHBOURS = 16
 EXCLUSION_M = 0.01  # measured points this close to a labelled object's points belong to it (or its edge)
-# a contact reached moving towards the camera by less than this sine (15 degrees off square to the line
-# of sight) lies on the outline the camera saw edge-on, not on the unseen side
-GRAZING_SINE = 0.26
+# a contact reached moving towards the camera by less than 15 degrees off square to the line of sight
+# lies on the outline the camera saw edge-on, not on the unseen side
+GRAZING_SINE = float(np.sin(np.radians(15)))
 MEASURED_VOXEL_M = 0.0015  # the measured rest of the scene is thinned to one point per voxel this size
 
 
