@@ -57,6 +57,21 @@ def test_resume_keeps_finished_captures_and_jobs_do_not_change_results(tmp_path)
     assert _without_timing(serial / "000001.grasps.json") == _without_timing(parallel / "000001.grasps.json")
 
 
+@pytest.mark.parametrize("planner", ["msc", "msc-single", "msc-footprint"])
+def test_the_multi_cup_planners_give_the_same_files_with_jobs(tmp_path, planner):
+    """Each planner is built again in every worker process (its builder travels there by pickle)."""
+    source = ["--gt-detections"] if planner == "msc" else []
+    serial, parallel = tmp_path / "serial", tmp_path / "parallel"
+    common = ("plan", DEMO / "msc-bin", "--planner", planner, "--gripper", "msc4", *source, "-q")
+    assert run(*common, "-o", serial).returncode == 0
+    result = run(*common, "-o", parallel, "--jobs", "2")
+    assert result.returncode == 0 and "Traceback" not in result.stderr, result.stderr
+    names = sorted(p.name for p in serial.glob("*.grasps.json"))
+    assert names and names == sorted(p.name for p in parallel.glob("*.grasps.json"))
+    for name in names:
+        assert _without_timing(serial / name) == _without_timing(parallel / name)
+
+
 def test_resume_redoes_outputs_of_another_gripper_option_or_input(tmp_path):
     out = tmp_path / "grasps"
     assert run("plan", DEMO / "tabletop", "--gt-detections", "-o", out, "-q").returncode == 0

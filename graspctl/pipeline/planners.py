@@ -52,6 +52,19 @@ def _spheres(gripper: GripperSpec, options: SpheresOptions, _mesh_root: Path | N
     return SpheresPlanner(gripper, options)
 
 
+# builders are module functions, not lambdas: `--jobs` sends them to worker processes
+def _msc(gripper: GripperSpec, options: MscOptions, _mesh_root: Path | None) -> Any:
+    return MscPlanner(gripper, options)
+
+
+def _single_cup(gripper: GripperSpec, options: SingleCupOptions, _mesh_root: Path | None) -> Any:
+    return SingleCupPlanner(gripper, options)
+
+
+def _footprint(gripper: GripperSpec, options: FootprintOptions, _mesh_root: Path | None) -> Any:
+    return FootprintPlanner(gripper, options)
+
+
 def _msc_net(gripper: GripperSpec, options: NetOptions, _mesh_root: Path | None) -> Any:
     """Imported when used: loading PyTorch takes longer than most plans."""
     from graspctl.pipeline.msc.net.planner import NetPlanner
@@ -64,21 +77,9 @@ PLANNERS: dict[str, PlannerEntry] = {
     for entry in (
         PlannerEntry("multimodal", MultimodalOptions, MultimodalPlanner, PER_CAPTURE, detections=True),
         PlannerEntry("spheres", SpheresOptions, _spheres, PER_VIEW_SET, detections=False),
-        PlannerEntry("msc", MscOptions, lambda g, o, _: MscPlanner(g, o), PER_CAPTURE, detections=True),
-        PlannerEntry(
-            "msc-single",
-            SingleCupOptions,
-            lambda g, o, _: SingleCupPlanner(g, o),
-            PER_CAPTURE,
-            detections=False,
-        ),
-        PlannerEntry(
-            "msc-footprint",
-            FootprintOptions,
-            lambda g, o, _: FootprintPlanner(g, o),
-            PER_CAPTURE,
-            detections=False,
-        ),
+        PlannerEntry("msc", MscOptions, _msc, PER_CAPTURE, detections=True),
+        PlannerEntry("msc-single", SingleCupOptions, _single_cup, PER_CAPTURE, detections=False),
+        PlannerEntry("msc-footprint", FootprintOptions, _footprint, PER_CAPTURE, detections=False),
         PlannerEntry("msc-net", NetOptions, _msc_net, PER_CAPTURE, detections=False),
     )
 }
