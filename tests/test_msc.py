@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 import torch
 
+from graspctl.core.camera import CameraIntrinsics
+from graspctl.core.capture import Capture
 from graspctl.core.physics import GRAVITY_M_S2 as GRAVITY
 from graspctl.grippers.registry import load_gripper
 from graspctl.io.grasp_json import read_grasps
@@ -221,8 +223,8 @@ def test_msc_cli_errors(tmp_path):
 
 def test_depth_only_baselines_pick_objects_in_real_clutter():
     """Dex-Net's real Primesense clutter, with its foreground mask as the workspace (as Dex-Net's own
-    examples take it): the chosen cups lie on the objects and approach from above; without it the
-    flattest things in view are the robot's hardware, which is what depth alone finds."""
+    examples take it): the chosen cups lie on the objects and approach from above; with depth alone
+    the flattest things in view are the robot's hardware."""
     from graspctl.pipeline.msc.footprint import FootprintOptions, FootprintPlanner
     from graspctl.pipeline.msc.single_cup import SingleCupOptions, SingleCupPlanner
 
@@ -240,9 +242,56 @@ def test_depth_only_baselines_pick_objects_in_real_clutter():
             pixels = np.rint(capture.intrinsics.project(best.contacts)).astype(int)
             assert foreground[pixels[:, 1], pixels[:, 0]].all(), type(planner).__name__
             assert best.approach @ down > math.cos(math.radians(30)), type(planner).__name__
-        unrestricted = SingleCupPlanner(gripper).plan(capture).best
+        unrestricted = SingleCupPlanner(gripper, SingleCupOptions(objects_only=False)).plan(capture).best
         pixels = np.rint(capture.intrinsics.project(unrestricted.contacts)).astype(int)
         assert not foreground[pixels[:, 1], pixels[:, 0]].any()
+
+
+def test_depth_only_baselines_keep_to_the_objects_on_the_table_in_the_real_ycb_video_frame():
+    """The YCB-Video frame (no camera pose, an oblique view of a desk): by default the depth-only
+    planners put their cups only on what stands on the table, and every active cup of their rank-0
+    grasps lands on a labelled object (the dataset's own instance mask); with depth alone the
+    footprint planner's cups land on the desk itself, the flattest thing in view."""
+    from graspctl.pipeline.msc.footprint import FootprintOptions, FootprintPlanner
+    from graspctl.pipeline.msc.single_cup import SingleCupPlanner
+
+    capture = next(iter(open_captures(shared_data("ycb-video")).captures()))
+    gripper = load_gripper("msc4")
+
+    def labelled(grasp) -> np.ndarray:
+        active = np.asarray(grasp.contacts)
+        pixels = np.rint(capture.intrinsics.project(active)).astype(int)
+        return capture.instance_mask[pixels[:, 1], pixels[:, 0]] > 0
+
+    for planner in (SingleCupPlanner(gripper), FootprintPlanner(gripper)):
+        best = planner.plan(capture).best
+        assert best is not None and labelled(best).all(), type(planner).__name__
+    alone = FootprintPlanner(gripper, FootprintOptions(objects_only=False)).plan(capture).best
+    assert alone is not None and not labelled(alone).any()
+
+
+def test_the_footprint_planner_activates_only_cups_that_reach_the_surface():
+    """A box's top 5 cm above the table, a footprint centred on its edge: the cups over the box are
+    active, those over the table (5 cm lower than the hand's plane) are not, whatever their quality."""
+    from graspctl.pipeline.msc.footprint import FootprintPlanner
+    from graspctl.pipeline.msc.suction_quality import QualityMap
+
+    planner = FootprintPlanner(load_gripper("msc4"))
+    intrinsics = CameraIntrinsics(80, 80, np.array([[500.0, 0, 40], [0, 500.0, 40], [0, 0, 1]]))
+    depth = np.full((80, 80), 0.5, np.float32)
+    depth[:, :40] = 0.45  # the box's top, nearer the camera
+    capture = Capture("box", 0, np.zeros((80, 80, 3), np.uint8), depth, intrinsics)
+    rows, cols = np.mgrid[0:80, 0:80]
+    points = np.stack([(cols - 40) / 500 * depth, (rows - 40) / 500 * depth, depth], axis=-1)
+    normals = np.broadcast_to([0.0, 0.0, -1.0], points.shape).copy()
+    quality = QualityMap(np.ones((80, 80)), normals, points, 1)
+    active = np.ones(planner.layout.count, dtype=np.int64)
+    placed = planner.hand_on_cups(quality, capture, 40, 40, 0.0, active, 500 / 0.45)
+    assert placed is not None
+    offsets = planner.layout.cup_offsets(np.zeros((1, 2)), np.zeros(1))[0]
+    over_box = offsets[:, 0] * 500 / 0.45 + 40 < 40
+    assert over_box.any() and (~over_box).any()
+    assert (placed.active == over_box.astype(int)).all()
 
 
 def test_geometric_planner_keeps_cups_on_the_target_in_the_real_ycb_video_frame():

@@ -29,6 +29,16 @@ class FootprintOptions(SingleCupOptions):
     angle_step_deg: float = 15.0
     scales: int = 3  # footprint sizes, for the depths at the quartiles of the image's depth range
     cup_quality: float = 0.3  # a cup whose cell's mean quality exceeds this is activated
+    reach_m: float = 0.005  # and stays active when the placed hand's cup is this near its surface
+    alike_deg: float = 20.0  # and that surface faces within this of the hand's best cup's
+
+
+@dataclass(frozen=True)
+class PlacedHand:
+    """The footprint's hand at rest on its cups: its surface viewpoint and the cups that reach."""
+
+    view: SurfaceView
+    active: np.ndarray  # (count,) int, 1 for an active cup
 
 
 class FootprintPlanner:
@@ -51,12 +61,14 @@ class FootprintPlanner:
         depth = quality.points[..., 2]
         pixels_per_m = capture.intrinsics.fx / depth[np.isfinite(depth)].mean() if len(picks) else 0.0
         for row, col in picks:
-            theta, active = float(best_theta[row, col]), best_active[row, col]
-            view = self.hand_on_cups(quality, capture, row, col, theta, active, pixels_per_m)
-            if view is None:
+            theta = float(best_theta[row, col])
+            placed = self.hand_on_cups(quality, capture, row, col, theta, best_active[row, col], pixels_per_m)
+            if placed is None:
                 continue
             score = float(best[row, col])
-            grasp = multi_cup_grasp(view, layout, np.zeros(2), theta, active, "", score, {"footprint": score})
+            grasp = multi_cup_grasp(
+                placed.view, layout, np.zeros(2), theta, placed.active, "", score, {"footprint": score}
+            )
             grasps.append(grasp)
         clock.lap("selection")
         params = options.to_params() | {"detections": "none"}
@@ -71,29 +83,42 @@ class FootprintPlanner:
         theta: float,
         active: np.ndarray,
         pixels_per_m: float,
-    ) -> SurfaceView | None:
+    ) -> PlacedHand | None:
         """The hand on its active cups (the footprint's centre cell may lie over a gap): the surface
-        viewpoint centred on the hand, or None without depth under the active cups."""
+        viewpoint centred on the hand, and of the active cups (count,) those whose surface the placed
+        hand reaches (facing within `alike_deg` of the best cup's surface, within `reach_m` of the hand's
+        plane: a cup over another face, or a lower one, cannot seal); None without depth under the
+        active cups or when the hand, stopped by a higher cup, reaches none."""
         offsets = (
             self.layout.cup_offsets(np.zeros((1, 2)), np.array([theta]))[0] * pixels_per_m / quality.stride
         )
-        cells = np.round(offsets[active.astype(bool)] + [col, row]).astype(int)
+        chosen = np.flatnonzero(active)
+        cells = np.round(offsets[chosen] + [col, row]).astype(int)
         h, w = quality.quality.shape
-        cells = cells[(cells[:, 0] >= 0) & (cells[:, 0] < w) & (cells[:, 1] >= 0) & (cells[:, 1] < h)]
+        on_image = (cells[:, 0] >= 0) & (cells[:, 0] < w) & (cells[:, 1] >= 0) & (cells[:, 1] < h)
+        chosen, cells = chosen[on_image], cells[on_image]
         points = quality.points[cells[:, 1], cells[:, 0]]
         normals = quality.normals[cells[:, 1], cells[:, 0]]
         usable = np.isfinite(points).all(axis=1) & np.isfinite(normals).all(axis=1)
         if not usable.any():
             return None
-        normal = normals[usable].mean(axis=0)
+        # the hand lies on the surface of its best cup, with the cups whose surface faces the same way
+        values = quality.quality[cells[:, 1], cells[:, 0]]
+        best = int(np.argmax(np.where(usable, values, -np.inf)))
+        alike = usable & (np.nan_to_num(normals) @ normals[best] > np.cos(np.radians(self.options.alike_deg)))
+        normal = normals[alike].mean(axis=0)
         normal /= np.linalg.norm(normal)
         # the rigid hand stops where its first cup touches: the plane through the highest active cup
         anchor = points[usable][np.argmax(points[usable] @ normal)]
+        reached = np.zeros_like(active)
+        reached[chosen[alike & ((anchor - np.nan_to_num(points)) @ normal <= self.options.reach_m)]] = 1
+        if not reached.any():
+            return None
         K = capture.intrinsics.K
         ray = np.linalg.solve(K, [col * quality.stride, row * quality.stride, 1.0])
         centre = ray * (normal @ anchor) / (normal @ ray)
         axis = np.linalg.solve(K, [(col + 1) * quality.stride, row * quality.stride, 1.0]) - ray
-        return view_at(centre, normal, axis, K)
+        return PlacedHand(view_at(centre, normal, axis, K), reached)
 
     def footprint_response(
         self, quality: np.ndarray, points: np.ndarray, capture: Capture

@@ -25,6 +25,7 @@ class QualityOptions:
     edge_margin: float = 2.0  # full marks from this many cup radii away from an edge
     floor_margin_m: float = 0.01  # the bin floor or table (the deepest dominant plane) and this much above it
     use_instance_mask: bool = False  # cups only where the capture's instance mask has an object
+    objects_only: bool = True  # cups only on the objects standing on the table (`object_region`)
 
 
 @dataclass
@@ -127,9 +128,33 @@ def _edge_distance_m(depth: np.ndarray, intrinsics: CameraIntrinsics, options: Q
 
 
 def workspace(capture: Capture, options: QualityOptions) -> np.ndarray | None:
-    """The region cups may go: the objects of the capture's instance mask when asked for (Dex-Net's
-    segmask input), within the capture's declared workspace when it has one, else everywhere."""
+    """The region cups may go, within the capture's declared workspace when it has one: the objects
+    of the capture's instance mask when asked for (Dex-Net's segmask input), else with `objects_only`
+    the objects standing on the table (`object_region`), else everywhere."""
     region = capture.workspace_mask
+    objects = None
     if options.use_instance_mask and capture.instance_mask is not None:
-        region = capture.instance_mask > 0 if region is None else region & (capture.instance_mask > 0)
+        objects = capture.instance_mask > 0
+    elif options.objects_only:
+        objects = object_region(capture)
+    if objects is None:
+        return region
+    return objects if region is None else region & objects
+
+
+def object_region(capture: Capture) -> np.ndarray | None:
+    """(H, W) bool: the masks of the objects `segment` finds standing on the table, less those the
+    image border cuts (the camera sees only part of them: the robot's own hardware coming into view,
+    a shelf beside the table), or None when it finds no table. Depth alone cannot tell an object from
+    a monitor or a robot's base behind the table, which are often the flattest things in view."""
+    from graspctl.pipeline.segmentation import segment
+
+    try:
+        found = segment(capture)
+    except ValueError:
+        return None
+    region = np.zeros(capture.depth.shape, bool)
+    for detection in found.detections:
+        if detection.mask is not None and not detection.truncated:
+            region |= detection.mask
     return region
