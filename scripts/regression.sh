@@ -44,7 +44,7 @@ for preset in tabletop dense bin double metallic msc-bin single-3view; do
   fi
 done
 # The real captures of ../shared/data (ground truth given as points): segment, then the multimodal planner
-# with each gripper and msc-net on the RGB-D alone.
+# with each gripper, msc-net on the RGB-D alone and the depth-only multi-cup baselines.
 shared=../shared/data
 for real in 6dof-graspnet ycb-video dexnet-clutter graspnet-example; do
   [ -d "$shared/$real" ] || { echo "regression: $shared/$real is missing" >&2; status=1; continue; }
@@ -53,7 +53,9 @@ for real in 6dof-graspnet ycb-video dexnet-clutter graspnet-example; do
     $G plan "$shared/$real" --planner multimodal --gripper $gripper --detections "$out/$real/detections" \
       -o "$out/$real/grasps-$gripper" -q
   done
-  $G plan "$shared/$real" --planner msc-net --gripper msc4 -o "$out/$real/grasps-msc-net" -q
+  for planner in msc-net msc-single msc-footprint; do
+    $G plan "$shared/$real" --planner $planner --gripper msc4 -o "$out/$real/grasps-$planner" -q
+  done
   if [ "${1:-}" = "--update" ]; then
     $G evaluate "$out/$real" --labels "$shared/$real" -o "$out/$real/report" > /dev/null
     cp "$out/$real/report/report.json" "benchmarks/baselines/real-$real.json"
