@@ -582,3 +582,25 @@ def test_flatness_falls_from_one_to_zero_at_the_lift_limit():
 
     scores = flatness_scores(np.array([0.0, 0.00075, 0.0015, 0.003, np.nan]), 0.0015)
     assert scores == pytest.approx([1.0, 0.5, 0.0, 0.0, 0.0])
+
+
+def test_a_flashlight_lying_in_the_real_arc_bin_is_pinched_across():
+    """The ARC 2017 bin, camera 0: the flashlight lies on the bin floor, 2.9 cm high, its blue body
+    covering rows 300-326 and columns 274-349 of the colour image (read off the file). Its
+    affordance depth (2/3 of its height, 1.9 cm) reaches down most of a Panda fingertip's 2 cm, so
+    the Panda pinches it across: the rank-0 grasp closes on it from above the bin floor, its contacts
+    on the blue body, an opening about its 2 cm diameter."""
+    from graspctl.io.sources import open_captures
+    from graspctl.pipeline.segmentation import segment
+    from tests.conftest import shared_data
+
+    capture = next(iter(open_captures(shared_data("arc2017-bin")).captures()))
+    found = segment(capture)
+    best = MultimodalPlanner(load_gripper("panda")).plan(capture, found.detections).best
+    assert best is not None and best.modality == "two_finger"
+    pixels = capture.intrinsics.project(np.asarray(best.contacts))
+    assert ((pixels[:, 1] >= 300) & (pixels[:, 1] <= 326)).all()
+    assert ((pixels[:, 0] >= 274) & (pixels[:, 0] <= 349)).all()
+    assert 0.012 < best.opening_m < 0.03
+    floor_up = found.table_plane[:3]
+    assert -best.approach @ floor_up > np.cos(np.radians(10))

@@ -103,6 +103,7 @@ class MultimodalOptions:
     friction_margin: float = 0.9  # the planner tests friction x this: contacts move a little when executed
     descent_m: float = 0.2  # the fingertips' way down along the approach must be free this far up
     finger_clearance_m: float = 0.005  # gap between an open fingertip and the object
+    pad_overlap: float = 0.5  # d_aff must reach down this share of the fingertip's height beside the object
     seal_gap_m: float = 0.0015
     seal_tilt_deg: float = 15.0
     seal_roughness_m: float = 0.004
@@ -144,6 +145,7 @@ class MultimodalOptions:
             raise ValueError(f"side_suction must be true or false, not {self.side_suction!r}")
         within("free_share", self.free_share, 0, 1)
         within("friction_margin", self.friction_margin, 0, 1)
+        within("pad_overlap", self.pad_overlap, 0, 1)
         all_non_negative(self, [f.name for f in fields(self) if f.name.endswith(("_m", "_kg_m3"))])
         non_negative("friction", self.friction)
         non_negative("side_flatness_weight", self.side_flatness_weight)
@@ -403,8 +405,9 @@ class MultimodalPlanner:
             parts = []
             for face in faces:
                 if modality == "two_finger":
-                    if min(spec.affordance_depth_m, 2 / 3 * face.depth) < spec.fingertip_size_m[0]:
-                        continue  # the fingertip pad would not fit beside the object
+                    d_aff = min(spec.affordance_depth_m, 2 / 3 * face.depth)
+                    if d_aff < options.pad_overlap * spec.fingertip_size_m[0]:
+                        continue  # too little of the fingertip's pad would lie beside the object
                     parts.append(
                         two_finger_candidates(
                             face, spec.max_opening_m, options.stride_m, spec.fingertip_size_m[0]
