@@ -4,9 +4,9 @@
 # segmenter, with poses estimated on the latter's detections), the multi-cup bin with msc (ground-truth
 # masks) and msc-net (RGB-D), and the three-view objects with the spheres planner (Panda and Allegro,
 # registered inline), each grasp also executed in MuJoCo; then the real captures of ../shared/data
-# (segment, multimodal with hcg, panda and schmalz, msc-net; the GraspNet-1Billion frame scored by its
-# poses alone) and the real three-view objects with the spheres planner; each report is gated against
-# its committed baseline in benchmarks/baselines.
+# (segment, multimodal with hcg, panda and schmalz, msc-net, msc-single and msc-footprint; the
+# GraspNet-1Billion frame scored by its poses alone) and the real three-view objects with the spheres
+# planner; each report is gated against its committed baseline in benchmarks/baselines.
 # Exit 1 when a row lost more than 2 points of success rate or got more than 2x slower.
 # Refresh the baselines (after an intended change): bash scripts/regression.sh --update
 set -euo pipefail
