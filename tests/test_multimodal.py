@@ -15,6 +15,7 @@ from graspctl.core.labels import ObjectLabel, SceneLabels
 from graspctl.core.sat import collision_counts, cuboids_intersect
 from graspctl.core.transforms import make_transform
 from graspctl.grippers.registry import load_gripper
+from graspctl.io.sources import open_captures
 from graspctl.pipeline.multimodal import MultimodalOptions, MultimodalPlanner, gripper_modalities
 from graspctl.pipeline.multimodal.faces import camera_up, cuboid_faces, gravity_aligned, upward_faces
 from graspctl.pipeline.multimodal.feasibility import cup_fits, fingertip_space, seal_surface
@@ -31,7 +32,9 @@ from graspctl.pipeline.multimodal.scoring import (
     object_totals,
 )
 from graspctl.pipeline.multimodal.visibility import ModelScenes, object_view
+from graspctl.pipeline.segmentation import segment
 from graspctl.reports.grasp_checks import CheckOptions, GroundTruthScene, check_grasp
+from tests.conftest import shared_data
 
 CAMERA = CameraIntrinsics.from_focal(640, 480, 600.0, 600.0, 320.0, 240.0)
 DOWN = np.array([0.0, 0.0, 1.0])  # the camera looks straight down: the approach from above is +z
@@ -590,10 +593,6 @@ def test_a_flashlight_lying_in_the_real_arc_bin_is_pinched_across():
     affordance depth (2/3 of its height, 1.9 cm) reaches down most of a Panda fingertip's 2 cm, so
     the Panda pinches it across: the rank-0 grasp closes on it from above the bin floor, its contacts
     on the blue body, an opening about its 2 cm diameter."""
-    from graspctl.io.sources import open_captures
-    from graspctl.pipeline.segmentation import segment
-    from tests.conftest import shared_data
-
     capture = next(iter(open_captures(shared_data("arc2017-bin")).captures()))
     found = segment(capture)
     best = MultimodalPlanner(load_gripper("panda")).plan(capture, found.detections).best
