@@ -15,7 +15,7 @@ from graspctl.core.cuboid_metrics import iou_3d
 from graspctl.core.meshes import box, cylinder
 from graspctl.core.transforms import make_transform
 from graspctl.io.sources import open_captures
-from graspctl.pipeline.segmentation import segment
+from graspctl.pipeline.segmentation import main_parts, segment
 from graspctl.reports.detection_metrics import evaluate_capture
 from graspctl.synth.generate import D435_COLOR, SynthOptions, write_dataset
 from graspctl.synth.presets import look_at, table
@@ -266,3 +266,26 @@ def test_the_robot_coming_into_view_is_no_object_on_the_real_dexnet_frame():
     assert left.truncated
     plan = MultimodalPlanner(load_gripper("schmalz")).plan(capture, detections)
     assert all(not next(d for d in detections if d.object_id == g.object_id).truncated for g in plan.grasps)
+
+
+def test_a_masks_strip_on_the_object_below_is_left_out_and_its_own_rim_kept():
+    # heights above the table: a 40 x 40 px object face whose upper edge (row 20) stands 10 cm up,
+    # going down 1 mm per row; its mask bleeds across a gap of unsteady pixels onto a 4 px strip of
+    # the object it stands beside, 4 cm high (6 cm below where they meet: a step of more than 12 mm);
+    # a 3 x 3 px speck of its own rim, above its upper edge at 10.5 cm, and a 40 x 2 px sliver of its
+    # top seen at a grazing angle, at its edge's height, are cut off from it by unsteady rows too
+    height = np.full((80, 80), np.nan)
+    mask = np.zeros((80, 80), bool)
+    height[20:60, 20:60] = 0.10 - 0.001 * np.arange(40)[:, None]
+    height[20:60, 62:66] = 0.04
+    height[15:18, 30:33] = 0.105
+    height[17:19, 40:60] = 0.10
+    mask[20:60, 20:60] = mask[20:60, 62:66] = mask[15:18, 30:33] = mask[17:19, 40:60] = True
+    mask[19, :] = False  # the unsteady row between the face and what lies above its edge
+    kept = main_parts(mask, height, share=0.3, step_m=0.012)
+    assert kept[20:60, 20:60].all() and kept[15:18, 30:33].all() and kept[17:19, 40:60].all()
+    assert not kept[:, 62:66].any()
+    assert kept.sum() == 40 * 40 + 9 + 40
+    # a part as large as a tenth of the largest is a main part, wherever it lies; share 0 keeps all
+    assert main_parts(mask, height, share=0.1, step_m=0.012).sum() == mask.sum()
+    assert main_parts(mask, height, share=0.0, step_m=0.012).sum() == mask.sum()

@@ -27,6 +27,8 @@ MIN_TOP_POINTS = 20  # fewer measured points on a top cannot tell flat from curv
 YAW_SHARE = 0.5  # the cuboid turns with the object's upper part, above this share of its height
 FOOTPRINT_CELL_M = 0.005  # the table's extent is drawn in cells this size, in the table's plane,
 TABLE_PART_SHARE = 0.1  # the table is every seen part of its plane at least this share of the largest
+DEPTH_EDGE_GROWTH = 0.01  # per metre of depth (stereo depth error grows with distance)
+MAIN_PART_EDGE_PX = 2  # a mask's small part meets its larger parts along its pixels this near them
 FOOTPRINT_MARGIN_M = 0.01  # less this margin: the side wall of a structure stands on the table's edge
 
 
@@ -37,7 +39,7 @@ class SegmentOptions:
     plane_max_tilt_deg: float = 25.0  # from "up", when the capture knows its world pose
     min_height_m: float = 0.0022  # washers and plates are 3-4 mm thick
     max_height_m: float = 0.5
-    depth_edge_m: float = 0.012
+    depth_edge_m: float = 0.012  # a depth step: neighbours this far apart, plus DEPTH_EDGE_GROWTH
     chroma_edge: float = 14.0
     min_pixels: int = 150
     min_region_pixels: int = 40
@@ -149,10 +151,13 @@ def detections_from_labels(
     labels: np.ndarray,
     options: SegmentOptions,
     bottoms: dict[int, float] | None = None,
+    main_part_share: float = 0.0,
 ) -> list[Detection]:
     """One detection per instance of `labels` (H, W) int (0 none, i the i-th instance) that stands on
     the table: its gravity-aligned cuboid, flat top and metallic flag. `bottoms` gives, for instances
-    resting on another object, the height of their own lower face above the table (else the table)."""
+    resting on another object, the height of their own lower face above the table (else the table).
+    With `main_part_share`, the cuboid leaves out what an instance's mask brought across a depth step
+    from below (`main_parts`); the geometric module's instances are cut at depth steps already."""
     g = geometry
     detections: list[Detection] = []
     for index, window in enumerate(ndimage.find_objects(labels), start=1):
@@ -165,7 +170,7 @@ def detections_from_labels(
         measured = mine & g.valid[window] & (height > g.threshold)
         # pixels at a depth step mix the two surfaces (flying pixels): they float behind the object,
         # and its footprint would reach back along the camera's rays
-        steady = measured & g.steady[window]
+        steady = main_parts(measured & g.steady[window], height, main_part_share, options.depth_edge_m)
         if steady.sum() >= options.min_pixels:
             measured = steady
         if measured.sum() < options.min_pixels:
@@ -200,6 +205,48 @@ def detections_from_labels(
         if detection is not None:
             detections.append(detection)
     return detections
+
+
+def main_parts(mask: np.ndarray, height: np.ndarray, share: float, step_m: float) -> np.ndarray:
+    """`mask` (H, W) bool less what bled down across a depth step: its connected parts (8-connected)
+    under `share` of the largest part's pixels that lie a step below its larger parts where they meet.
+    A part's edge facing the larger parts (its pixels within MAIN_PART_EDGE_PX of its nearest to
+    them) is compared with the larger parts' pixels nearest to it: lower, in the median, by more than
+    `step_m`, it is the object below or behind seen past the mask's edge. A top seen at a grazing
+    angle goes on at the height of the face below its edge, and a mug's rim stands above its inside;
+    both stay. height : (H, W) float above the table, measured wherever `mask` is; `share` 0 keeps
+    all of `mask`."""
+    if share <= 0.0 or not mask.any():
+        return mask
+    parts, _ = ndimage.label(mask, structure=np.ones((3, 3), bool))
+    sizes = np.bincount(parts.ravel())[1:]
+    minor = np.flatnonzero(sizes < share * sizes.max()) + 1
+    if len(minor) == 0:
+        return mask
+    small = np.isin(parts, minor)
+    main = mask & ~small
+    # each pixel's nearest main pixel (cv2 labels every zero pixel of its input and the pixels nearest it)
+    distance, nearest = cv2.distanceTransformWithLabels(
+        (~main).astype(np.uint8), cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL
+    )
+    height_of = np.zeros(int(nearest.max()) + 1)
+    height_of[nearest[main]] = height[main]
+    owner, away = parts[small], distance[small]
+    closest = np.full(int(minor.max()) + 1, np.inf)
+    np.minimum.at(closest, owner, away)
+    edge = away <= closest[owner] + MAIN_PART_EDGE_PX
+    drop = _grouped_medians(owner[edge], (height_of[nearest[small]] - height[small])[edge], minor)
+    return mask & ~np.isin(parts, minor[drop > step_m])
+
+
+def _grouped_medians(groups: np.ndarray, values: np.ndarray, keys: np.ndarray) -> np.ndarray:
+    """The median of `values` (n,) float in each group of `groups` (n,) int, for `keys` (k,) int sorted
+    (each present in `groups`): (k,) float."""
+    order = np.lexsort((values, groups))
+    groups, values = groups[order], values[order]
+    first = np.searchsorted(groups, keys, side="left")
+    last = np.searchsorted(groups, keys, side="right") - 1
+    return (values[first + (last - first) // 2] + values[last - (last - first) // 2]) / 2
 
 
 def fit_table_plane(
@@ -306,7 +353,7 @@ def _normals(points: np.ndarray) -> np.ndarray:
 
 def _depth_steps(depth: np.ndarray, options: SegmentOptions) -> np.ndarray:
     cut = np.zeros(depth.shape, bool)
-    step = options.depth_edge_m + 0.01 * np.nan_to_num(depth)  # stereo depth error grows with distance
+    step = options.depth_edge_m + DEPTH_EDGE_GROWTH * np.nan_to_num(depth)
     with np.errstate(invalid="ignore"):  # pairs with a missing reading are no step
         cut[:, 1:] |= np.abs(np.diff(depth, axis=1)) > step[:, 1:]
         cut[1:, :] |= np.abs(np.diff(depth, axis=0)) > step[1:, :]

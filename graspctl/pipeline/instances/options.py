@@ -30,12 +30,22 @@ class NetSegmentOptions:
     # the network's instances split and join the geometric module's (`combined_instances`) instead of
     # replacing them
     combine: bool = True
+    # a learned mask bleeds across depth steps onto the object below or behind: an instance's cuboid is
+    # fitted to the connected parts of its steady pixels holding this share of the largest one's, and to
+    # the smaller ones that do not lie a depth step below them (`segmentation.main_parts`); 0: to all
+    main_part_share: float = 0.3
     device: str = "auto"
 
     def __post_init__(self) -> None:
         if self.input not in INPUTS:
             raise ValueError(f"input must be one of {', '.join(INPUTS)}, not {self.input!r}")
-        for name in ("score_threshold", "nms_iou", "foreground_probability", "mask_probability"):
+        for name in (
+            "score_threshold",
+            "nms_iou",
+            "foreground_probability",
+            "mask_probability",
+            "main_part_share",
+        ):
             within(name, getattr(self, name), 0.0, 1.0)
         within("max_instances", self.max_instances, 1, 1000)
         if not DEVICE_PATTERN.fullmatch(str(self.device)):

@@ -93,7 +93,9 @@ class NetSegmenter:
             labels = combined_instances(grown, labels, options.min_pixels)
         clock.lap("instances")
         bottoms = resting_heights(labels, geometry)
-        detections = detections_from_labels(capture, geometry, labels, options, bottoms)
+        detections = detections_from_labels(
+            capture, geometry, labels, options, bottoms, self.options.main_part_share
+        )
         clock.lap("cuboids")
         return Segmentation(detections, geometry.plane, clock.laps)
 
