@@ -289,3 +289,24 @@ def test_a_masks_strip_on_the_object_below_is_left_out_and_its_own_rim_kept():
     # a part as large as a tenth of the largest is a main part, wherever it lies; share 0 keeps all
     assert main_parts(mask, height, share=0.1, step_m=0.012).sum() == mask.sum()
     assert main_parts(mask, height, share=0.0, step_m=0.012).sum() == mask.sum()
+
+
+def test_a_tall_object_at_the_image_border_is_no_structure_beyond_the_table():
+    """A camera 1 m straight above a table that fills the image (0.5 mm a pixel there) sees the top of
+    a box 25 cm high, 2.25 x 6 cm, cut by the left border. The table at both its ends lies within the
+    1 cm margin of the table's seen extent (20 px from the border), and the depth smoothing's fringe
+    lifts its pixels there above the threshold; it is table all the same (measured on the plane), so
+    the box is an object, not an arm reaching in from beyond the table."""
+    from graspctl.core.camera import CameraIntrinsics
+
+    depth = np.full((320, 320), 1.0, np.float32)
+    depth[80:240, 0:60] = 0.75
+    intrinsics = CameraIntrinsics(320, 320, np.array([[2000.0, 0, 160], [0, 2000.0, 160], [0, 0, 1]]))
+    T_world_camera = np.diag([1.0, -1.0, -1.0, 1.0])
+    T_world_camera[2, 3] = 1.0
+    color = np.full((320, 320, 3), 120, np.uint8)
+    capture = Capture("0", 0, color, depth, intrinsics, T_world_camera)
+    (detection,) = segment(capture).detections
+    assert detection.truncated
+    assert detection.cuboid.extents[2] == pytest.approx(0.25, abs=0.01)
+    assert sorted(detection.cuboid.extents[:2]) == pytest.approx([0.0225, 0.06], abs=0.003)

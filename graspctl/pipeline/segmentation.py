@@ -127,7 +127,9 @@ def scene_geometry(capture: Capture, options: SegmentOptions) -> SceneGeometry:
     beyond = None  # standing above the table's plane, but not over the table
     if region is not None:
         standing = over_table(points, plane, region)
-        beyond = above & ~standing
+        # measured above the plane itself, not only in the smoothing's fringe beside a tall object,
+        # where the table's own pixels at its seen extent's edge would count as structure beyond it
+        beyond = above & ~standing & (height > threshold)
         above &= standing
     if capture.workspace_mask is not None:
         above &= capture.workspace_mask
