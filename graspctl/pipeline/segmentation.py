@@ -39,7 +39,7 @@ class SegmentOptions:
     plane_max_tilt_deg: float = 25.0  # from "up", when the capture knows its world pose
     min_height_m: float = 0.0022  # washers and plates are 3-4 mm thick
     max_height_m: float = 0.5
-    depth_edge_m: float = 0.012  # a depth step: neighbours this far apart, plus DEPTH_EDGE_GROWTH
+    depth_edge_m: float = 0.012  # a depth step (regions are cut where it grows by DEPTH_EDGE_GROWTH)
     chroma_edge: float = 14.0
     min_pixels: int = 150
     min_region_pixels: int = 40
@@ -222,10 +222,11 @@ def main_parts(mask: np.ndarray, height: np.ndarray, share: float, step_m: float
         return mask
     parts, _ = ndimage.label(mask, structure=np.ones((3, 3), bool))
     sizes = np.bincount(parts.ravel())[1:]
-    minor = np.flatnonzero(sizes < share * sizes.max()) + 1
+    is_minor = np.concatenate([[False], sizes < share * sizes.max()])  # per part label
+    minor = np.flatnonzero(is_minor)
     if len(minor) == 0:
         return mask
-    small = np.isin(parts, minor)
+    small = is_minor[parts]
     main = mask & ~small
     # each pixel's nearest main pixel (cv2 labels every zero pixel of its input and the pixels nearest it)
     distance, nearest = cv2.distanceTransformWithLabels(
@@ -238,7 +239,8 @@ def main_parts(mask: np.ndarray, height: np.ndarray, share: float, step_m: float
     np.minimum.at(closest, owner, away)
     edge = away <= closest[owner] + MAIN_PART_EDGE_PX
     drop = _grouped_medians(owner[edge], (height_of[nearest[small]] - height[small])[edge], minor)
-    return mask & ~np.isin(parts, minor[drop > step_m])
+    is_minor[minor[drop <= step_m]] = False  # those left are the ones dropped
+    return mask & ~is_minor[parts]
 
 
 def _grouped_medians(groups: np.ndarray, values: np.ndarray, keys: np.ndarray) -> np.ndarray:
