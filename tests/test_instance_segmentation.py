@@ -16,12 +16,13 @@ from graspctl.core.cuboid import Cuboid
 from graspctl.core.detection import Detection
 from graspctl.core.labels import ObjectLabel, SceneLabels
 from graspctl.pipeline.instances.options import NetSegmentOptions
-from graspctl.pipeline.instances.segmenter import instance_map, resting_heights
+from graspctl.pipeline.instances.segmenter import instance_map
 from graspctl.pipeline.msc.net.regions import Regions
 from graspctl.pipeline.segmentation import (
     Segmentation,
     SegmentOptions,
     detections_from_labels,
+    resting_heights,
     scene_geometry,
 )
 from graspctl.reports.detection_metrics import evaluate_capture

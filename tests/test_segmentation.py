@@ -310,3 +310,76 @@ def test_a_tall_object_at_the_image_border_is_no_structure_beyond_the_table():
     assert detection.truncated
     assert detection.cuboid.extents[2] == pytest.approx(0.25, abs=0.01)
     assert sorted(detection.cuboid.extents[:2]) == pytest.approx([0.0225, 0.06], abs=0.003)
+
+
+def _looking_down(depth: np.ndarray, color: np.ndarray) -> Capture:
+    """A capture from a camera 1 m straight above the table (depth 1.0), 0.5 mm a pixel there."""
+    from graspctl.core.camera import CameraIntrinsics
+
+    size = depth.shape[0]
+    intrinsics = CameraIntrinsics(
+        size, size, np.array([[2000.0, 0, size / 2], [0, 2000.0, size / 2], [0, 0, 1]])
+    )
+    T_world_camera = np.diag([1.0, -1.0, -1.0, 1.0])
+    T_world_camera[2, 3] = 1.0
+    return Capture("0", 0, color, depth.astype(np.float32), intrinsics, T_world_camera)
+
+
+def test_two_boxes_split_by_a_flying_pixel_step_are_two_objects():
+    """Two boxes of one colour side by side, 10 cm and 6.4 cm high, seen from 1 m above. A column of
+    mixed pixels at their junction reads halfway (as a stereo sensor blends the two): two steps of
+    18 mm, each under the 21 mm step size at 0.9 m, but 36 mm across the mixed pixel. They are two
+    objects of their own heights."""
+    depth = np.full((320, 320), 1.0)
+    depth[100:220, 80:160] = 0.90
+    depth[100:220, 161:240] = 0.936
+    depth[100:220, 160] = 0.918
+    detections = segment(_looking_down(depth, np.full((320, 320, 3), 120, np.uint8))).detections
+    (tall,) = [d for d in detections if d.mask[160, 120]]
+    (low,) = [d for d in detections if d.mask[160, 200]]
+    assert tall is not low
+    assert tall.cuboid.extents[2] == pytest.approx(0.1, abs=0.004)
+    assert low.cuboid.extents[2] == pytest.approx(0.064, abs=0.004)
+    assert tall.mask[100:220, 80:160].mean() > 0.95 and not tall.mask[100:220, 161:240].any()
+
+
+def test_two_lids_meeting_in_a_groove_are_two_objects_though_they_form_a_ridge():
+    """A red and a blue lid, each 4 x 6 cm, tilted towards each other like a roof: height
+    0.06 - 0.3 |x| m, less a smooth groove 8 mm deep where they meet (a Gaussian of 1 cm). As wholes
+    the two look like the faces of one convex ridge (each rises towards the other by 4 mm on average),
+    but where they meet the surface falls into the groove on both sides: a concave junction, two
+    objects. Each detection holds one lid (the blue one less the edge band its neighbour takes)."""
+    x = (np.arange(320) + 0.5 - 160) / 2000 * 0.95  # at the lids' depth
+    across, along = np.meshgrid(x, x)
+    height = 0.06 - 0.3 * np.abs(across) - 0.008 * np.exp(-((across / 0.01) ** 2))
+    lids = (np.abs(across) < 0.04) & (np.abs(along) < 0.03)
+    red, blue = lids & (across < 0), lids & (across >= 0)
+    color = np.full((320, 320, 3), 120, np.uint8)
+    color[red], color[blue] = (200, 40, 40), (40, 40, 200)
+    detections = segment(_looking_down(np.where(lids, 1.0 - height, 1.0), color)).detections
+    assert len(detections) == 2
+    reds = [(d.mask & red).sum() / red.sum() for d in detections]
+    blues = [(d.mask & blue).sum() / blue.sum() for d in detections]
+    assert max(reds) > 0.95 and min(reds) < 0.01
+    assert max(blues) > 0.85 and min(blues) < 0.15
+    assert np.argmax(reds) != np.argmax(blues)
+
+
+def test_a_box_lying_on_another_gets_its_own_height():
+    """Seen from 1 m straight above, an 8 x 6 cm box 3 cm high (red) lies on the middle of a
+    16 x 12 cm box 10 cm high (grey): the geometric module gives the upper box a cuboid from the lower
+    one's top (10 cm up) to its own (13 cm), not down to the table, and the lower box its 10 cm. (An
+    object below that reaches higher than the lowest points of one on it is no support, as a mug's walls
+    around its inside: test_real_ycb_video_frame_finds_the_three_labelled_objects.)"""
+    depth = np.full((320, 320), 1.0)
+    color = np.full((320, 320, 3), 120, np.uint8)
+    depth[100:220, 80:240] = 0.90
+    depth[130:190, 130:190] = 0.87
+    color[130:190, 130:190] = (200, 40, 40)
+    capture = _looking_down(depth, color)
+    detections = segment(capture).detections
+    (upper,) = [d for d in detections if d.mask[160, 160]]
+    (lower,) = [d for d in detections if d.mask[110, 90]]
+    heights = 1.0 - upper.cuboid.corners[:, 2]  # the camera looks straight down from 1 m
+    assert heights.min() == pytest.approx(0.10, abs=0.005) and heights.max() == pytest.approx(0.13, abs=0.005)
+    assert lower.cuboid.extents[2] == pytest.approx(0.10, abs=0.005)

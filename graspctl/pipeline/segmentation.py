@@ -1,10 +1,12 @@
 """The geometric vision module for tabletop scenes (the multimodal paper's "custom vision module").
 
 Table plane by RANSAC; object pixels are those standing above it; instances are the connected regions
-left once depth discontinuities and chroma edges are cut; each instance gets a gravity-aligned cuboid
-(turned as the minimum-area rectangle of its upper half's footprint on the table, spanning its whole
-footprint, from the table up to its top), a flat/curved top,
-and a metallic flag from the capture's metallic mask checked against the instance's depth contour.
+left once depth discontinuities (and the mixed pixels a sensor leaves across them), creases and chroma
+edges are cut, joined again where they meet convexly (judged at their junction); each instance gets a
+gravity-aligned cuboid (turned as the minimum-area rectangle of its upper half's footprint on the
+table, spanning its whole footprint, from the table, or from the object it rests on
+(`resting_heights`), up to its top), a flat/curved top, and a metallic flag from the capture's
+metallic mask checked against the instance's depth contour.
 """
 
 from __future__ import annotations
@@ -29,6 +31,13 @@ FOOTPRINT_CELL_M = 0.005  # the table's extent is drawn in cells this size, in t
 TABLE_PART_SHARE = 0.1  # the table is every seen part of its plane at least this share of the largest
 DEPTH_EDGE_GROWTH = 0.01  # per metre of depth (stereo depth error grows with distance)
 MAIN_PART_EDGE_PX = 2  # a mask's small part meets its larger parts along its pixels this near them
+MIN_JUNCTION_SAMPLES = 5  # fewer samples along a junction: judged on the regions' centroids
+RESTING_SHARE = 0.5  # an object rests on another when this share of the seen ground around it is that other
+RESTING_GAP_M = 0.005  # whose points there lie this far below the object's lowest points
+RESTING_STRIDE = 2  # resting is judged on every second pixel in each direction
+RESTING_TOP_M = 0.01  # an object below reaches no higher than this over the lowest points of one on it
+MIN_EDGE_POINTS = 5  # fewer of its points beside the seen table tell nothing
+RESTING_EDGE_M = 0.03  # or when its points beside the seen table all stand this high above it
 FOOTPRINT_MARGIN_M = 0.01  # less this margin: the side wall of a structure stands on the table's edge
 
 
@@ -47,6 +56,7 @@ class SegmentOptions:
     merge_gap_px: int = 3
     merge_distance_m: float = 0.015
     convex_margin_m: float = 0.002
+    convex_inner_px: int = 4  # junction convexity sampled this far inside each region
     max_extent_m: float = 0.32  # larger regions are structure (bin walls), not objects
     border_px: int = 2  # a region this close to the image border is cut off by it (0: never)
     support_share: float = 0.5  # this share of a region must lie on the table's support region (0: off)
@@ -61,6 +71,7 @@ class SegmentOptions:
         all_non_negative(self, ("plane_threshold_m", "min_height_m", "depth_edge_m", "chroma_edge"))
         all_non_negative(self, ("merge_distance_m", "convex_margin_m", "top_band_m", "flat_rms_m"))
         all_non_negative(self, ("border_px", "merge_gap_px", "min_region_pixels", "flat_max_curvature"))
+        all_non_negative(self, ("convex_inner_px",))
         positive("max_height_m", self.max_height_m)
         positive("max_extent_m", self.max_extent_m)
         at_least("plane_iterations", self.plane_iterations, 1)
@@ -106,7 +117,7 @@ def segment(capture: Capture, options: SegmentOptions = SegmentOptions()) -> Seg
     clock.lap("table_plane")
     labels = instance_labels(geometry.points, capture.color, geometry.above, options, geometry.normals)
     clock.lap("instances")
-    detections = detections_from_labels(capture, geometry, labels, options)
+    detections = detections_from_labels(capture, geometry, labels, options, resting_heights(labels, geometry))
     clock.lap("cuboids")
     return Segmentation(detections, geometry.plane, clock.laps)
 
@@ -330,7 +341,8 @@ def instance_labels(
     # bridge isolated dropouts (dark or shiny pixels) so that they do not break an object apart
     above = cv2.morphologyEx(above.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)).astype(bool)
     normals = _normals(points) if normals is None else normals
-    cut = _depth_steps(points[..., 2], options) | _creases(normals, options) | _chroma_edges(color, options)
+    depth = points[..., 2]
+    cut = _depth_steps(depth, options) | _creases(normals, options) | _chroma_edges(color, options)
     count, regions = cv2.connectedComponents((above & ~cut).astype(np.uint8), connectivity=4)
     sizes = np.bincount(regions.ravel(), minlength=count)
     regions[(sizes < options.min_region_pixels)[regions]] = 0
@@ -356,11 +368,21 @@ def _normals(points: np.ndarray) -> np.ndarray:
 
 
 def _depth_steps(depth: np.ndarray, options: SegmentOptions) -> np.ndarray:
+    """Pixels (H, W) bool where depth steps by more than the step size to the previous pixel along a row
+    or column, and mixed pixels: a reading between its two neighbours (a flying pixel, the sensor's
+    blend of a near and a far surface) across which the depth steps by more than that, split in two
+    steps too small to cut alone. depth : (H, W) float, NaN missing."""
     cut = np.zeros(depth.shape, bool)
     step = options.depth_edge_m + DEPTH_EDGE_GROWTH * np.nan_to_num(depth)
     with np.errstate(invalid="ignore"):  # pairs with a missing reading are no step
         cut[:, 1:] |= np.abs(np.diff(depth, axis=1)) > step[:, 1:]
         cut[1:, :] |= np.abs(np.diff(depth, axis=0)) > step[1:, :]
+        for before, middle, after in (
+            (depth[:, :-2], (slice(None), slice(1, -1)), depth[:, 2:]),
+            (depth[:-2], (slice(1, -1), slice(None)), depth[2:]),
+        ):
+            between = (depth[middle] - before) * (after - depth[middle]) > 0
+            cut[middle] |= between & (np.abs(after - before) > step[middle])
     return cut
 
 
@@ -388,45 +410,56 @@ def _chroma_edges(color: np.ndarray, options: SegmentOptions) -> np.ndarray:
 def _merge_convex(
     regions: np.ndarray, points: np.ndarray, normals: np.ndarray, options: SegmentOptions
 ) -> np.ndarray:
-    """Union of neighbouring regions whose junction is convex (LCCP's criterion on region centroids and
-    mean normals: (n_a - n_b) . (x_a - x_b) > 0), when they touch in 3-D across the cut."""
+    """Union of neighbouring regions whose junction is convex, when they touch in 3-D across the cut.
+
+    LCCP's criterion, (n_a - n_b) . (x_a - x_b) > `convex_margin_m`, taken where the regions meet: for
+    each pixel pair `merge_gap_px` apart across the junction, a point and normal `convex_inner_px`
+    further inside each region (beyond the normals' smoothing and the mixed pixels at a depth step),
+    and the median over the junction. An object in front of another, or leaning on it, meets it in a
+    concave or occluding junction there, even where the two regions' centroids and mean normals look
+    convex (a box before a lying can). Pairs with too few such samples (thin regions) are judged on
+    their centroids and mean normals. regions : (H, W) int, 0 none; points, normals : (H, W, 3)."""
     present = np.bincount(regions.ravel()) > 0
     regions = (np.cumsum(present) - 1)[regions]  # numbered 0, 1, ... without gaps, in the same order
     count = int(regions.max()) + 1
     if count <= 2:
         return regions.astype(np.int32)
+    known = np.isfinite(points[..., 2]) & np.isfinite(normals[..., 0])
+    height, width = regions.shape
+    gap, inner = options.merge_gap_px, options.convex_inner_px
+    rows, cols = np.nonzero(regions > 0)
+    pair_keys, local = [], []
+    for dr, dc in ((0, gap), (gap, 0), (gap, gap), (gap, -gap)):
+        step_r, step_c = np.sign(dr), np.sign(dc)
+        r_b, c_b = rows + dr, cols + dc
+        r_ia, c_ia = rows - inner * step_r, cols - inner * step_c  # inside a, away from b
+        r_ib, c_ib = r_b + inner * step_r, c_b + inner * step_c  # inside b, away from a
+        inside = (r_ib < height) & (c_ib >= 0) & (c_ib < width) & (r_ia >= 0) & (c_ia >= 0) & (c_ia < width)
+        a, r_b, c_b = regions[rows[inside], cols[inside]], r_b[inside], c_b[inside]
+        b = regions[r_b, c_b]
+        touching = (b > 0) & (b != a)
+        with np.errstate(invalid="ignore"):
+            distance = np.linalg.norm(points[rows[inside], cols[inside]] - points[r_b, c_b], axis=-1)
+        touching &= distance < options.merge_distance_m
+        ia = (r_ia[inside][touching], c_ia[inside][touching])
+        ib = (r_ib[inside][touching], c_ib[inside][touching])
+        a, b = a[touching], b[touching]
+        sampled = (regions[ia] == a) & (regions[ib] == b) & known[ia] & known[ib]
+        value = np.full(a.shape, np.nan)
+        value[sampled] = np.einsum(
+            "nk,nk->n", normals[ia][sampled] - normals[ib][sampled], points[ia][sampled] - points[ib][sampled]
+        )
+        pair_keys.append(np.minimum(a, b) * count + np.maximum(a, b))
+        local.append(value)
+    keys, values = np.concatenate(pair_keys), np.concatenate(local)
     flat = regions.ravel()
-    finite = np.isfinite(points[..., 2]).ravel() & np.isfinite(normals[..., 0]).ravel() & (flat > 0)
-    owners = flat[finite]
-    weights = np.bincount(owners, minlength=count).astype(float)[:, None]
-    safe = np.maximum(weights, 1)
-    seen_points, seen_normals = points.reshape(-1, 3)[finite], normals.reshape(-1, 3)[finite]
-    centroid = np.stack([np.bincount(owners, seen_points[:, k], count) for k in range(3)], 1) / safe
+    seen = known.ravel() & (flat > 0)
+    owners = flat[seen]
+    weights = np.maximum(np.bincount(owners, minlength=count).astype(float)[:, None], 1)
+    seen_points, seen_normals = points.reshape(-1, 3)[seen], normals.reshape(-1, 3)[seen]
+    centroid = np.stack([np.bincount(owners, seen_points[:, k], count) for k in range(3)], 1) / weights
     normal: np.ndarray = np.stack([np.bincount(owners, seen_normals[:, k], count) for k in range(3)], 1)
     normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-9)
-    pairs = set()
-    gap = options.merge_gap_px
-    for dr, dc in ((0, gap), (gap, 0), (gap, gap), (gap, -gap)):
-        a = regions[max(0, -dr) : regions.shape[0] - max(0, dr), max(0, -dc) : regions.shape[1] - max(0, dc)]
-        b = regions[max(0, dr) :, max(0, dc) :][: a.shape[0], : a.shape[1]]
-        if dc < 0:
-            a = regions[: regions.shape[0] - dr, -dc:]
-            b = regions[dr:, : regions.shape[1] + dc]
-        pa = (
-            points[max(0, -dr) :, max(0, -dc) :][: a.shape[0], : a.shape[1]]
-            if dc >= 0
-            else points[: regions.shape[0] - dr, -dc:]
-        )
-        pb = (
-            points[max(0, dr) :, max(0, dc) :][: a.shape[0], : a.shape[1]]
-            if dc >= 0
-            else points[dr:, : regions.shape[1] + dc]
-        )
-        touching = (a > 0) & (b > 0) & (a != b)
-        with np.errstate(invalid="ignore"):
-            gaps = np.linalg.norm(pa[touching] - pb[touching], axis=-1)
-        close = gaps < options.merge_distance_m
-        pairs |= set(zip(a[touching][close].tolist(), b[touching][close].tolist(), strict=True))
     parent = list(range(count))
 
     def root(i: int) -> int:
@@ -435,9 +468,27 @@ def _merge_convex(
             i = parent[i]
         return i
 
-    for a, b in pairs:
-        if (normal[a] - normal[b]) @ (centroid[a] - centroid[b]) > options.convex_margin_m:
-            parent[root(a)] = root(b)
+    order = np.argsort(keys, kind="stable")
+    keys, values = keys[order], values[order]
+    unique, starts = np.unique(keys, return_index=True)
+    attach: dict[int, tuple[float, int]] = {}  # a thin region's most convex neighbour
+    for key, samples in zip(unique.tolist(), np.split(values, starts[1:]) if keys.size else [], strict=True):
+        a, b = divmod(key, count)
+        samples = samples[np.isfinite(samples)]
+        convexity = float((normal[a] - normal[b]) @ (centroid[a] - centroid[b]))
+        if convexity <= options.convex_margin_m:
+            continue
+        if samples.size >= MIN_JUNCTION_SAMPLES:
+            if np.median(samples) > options.convex_margin_m:
+                parent[root(a)] = root(b)
+            continue
+        # too thin to sample: the smaller region joins one neighbour at most, so that a sliver (a side
+        # face, an edge band) cannot bridge two objects that do not meet convexly themselves
+        small, large = (a, b) if weights[a, 0] <= weights[b, 0] else (b, a)
+        if convexity > attach.get(small, (-np.inf, 0))[0]:
+            attach[small] = (convexity, large)
+    for small, (_, large) in attach.items():
+        parent[root(small)] = root(large)
     roots = np.array([root(i) for i in range(count)])
     roots[0] = 0
     _, merged = np.unique(roots, return_inverse=True)
@@ -640,3 +691,70 @@ def _plane_rms(points: np.ndarray) -> tuple[float, np.ndarray]:
     centered = points - points.mean(axis=0)
     _, singular, vt = np.linalg.svd(centered, full_matrices=False)
     return float(singular[2] / np.sqrt(len(points))), vt[2]
+
+
+def resting_heights(labels: np.ndarray, geometry: SceneGeometry) -> dict[int, float]:
+    """For instances lying on another object, the height above the table of their lower face.
+
+    The table's plane is cut into cells of FOOTPRINT_CELL_M; an instance's footprint is the cells of its
+    points, its ring the cells within two of it outside it. Of the ring's cells where the depth measures
+    anything (the rest is hidden behind the instance), an instance resting on another sees more than
+    RESTING_SHARE covered by other instances' points at least RESTING_GAP_M below its own lowest points,
+    of instances whose tops reach no more than RESTING_TOP_M above those (a mug's walls stand higher than
+    its inside all around it: the inside rests on nothing)
+    (an object on the table sees the table there, or neighbours); its lower face is then at their median
+    height. An instance resting on a smaller object sees the table around it instead: it rests too when
+    other instances' points lie in its ring that low and its own points within two cells of the seen
+    table all stand more than RESTING_EDGE_M above it (5th percentile; an object on the table reaches
+    down to it there, where its side is seen), when its side is seen at all (its points span more than
+    RESTING_EDGE_M in height: seen from straight above, only its top is); its lower face is then at
+    the lower of their median height and its own lowest points. labels : (H, W) int as
+    `instance_map`."""
+    g = geometry
+    u, v = plane_basis(g.plane[:3])
+    # every other pixel each way: still several to a footprint cell at the working distances
+    step = (slice(None, None, RESTING_STRIDE), slice(None, None, RESTING_STRIDE))
+    valid = g.valid[step]
+    points, heights, owners = g.points[step][valid], g.height[step][valid], labels[step][valid]
+    if not (owners > 0).any():
+        return {}
+    cells = np.floor(np.column_stack([points @ u, points @ v]) / FOOTPRINT_CELL_M).astype(np.int64)
+    cells -= cells[owners > 0].min(axis=0) - 3
+    inside = (cells >= 0).all(axis=1)
+    shape = tuple(int(s) for s in cells[owners > 0].max(axis=0) + 4)
+    inside &= (cells[:, 0] < shape[0]) & (cells[:, 1] < shape[1])
+    cells, heights, owners = cells[inside], heights[inside], owners[inside]
+    observed = np.zeros(shape, bool)
+    observed[cells[:, 0], cells[:, 1]] = True
+    objects = (owners > 0) & (heights > g.threshold)
+    table = np.zeros(shape, np.uint8)
+    seen_table = (owners == 0) & (heights < g.threshold)
+    table[cells[seen_table, 0], cells[seen_table, 1]] = 1
+    beside_table = cv2.dilate(table, np.ones((5, 5), np.uint8)).astype(bool)[cells[:, 0], cells[:, 1]]
+    bottoms: dict[int, float] = {}
+    present = np.unique(owners[objects])
+    tops = np.zeros(int(present.max()) + 1)
+    for index in present:
+        tops[index] = np.percentile(heights[objects & (owners == index)], 98)
+    for index in present:
+        mine = objects & (owners == index)
+        footprint = np.zeros(shape, np.uint8)
+        footprint[cells[mine, 0], cells[mine, 1]] = 1
+        ring = cv2.dilate(footprint, np.ones((5, 5), np.uint8)).astype(bool) & ~footprint.astype(bool)
+        lowest = float(np.percentile(heights[mine], 5))
+        below = (
+            objects & (owners != index) & ring[cells[:, 0], cells[:, 1]] & (heights < lowest - RESTING_GAP_M)
+        )
+        below[below] &= tops[owners[below]] < lowest + RESTING_TOP_M  # not the walls around a cavity
+        if not below.any():
+            continue
+        carried = np.zeros(shape, bool)
+        carried[cells[below, 0], cells[below, 1]] = True
+        if carried.sum() > RESTING_SHARE * (ring & observed).sum():
+            bottoms[int(index)] = float(np.median(heights[below]))
+            continue
+        edge = mine & beside_table
+        side_seen = np.percentile(heights[mine], 98) - lowest > RESTING_EDGE_M
+        if side_seen and edge.sum() >= MIN_EDGE_POINTS and np.percentile(heights[edge], 5) > RESTING_EDGE_M:
+            bottoms[int(index)] = min(float(np.median(heights[below])), lowest)
+    return bottoms

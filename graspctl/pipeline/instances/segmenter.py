@@ -13,7 +13,6 @@ from scipy import ndimage
 
 from graspctl.core.camera import CameraIntrinsics
 from graspctl.core.capture import Capture
-from graspctl.core.transforms import plane_basis
 from graspctl.errors import InputError
 from graspctl.pipeline.instances.model import SCHEMA, InstanceNet, instance_regions
 from graspctl.pipeline.instances.options import NetSegmentOptions
@@ -23,12 +22,12 @@ from graspctl.pipeline.msc.net.model import NetConfig
 from graspctl.pipeline.msc.net.regions import Regions
 from graspctl.pipeline.msc.net.samples import network_input
 from graspctl.pipeline.segmentation import (
-    FOOTPRINT_CELL_M,
     SceneGeometry,
     Segmentation,
     SegmentOptions,
     detections_from_labels,
     instance_labels,
+    resting_heights,
     scene_geometry,
 )
 from graspctl.pipeline.timing import StageClock
@@ -38,11 +37,6 @@ SPLIT_SHARE = 0.2  # a geometric instance is split when two network instances ea
 OWN_SHARE = 0.6  # or when this share of the network instance lies inside it
 JOIN_SHARE = 0.7  # touching geometric instances one network instance covers this much of are joined
 PART_SHARE = 0.3  # an instance keeps its connected parts at least this share of its largest part
-RESTING_SHARE = 0.5  # an object rests on another when this share of the seen ground around it is that other
-RESTING_GAP_M = 0.005  # whose points there lie this far below the object's lowest points
-RESTING_STRIDE = 2  # resting is judged on every second pixel in each direction
-MIN_EDGE_POINTS = 5  # fewer of its points beside the seen table tell nothing
-RESTING_EDGE_M = 0.03  # or when its points beside the seen table all stand this high above it
 
 
 def read_segmenter_checkpoint(options: NetSegmentOptions) -> dict:
@@ -236,63 +230,3 @@ def _root(parent: np.ndarray, i: int) -> int:
     while parent[i] != i:
         i = int(parent[i])
     return i
-
-
-def resting_heights(labels: np.ndarray, geometry: SceneGeometry) -> dict[int, float]:
-    """For instances lying on another object, the height above the table of their lower face.
-
-    The table's plane is cut into cells of FOOTPRINT_CELL_M; an instance's footprint is the cells of its
-    points, its ring the cells within two of it outside it. Of the ring's cells where the depth measures
-    anything (the rest is hidden behind the instance), an instance resting on another sees more than
-    RESTING_SHARE covered by other instances' points at least RESTING_GAP_M below its own lowest points
-    (an object on the table sees the table there, or neighbours); its lower face is then at their median
-    height. An instance resting on a smaller object sees the table around it instead: it rests too when
-    other instances' points lie in its ring that low and its own points within two cells of the seen
-    table all stand more than RESTING_EDGE_M above it (5th percentile; an object on the table reaches
-    down to it there, where its side is seen), when its side is seen at all (its points span more than
-    RESTING_EDGE_M in height: seen from straight above, only its top is); its lower face is then at
-    the lower of their median height and its own lowest points. labels : (H, W) int as
-    `instance_map`."""
-    g = geometry
-    u, v = plane_basis(g.plane[:3])
-    # every other pixel each way: still several to a footprint cell at the working distances
-    step = (slice(None, None, RESTING_STRIDE), slice(None, None, RESTING_STRIDE))
-    valid = g.valid[step]
-    points, heights, owners = g.points[step][valid], g.height[step][valid], labels[step][valid]
-    if not (owners > 0).any():
-        return {}
-    cells = np.floor(np.column_stack([points @ u, points @ v]) / FOOTPRINT_CELL_M).astype(np.int64)
-    cells -= cells[owners > 0].min(axis=0) - 3
-    inside = (cells >= 0).all(axis=1)
-    shape = tuple(int(s) for s in cells[owners > 0].max(axis=0) + 4)
-    inside &= (cells[:, 0] < shape[0]) & (cells[:, 1] < shape[1])
-    cells, heights, owners = cells[inside], heights[inside], owners[inside]
-    observed = np.zeros(shape, bool)
-    observed[cells[:, 0], cells[:, 1]] = True
-    objects = (owners > 0) & (heights > g.threshold)
-    table = np.zeros(shape, np.uint8)
-    seen_table = (owners == 0) & (heights < g.threshold)
-    table[cells[seen_table, 0], cells[seen_table, 1]] = 1
-    beside_table = cv2.dilate(table, np.ones((5, 5), np.uint8)).astype(bool)[cells[:, 0], cells[:, 1]]
-    bottoms: dict[int, float] = {}
-    for index in np.unique(owners[objects]):
-        mine = objects & (owners == index)
-        footprint = np.zeros(shape, np.uint8)
-        footprint[cells[mine, 0], cells[mine, 1]] = 1
-        ring = cv2.dilate(footprint, np.ones((5, 5), np.uint8)).astype(bool) & ~footprint.astype(bool)
-        lowest = float(np.percentile(heights[mine], 5))
-        below = (
-            objects & (owners != index) & ring[cells[:, 0], cells[:, 1]] & (heights < lowest - RESTING_GAP_M)
-        )
-        if not below.any():
-            continue
-        carried = np.zeros(shape, bool)
-        carried[cells[below, 0], cells[below, 1]] = True
-        if carried.sum() > RESTING_SHARE * (ring & observed).sum():
-            bottoms[int(index)] = float(np.median(heights[below]))
-            continue
-        edge = mine & beside_table
-        side_seen = np.percentile(heights[mine], 98) - lowest > RESTING_EDGE_M
-        if side_seen and edge.sum() >= MIN_EDGE_POINTS and np.percentile(heights[edge], 5) > RESTING_EDGE_M:
-            bottoms[int(index)] = min(float(np.median(heights[below])), lowest)
-    return bottoms
