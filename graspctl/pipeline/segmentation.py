@@ -427,28 +427,30 @@ def _merge_convex(
     known = np.isfinite(points[..., 2]) & np.isfinite(normals[..., 0])
     height, width = regions.shape
     gap, inner = options.merge_gap_px, options.convex_inner_px
-    rows, cols = np.nonzero(regions > 0)
     pair_keys, local = [], []
     for dr, dc in ((0, gap), (gap, 0), (gap, gap), (gap, -gap)):
-        step_r, step_c = np.sign(dr), np.sign(dc)
+        # pixel pairs (r, c) in region a and (r + dr, c + dc) in another region b
+        c_lo, c_hi = max(0, -dc), width - max(0, dc)
+        a_grid = regions[: height - dr, c_lo:c_hi]
+        b_grid = regions[dr:, c_lo + dc : c_hi + dc]
+        rows, cols = np.nonzero((a_grid > 0) & (b_grid > 0) & (a_grid != b_grid))
+        cols = cols + c_lo
         r_b, c_b = rows + dr, cols + dc
+        with np.errstate(invalid="ignore"):
+            close = np.linalg.norm(points[rows, cols] - points[r_b, c_b], axis=-1) < options.merge_distance_m
+        rows, cols, r_b, c_b = rows[close], cols[close], r_b[close], c_b[close]
+        a, b = regions[rows, cols], regions[r_b, c_b]
+        step_r, step_c = np.sign(dr), np.sign(dc)
         r_ia, c_ia = rows - inner * step_r, cols - inner * step_c  # inside a, away from b
         r_ib, c_ib = r_b + inner * step_r, c_b + inner * step_c  # inside b, away from a
-        inside = (r_ib < height) & (c_ib >= 0) & (c_ib < width) & (r_ia >= 0) & (c_ia >= 0) & (c_ia < width)
-        a, r_b, c_b = regions[rows[inside], cols[inside]], r_b[inside], c_b[inside]
-        b = regions[r_b, c_b]
-        touching = (b > 0) & (b != a)
-        with np.errstate(invalid="ignore"):
-            distance = np.linalg.norm(points[rows[inside], cols[inside]] - points[r_b, c_b], axis=-1)
-        touching &= distance < options.merge_distance_m
-        ia = (r_ia[inside][touching], c_ia[inside][touching])
-        ib = (r_ib[inside][touching], c_ib[inside][touching])
-        a, b = a[touching], b[touching]
-        sampled = (regions[ia] == a) & (regions[ib] == b) & known[ia] & known[ib]
+        sampled = (r_ia >= 0) & (c_ia >= 0) & (c_ia < width) & (r_ib < height) & (c_ib >= 0) & (c_ib < width)
+        ia = (r_ia[sampled], c_ia[sampled])
+        ib = (r_ib[sampled], c_ib[sampled])
+        sampled[sampled] = (regions[ia] == a[sampled]) & (regions[ib] == b[sampled]) & known[ia] & known[ib]
+        ia = (r_ia[sampled], c_ia[sampled])
+        ib = (r_ib[sampled], c_ib[sampled])
         value = np.full(a.shape, np.nan)
-        value[sampled] = np.einsum(
-            "nk,nk->n", normals[ia][sampled] - normals[ib][sampled], points[ia][sampled] - points[ib][sampled]
-        )
+        value[sampled] = np.einsum("nk,nk->n", normals[ia] - normals[ib], points[ia] - points[ib])
         pair_keys.append(np.minimum(a, b) * count + np.maximum(a, b))
         local.append(value)
     keys, values = np.concatenate(pair_keys), np.concatenate(local)
