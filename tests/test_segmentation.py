@@ -297,15 +297,9 @@ def test_a_tall_object_at_the_image_border_is_no_structure_beyond_the_table():
     1 cm margin of the table's seen extent (20 px from the border), and the depth smoothing's fringe
     lifts its pixels there above the threshold; it is table all the same (measured on the plane), so
     the box is an object, not an arm reaching in from beyond the table."""
-    from graspctl.core.camera import CameraIntrinsics
-
     depth = np.full((320, 320), 1.0, np.float32)
     depth[80:240, 0:60] = 0.75
-    intrinsics = CameraIntrinsics(320, 320, np.array([[2000.0, 0, 160], [0, 2000.0, 160], [0, 0, 1]]))
-    T_world_camera = np.diag([1.0, -1.0, -1.0, 1.0])
-    T_world_camera[2, 3] = 1.0
-    color = np.full((320, 320, 3), 120, np.uint8)
-    capture = Capture("0", 0, color, depth, intrinsics, T_world_camera)
+    capture = _looking_down(depth, np.full((320, 320, 3), 120, np.uint8))
     (detection,) = segment(capture).detections
     assert detection.truncated
     assert detection.cuboid.extents[2] == pytest.approx(0.25, abs=0.01)

@@ -341,8 +341,7 @@ def instance_labels(
     # bridge isolated dropouts (dark or shiny pixels) so that they do not break an object apart
     above = cv2.morphologyEx(above.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)).astype(bool)
     normals = _normals(points) if normals is None else normals
-    depth = points[..., 2]
-    cut = _depth_steps(depth, options) | _creases(normals, options) | _chroma_edges(color, options)
+    cut = _depth_steps(points[..., 2], options) | _creases(normals, options) | _chroma_edges(color, options)
     count, regions = cv2.connectedComponents((above & ~cut).astype(np.uint8), connectivity=4)
     sizes = np.bincount(regions.ravel(), minlength=count)
     regions[(sizes < options.min_region_pixels)[regions]] = 0
@@ -412,13 +411,16 @@ def _merge_convex(
 ) -> np.ndarray:
     """Union of neighbouring regions whose junction is convex, when they touch in 3-D across the cut.
 
-    LCCP's criterion, (n_a - n_b) . (x_a - x_b) > `convex_margin_m`, taken where the regions meet: for
-    each pixel pair `merge_gap_px` apart across the junction, a point and normal `convex_inner_px`
-    further inside each region (beyond the normals' smoothing and the mixed pixels at a depth step),
-    and the median over the junction. An object in front of another, or leaning on it, meets it in a
-    concave or occluding junction there, even where the two regions' centroids and mean normals look
-    convex (a box before a lying can). Pairs with too few such samples (thin regions) are judged on
-    their centroids and mean normals. regions : (H, W) int, 0 none; points, normals : (H, W, 3)."""
+    LCCP's criterion, (n_a - n_b) . (x_a - x_b) > `convex_margin_m`, must hold twice: for the two
+    regions' centroids and mean normals, and where they meet: for each pixel pair `merge_gap_px` apart
+    across the junction, a point and normal `convex_inner_px` further inside each region (beyond the
+    normals' smoothing and the mixed pixels at a depth step), the median over the junction. An object
+    in front of another, or leaning on it, meets it in a concave or occluding junction, even where the
+    regions as wholes look convex (a box before a lying can); on real depth the junction alone can look
+    convex where the wholes do not. A pair with too few samples (a thin side face or edge band) is
+    judged on its centroids alone, and its smaller region then joins one neighbour at most, its most
+    convex, so that a sliver cannot bridge two objects. regions : (H, W) int, 0 none; points,
+    normals : (H, W, 3)."""
     present = np.bincount(regions.ravel()) > 0
     regions = (np.cumsum(present) - 1)[regions]  # numbered 0, 1, ... without gaps, in the same order
     count = int(regions.max()) + 1
@@ -701,17 +703,17 @@ def resting_heights(labels: np.ndarray, geometry: SceneGeometry) -> dict[int, fl
     The table's plane is cut into cells of FOOTPRINT_CELL_M; an instance's footprint is the cells of its
     points, its ring the cells within two of it outside it. Of the ring's cells where the depth measures
     anything (the rest is hidden behind the instance), an instance resting on another sees more than
-    RESTING_SHARE covered by other instances' points at least RESTING_GAP_M below its own lowest points,
-    of instances whose tops reach no more than RESTING_TOP_M above those (a mug's walls stand higher than
-    its inside all around it: the inside rests on nothing)
+    RESTING_SHARE covered by other instances' points at least RESTING_GAP_M below its own lowest points
     (an object on the table sees the table there, or neighbours); its lower face is then at their median
-    height. An instance resting on a smaller object sees the table around it instead: it rests too when
+    height. Only instances whose tops reach no more than RESTING_TOP_M above those lowest points count
+    as ground: a mug's walls stand higher than its inside all around it, and the inside rests on nothing.
+    An instance resting on a smaller object sees the table around it instead: it rests too when
     other instances' points lie in its ring that low and its own points within two cells of the seen
     table all stand more than RESTING_EDGE_M above it (5th percentile; an object on the table reaches
     down to it there, where its side is seen), when its side is seen at all (its points span more than
     RESTING_EDGE_M in height: seen from straight above, only its top is); its lower face is then at
-    the lower of their median height and its own lowest points. labels : (H, W) int as
-    `instance_map`."""
+    the lower of their median height and its own lowest points. labels : (H, W) int, 0 none, i the
+    i-th instance."""
     g = geometry
     u, v = plane_basis(g.plane[:3])
     # every other pixel each way: still several to a footprint cell at the working distances
