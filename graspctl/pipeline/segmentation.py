@@ -70,8 +70,9 @@ class SegmentOptions:
     def __post_init__(self) -> None:
         all_non_negative(self, ("plane_threshold_m", "min_height_m", "depth_edge_m", "chroma_edge"))
         all_non_negative(self, ("merge_distance_m", "convex_margin_m", "top_band_m", "flat_rms_m"))
-        all_non_negative(self, ("border_px", "merge_gap_px", "min_region_pixels", "flat_max_curvature"))
-        all_non_negative(self, ("convex_inner_px",))
+        all_non_negative(
+            self, ("border_px", "merge_gap_px", "convex_inner_px", "min_region_pixels", "flat_max_curvature")
+        )
         positive("max_height_m", self.max_height_m)
         positive("max_extent_m", self.max_extent_m)
         at_least("plane_iterations", self.plane_iterations, 1)
@@ -445,14 +446,13 @@ def _merge_convex(
         step_r, step_c = np.sign(dr), np.sign(dc)
         r_ia, c_ia = rows - inner * step_r, cols - inner * step_c  # inside a, away from b
         r_ib, c_ib = r_b + inner * step_r, c_b + inner * step_c  # inside b, away from a
-        sampled = (r_ia >= 0) & (c_ia >= 0) & (c_ia < width) & (r_ib < height) & (c_ib >= 0) & (c_ib < width)
-        ia = (r_ia[sampled], c_ia[sampled])
-        ib = (r_ib[sampled], c_ib[sampled])
-        sampled[sampled] = (regions[ia] == a[sampled]) & (regions[ib] == b[sampled]) & known[ia] & known[ib]
-        ia = (r_ia[sampled], c_ia[sampled])
-        ib = (r_ib[sampled], c_ib[sampled])
-        value = np.full(a.shape, np.nan)
-        value[sampled] = np.einsum("nk,nk->n", normals[ia] - normals[ib], points[ia] - points[ib])
+        in_image = (r_ia >= 0) & (c_ia >= 0) & (c_ia < width) & (r_ib < height) & (c_ib >= 0) & (c_ib < width)
+        ia = (np.clip(r_ia, 0, height - 1), np.clip(c_ia, 0, width - 1))
+        ib = (np.clip(r_ib, 0, height - 1), np.clip(c_ib, 0, width - 1))
+        sampled = in_image & (regions[ia] == a) & (regions[ib] == b) & known[ia] & known[ib]
+        with np.errstate(invalid="ignore"):
+            junction = np.einsum("nk,nk->n", normals[ia] - normals[ib], points[ia] - points[ib])
+        value = np.where(sampled, junction, np.nan)
         pair_keys.append(np.minimum(a, b) * count + np.maximum(a, b))
         local.append(value)
     keys, values = np.concatenate(pair_keys), np.concatenate(local)
@@ -758,7 +758,7 @@ def resting_heights(labels: np.ndarray, geometry: SceneGeometry) -> dict[int, fl
             bottoms[int(index)] = float(np.median(heights[below]))
             continue
         edge = mine & beside_table
-        side_seen = np.percentile(heights[mine], 98) - lowest > RESTING_EDGE_M
+        side_seen = tops[index] - lowest > RESTING_EDGE_M
         if side_seen and edge.sum() >= MIN_EDGE_POINTS and np.percentile(heights[edge], 5) > RESTING_EDGE_M:
             bottoms[int(index)] = min(float(np.median(heights[below])), lowest)
     return bottoms
