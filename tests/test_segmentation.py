@@ -377,3 +377,17 @@ def test_a_box_lying_on_another_gets_its_own_height():
     heights = 1.0 - upper.cuboid.corners[:, 2]  # the camera looks straight down from 1 m
     assert heights.min() == pytest.approx(0.10, abs=0.005) and heights.max() == pytest.approx(0.13, abs=0.005)
     assert lower.cuboid.extents[2] == pytest.approx(0.10, abs=0.005)
+
+
+def test_a_speck_over_the_bare_table_joins_no_object():
+    """Seen from 1 m straight above, a 6 x 6 cm box 5 cm high stands in the middle of the table, and a
+    3 x 3 pixel speck 3 cm from the box reads 5 cm above the table (a sensor's outlier). The speck is
+    too small to be an object, and nothing above the table connects it to the box: no detection takes
+    it in."""
+    depth = np.full((320, 320), 1.0)
+    depth[100:220, 100:220] = 0.95
+    depth[37:40, 200:203] = 0.95
+    detections = segment(_looking_down(depth, np.full((320, 320, 3), 120, np.uint8))).detections
+    assert not any(d.mask[30:50].any() for d in detections)
+    (box,) = [d for d in detections if d.mask[160, 160]]
+    assert box.mask[100:220, 100:220].mean() > 0.95

@@ -337,7 +337,8 @@ def instance_labels(
 ) -> np.ndarray:
     """Object instances: `above` is cut into surface regions at depth steps, creases and chroma edges;
     regions that meet at a convex edge (the faces of one box) are merged again, regions that meet at a
-    concave one (an object against another) are not; cut pixels then rejoin the nearest region.
+    concave one (an object against another) are not; cut pixels then rejoin the nearest region, when
+    `above` connects them to one.
     `normals` (H, W, 3) are the depth's, when the caller has them (`SceneGeometry.normals`)."""
     # bridge isolated dropouts (dark or shiny pixels) so that they do not break an object apart
     above = cv2.morphologyEx(above.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)).astype(bool)
@@ -347,8 +348,13 @@ def instance_labels(
     sizes = np.bincount(regions.ravel(), minlength=count)
     regions[(sizes < options.min_region_pixels)[regions]] = 0
     labels = _merge_convex(regions, points, normals, options)
-    missing = above & (labels == 0)
-    if missing.any() and labels.max() > 0:
+    # cut pixels and dropped small regions rejoin a region they are connected to through `above`;
+    # specks with no such path (a sensor's outliers over the bare table) stay no object's
+    _, parts = cv2.connectedComponents(above.astype(np.uint8), connectivity=8)
+    reached = np.zeros(int(parts.max()) + 1, bool)
+    reached[parts[labels > 0]] = True
+    missing = above & (labels == 0) & reached[parts]
+    if missing.any():
         window = ndimage.find_objects(above.astype(np.uint8))[0]  # holds every labelled pixel
         crop, gaps = labels[window], missing[window]
         _, (rows, cols) = ndimage.distance_transform_edt(crop == 0, return_indices=True)
