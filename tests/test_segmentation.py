@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 
+import cv2
 import numpy as np
 import pytest
 
@@ -391,3 +392,25 @@ def test_a_speck_over_the_bare_table_joins_no_object():
     assert not any(d.mask[30:50].any() for d in detections)
     (box,) = [d for d in detections if d.mask[160, 160]]
     assert box.mask[100:220, 100:220].mean() > 0.95
+
+
+def test_a_flat_top_is_flat_through_a_far_sensors_noise_and_a_lying_can_is_not():
+    """Seen from 1 m straight above through depth noise of 3.5 mm RMS, correlated over about 8 pixels
+    as a stereo sensor's matching window makes it (at that range such a sensor sees even the table as
+    rough as that), a 6 x 6 cm box top 6 cm up is flat: it is no rougher than the table around it. A
+    can of 3.3 cm radius lying on its side under the same noise is not: its top strip curves across
+    by 1 / 3.3 cm."""
+    rng = np.random.default_rng(0)
+    box = np.full((320, 320), 1.0)
+    box[100:220, 100:220] = 0.94
+    across = (np.arange(320) + 0.5 - 160) / 2000  # metres at the table, 0.5 mm a pixel
+    radius = 0.033
+    curve = np.where(np.abs(across) < radius, radius + np.sqrt(np.clip(radius**2 - across**2, 0, None)), 0.0)
+    can = np.full((320, 320), 1.0)
+    can[:, 80:240] -= curve[:, None]
+    for depth, flat in ((box, True), (can, False)):
+        coarse = cv2.resize(rng.normal(0.0, 1.0, (40, 40)), (320, 320), interpolation=cv2.INTER_CUBIC)
+        noisy = depth + 0.0035 * coarse / coarse.std()
+        detections = segment(_looking_down(noisy, np.full((320, 320, 3), 120, np.uint8))).detections
+        (found,) = [d for d in detections if d.mask[160, 160]]
+        assert found.top_flat is flat

@@ -38,6 +38,7 @@ RESTING_STRIDE = 2  # resting is judged on every second pixel in each direction
 RESTING_TOP_M = 0.01  # an object below reaches no higher than this over the lowest points of one on it
 MIN_EDGE_POINTS = 5  # fewer of its points beside the seen table tell nothing
 RESTING_EDGE_M = 0.03  # or when its points beside the seen table all stand this high above it
+TABLE_RING_PX = (5, 20)  # the table around an object: this many pixels from its mask (near, far)
 FOOTPRINT_MARGIN_M = 0.01  # less this margin: the side wall of a structure stands on the table's edge
 
 
@@ -62,6 +63,9 @@ class SegmentOptions:
     support_share: float = 0.5  # this share of a region must lie on the table's support region (0: off)
     top_band_m: float = 0.015
     flat_rms_m: float = 0.0025
+    # or this many times the table's own RMS from its plane around the object: a farther camera sees
+    # even a flat top as rough as the table there (a stereo sensor's noise grows with the distance)
+    flat_noise_factor: float = 1.25
     flat_tilt_deg: float = 15.0  # a top seen from the side is flat when its plane is this level
     flat_max_curvature: float = 10.0  # 1/m: and this little curved (a 15 mm cup's rim lifts 1.1 mm)
     metallic_fraction: float = 0.5
@@ -69,7 +73,9 @@ class SegmentOptions:
 
     def __post_init__(self) -> None:
         all_non_negative(self, ("plane_threshold_m", "min_height_m", "depth_edge_m", "chroma_edge"))
-        all_non_negative(self, ("merge_distance_m", "convex_margin_m", "top_band_m", "flat_rms_m"))
+        all_non_negative(
+            self, ("merge_distance_m", "convex_margin_m", "top_band_m", "flat_rms_m", "flat_noise_factor")
+        )
         all_non_negative(
             self, ("border_px", "merge_gap_px", "convex_inner_px", "min_region_pixels", "flat_max_curvature")
         )
@@ -215,6 +221,7 @@ def detections_from_labels(
             capture,
             options,
             (bottoms or {}).get(index, 0.0),
+            table_rms_around(mask, g, options),
         )
         if detection is not None:
             detections.append(detection)
@@ -515,10 +522,12 @@ def _detection(
     capture: Capture,
     options: SegmentOptions,
     bottom: float = 0.0,
+    table_rms_m: float = 0.0,
 ) -> Detection | None:
     """The detection of one instance from its measured points (n, 3), their heights (n,) above the
     table and normals (n, 3): a cuboid turned with its upper part's footprint, from `bottom` (the
-    table, or the top of the object it rests on) up to its top."""
+    table, or the top of the object it rests on) up to its top. `table_rms_m`: how rough the sensor
+    sees the table around it (`table_rms_around`)."""
     normal = plane[:3]
     u, v = plane_basis(normal)
     flat = np.column_stack([points @ u, points @ v]).astype(np.float32)
@@ -552,7 +561,15 @@ def _detection(
         cuboid=cuboid,
         metallic=metallic,
         mask=mask,
-        top_flat=_flat_top(points, heights, normals, top, normal, options),
+        top_flat=_flat_top(
+            points,
+            heights,
+            normals,
+            top,
+            normal,
+            options,
+            max(options.flat_rms_m, options.flat_noise_factor * table_rms_m),
+        ),
         truncated=at_image_border(mask, options.border_px),
     )
 
@@ -653,12 +670,13 @@ def _flat_top(
     top: float,
     normal: np.ndarray,
     options: SegmentOptions,
+    rms_m: float,
 ) -> bool:
-    """The surface within `top_band_m` of the top fits a plane to `flat_rms_m`; or, seen from the side,
+    """The surface within `top_band_m` of the top fits a plane to `rms_m`; or, seen from the side,
     where that band also holds the upper strip of the side faces, the points facing up (surface normal
-    within `flat_tilt_deg` of the table's) at the top's own height (within 3 `flat_rms_m` of the
-    band's commonest height) fit a level plane to `flat_rms_m` and curve by at most
-    `flat_max_curvature` (a can lying on its side has a level strip along its top, curved across).
+    within `flat_tilt_deg` of the table's) at the top's own height (within 3 `rms_m` of the band's
+    commonest height) fit a level plane to `rms_m` and curve by at most `flat_max_curvature` (a can
+    lying on its side has a level strip along its top, curved across).
 
     points : (n, 3) float, heights : (n,) float above the table, normals : (n, 3) float surface normals
     (NaN unknown), normal : (3,) the table's."""
@@ -666,7 +684,7 @@ def _flat_top(
     band = points[in_band]
     if len(band) < MIN_TOP_POINTS:
         return False
-    if _plane_rms(band)[0] < options.flat_rms_m:
+    if _plane_rms(band)[0] < rms_m:
         return True
     counts, edges = np.histogram(
         heights[in_band], bins=np.arange(top - options.top_band_m, top + 0.0021, 0.002)
@@ -674,14 +692,36 @@ def _flat_top(
     mode = (edges[np.argmax(counts)] + edges[np.argmax(counts) + 1]) / 2
     with np.errstate(invalid="ignore"):
         facing_up = normals[in_band] @ normal > np.cos(np.radians(options.flat_tilt_deg))
-    near = facing_up & (np.abs(heights[in_band] - mode) < 3 * options.flat_rms_m)
+    near = facing_up & (np.abs(heights[in_band] - mode) < 3 * rms_m)
     level, level_heights = band[near], heights[in_band][near]
     if len(level) < MIN_TOP_POINTS:
         return False
     rms, fitted = _plane_rms(level)
-    if rms >= options.flat_rms_m or abs(fitted @ normal) < np.cos(np.radians(options.flat_tilt_deg)):
+    if rms >= rms_m or abs(fitted @ normal) < np.cos(np.radians(options.flat_tilt_deg)):
         return False
     return _top_curvature(level, level_heights, normal) <= options.flat_max_curvature
+
+
+def table_rms_around(mask: np.ndarray, geometry: SceneGeometry, options: SegmentOptions) -> float:
+    """The RMS distance from their own plane of the table's points in a ring around `mask` (H, W)
+    bool, TABLE_RING_PX[0] to TABLE_RING_PX[1] pixels from it: the sensor's noise on a flat surface
+    at the object's range. 0 when too few table points lie there."""
+    near, far = TABLE_RING_PX
+    rows, cols = np.nonzero(mask)
+    if rows.size == 0:
+        return 0.0
+    height, width = mask.shape
+    r0, r1 = max(rows.min() - far, 0), min(rows.max() + far + 1, height)
+    c0, c1 = max(cols.min() - far, 0), min(cols.max() + far + 1, width)
+    crop = mask[r0:r1, c0:c1].astype(np.uint8)
+    ring = cv2.dilate(crop, np.ones((2 * far + 1,) * 2, np.uint8)) > cv2.dilate(
+        crop, np.ones((2 * near + 1,) * 2, np.uint8)
+    )
+    table = ring & geometry.valid[r0:r1, c0:c1]
+    with np.errstate(invalid="ignore"):
+        table &= np.abs(geometry.height[r0:r1, c0:c1]) < options.plane_threshold_m
+    points = geometry.points[r0:r1, c0:c1][table]
+    return _plane_rms(points)[0] if len(points) >= MIN_TOP_POINTS else 0.0
 
 
 def _top_curvature(points: np.ndarray, heights: np.ndarray, normal: np.ndarray) -> float:
