@@ -457,6 +457,26 @@ def test_blocked_fingers_fall_back_to_another_modality():
     assert sorted(np.round(pair.contacts[:, 0], 3).tolist()) == pytest.approx([-0.029, 0.029], abs=0.002)
 
 
+def test_double_object_suction_seals_both_cups_along_its_one_approach():
+    """The two boxes of test_blocked_fingers_fall_back_to_another_modality, whose level tops make the
+    pair the best grasp, but the right box's top is tilted 21 degrees about x and its detected cuboid
+    only 7. A cup along that face's normal meets the top 14 degrees off its approach, within the seal's
+    15, and the box keeps its single-cup grasps; the pair comes in halfway between the two faces
+    (3.5 degrees from each), 17.5 degrees off the tilted top, where that cup would not seal: no pair."""
+    capture, detections = _scene_capture(
+        [((0.05, 0.05, 0.08), (-0.029, 0.0, 0.96)), ((0.05, 0.05, 0.08), (0.029, 0.0, 0.96))]
+    )
+    rows, cols = np.indices(capture.depth.shape)
+    x, y = (cols - CAMERA.cx) / CAMERA.fx, (rows - CAMERA.cy) / CAMERA.fy
+    z = 0.92 / (1 - np.tan(np.radians(21)) * y)  # the plane z = 0.92 + tan(21 deg) y along each ray
+    right = (x * z >= 0.004) & (x * z <= 0.054) & (np.abs(y * z) <= 0.025)
+    capture.depth[right] = z[right]
+    detections[1] = Detection("1", "box", _box((0.05, 0.05, 0.08), (0.029, 0.0, 0.96), _rotation_about_x(7)))
+    plan = MultimodalPlanner(load_gripper("hcg")).plan(capture, detections)
+    assert not [g for g in plan.grasps if g.modality == "double_object_suction"]
+    assert {g.object_id for g in plan.grasps if g.modality == "suction"} >= {"0", "1"}
+
+
 def test_closing_holes_at_the_image_border_invents_no_depth():
     """A hole reaching the image's edge stays a hole (no reading to take): it gets no depth, least of
     all the float maximum that would make it free space."""

@@ -17,6 +17,7 @@ Choices where the text is vague, each made so that the grasp succeeds on a real 
   `seal_gap_m`), which is how curved tops are found; a detection marked `top_flat: false` gets none;
 - double suction is offered for big or heavy objects only (then preferred over single suction, as the
   paper says), magnetic grasps for thin metallic objects only (then preferred);
+- the two cups of a double-object pair each seal along the pair's one approach, not only their own;
 - an object with another resting on it is tried after the free ones, whatever its score;
 - an object the image border cuts gets no grasp (`truncated`);
 - a suction-only tool may also come in sideways, on an object whose top takes no cup (`side_suction`).
@@ -287,7 +288,7 @@ class MultimodalPlanner:
                 planned = [p.with_magnetic(magnetic.get(k, [])) for k, p in enumerate(planned)]
             clock.lap("magnetic")
         graspable = [p for p in planned if not (options.truncated == "skip" and p.target.detection.truncated)]
-        pairs = self._double_object(graspable) if "double_object_suction" in self.modalities else []
+        pairs = self._double_object(graspable, frame) if "double_object_suction" in self.modalities else []
         clock.lap("double_object")
         grasps = _ranked(graspable, pairs, options)
         clock.lap("selection")
@@ -833,9 +834,12 @@ class MultimodalPlanner:
             )
         return dict(found)
 
-    def _double_object(self, planned: list[ObjectGrasps]) -> list[Grasp]:
-        """Two free objects side by side, one cup on each upward face; IK absorbs the height difference."""
+    def _double_object(self, planned: list[ObjectGrasps], frame: _Frame) -> list[Grasp]:
+        """Two free objects side by side, one cup on each upward face; IK absorbs the height difference.
+        Both cups come in along one approach, between the two faces' own, so each must seal on the
+        measured surface along that approach too."""
         options = self.options
+        radius = self.gripper.cup_diameters_m[0] / 2
         pairs = []
         free = [p for p in planned if p.target.free and p.best_suction]
         for a_index, a in enumerate(free):
@@ -859,6 +863,19 @@ class MultimodalPlanner:
                 # the binormal lies across the approach, so the fingers, not a tilt, take up the height
                 binormal = across / separation
                 axis = np.cross(binormal, approach)
+                rotation = np.column_stack([axis, binormal, approach])
+                seal = seal_surface(
+                    np.array([pa, pb]),
+                    np.repeat(rotation[None], 2, axis=0),
+                    radius,
+                    frame.points,
+                    frame.intrinsics,
+                    options.seal_gap_m,
+                    np.radians(options.seal_tilt_deg),
+                    options.seal_roughness_m,
+                )
+                if not seal.ok.all():
+                    continue  # a cup tilted off its surface by the shared approach
                 joints = self.fingers.cups(separation, float((pb - pa) @ approach))
                 if joints is None:
                     continue
@@ -867,7 +884,7 @@ class MultimodalPlanner:
                         [a.target, b.target],
                         "double_object_suction",
                         (pa + pb) / 2,
-                        np.column_stack([axis, binormal, approach]),
+                        rotation,
                         (cup_a.score + cup_b.score) / 2,
                         np.array([pa, pb]),
                         {"height_difference_m": float(abs((pb - pa) @ approach))},
