@@ -221,7 +221,7 @@ def detections_from_labels(
             capture,
             options,
             (bottoms or {}).get(index, 0.0),
-            table_rms_around(mask, g, options),
+            table_rms_around(mine, window, g, options),
         )
         if detection is not None:
             detections.append(detection)
@@ -561,15 +561,7 @@ def _detection(
         cuboid=cuboid,
         metallic=metallic,
         mask=mask,
-        top_flat=_flat_top(
-            points,
-            heights,
-            normals,
-            top,
-            normal,
-            options,
-            max(options.flat_rms_m, options.flat_noise_factor * table_rms_m),
-        ),
+        top_flat=_flat_top(points, heights, normals, top, normal, options, table_rms_m),
         truncated=at_image_border(mask, options.border_px),
     )
 
@@ -670,16 +662,19 @@ def _flat_top(
     top: float,
     normal: np.ndarray,
     options: SegmentOptions,
-    rms_m: float,
+    table_rms_m: float = 0.0,
 ) -> bool:
-    """The surface within `top_band_m` of the top fits a plane to `rms_m`; or, seen from the side,
-    where that band also holds the upper strip of the side faces, the points facing up (surface normal
-    within `flat_tilt_deg` of the table's) at the top's own height (within 3 `rms_m` of the band's
-    commonest height) fit a level plane to `rms_m` and curve by at most `flat_max_curvature` (a can
-    lying on its side has a level strip along its top, curved across).
+    """The surface within `top_band_m` of the top fits a plane to `rms_m`, the larger of `flat_rms_m`
+    and `flat_noise_factor` times `table_rms_m` (how rough the sensor sees the table around the
+    object, `table_rms_around`); or, seen from the side, where that band also holds the upper strip of
+    the side faces, the points facing up (surface normal within `flat_tilt_deg` of the table's) at the
+    top's own height (within 3 `rms_m` of the band's commonest height) fit a level plane to `rms_m` and
+    curve by at most `flat_max_curvature` (a can lying on its side has a level strip along its top,
+    curved across).
 
     points : (n, 3) float, heights : (n,) float above the table, normals : (n, 3) float surface normals
     (NaN unknown), normal : (3,) the table's."""
+    rms_m = max(options.flat_rms_m, options.flat_noise_factor * table_rms_m)
     in_band = heights > top - options.top_band_m
     band = points[in_band]
     if len(band) < MIN_TOP_POINTS:
@@ -702,18 +697,20 @@ def _flat_top(
     return _top_curvature(level, level_heights, normal) <= options.flat_max_curvature
 
 
-def table_rms_around(mask: np.ndarray, geometry: SceneGeometry, options: SegmentOptions) -> float:
-    """The RMS distance from their own plane of the table's points in a ring around `mask` (H, W)
-    bool, TABLE_RING_PX[0] to TABLE_RING_PX[1] pixels from it: the sensor's noise on a flat surface
-    at the object's range. 0 when too few table points lie there."""
+def table_rms_around(
+    mask: np.ndarray, window: tuple[slice, slice], geometry: SceneGeometry, options: SegmentOptions
+) -> float:
+    """The RMS distance from their own plane of the table's points in a ring around an instance,
+    TABLE_RING_PX[0] to TABLE_RING_PX[1] pixels from its `mask` (h, w) bool, which covers `window`
+    (its rows and columns in the image): the sensor's noise on a flat surface at the object's range.
+    0 when too few table points lie there."""
     near, far = TABLE_RING_PX
-    rows, cols = np.nonzero(mask)
-    if rows.size == 0:
-        return 0.0
-    height, width = mask.shape
-    r0, r1 = max(rows.min() - far, 0), min(rows.max() + far + 1, height)
-    c0, c1 = max(cols.min() - far, 0), min(cols.max() + far + 1, width)
-    crop = mask[r0:r1, c0:c1].astype(np.uint8)
+    height, width = geometry.valid.shape
+    rows, cols = window
+    r0, r1 = max(int(rows.start) - far, 0), min(int(rows.stop) + far, height)
+    c0, c1 = max(int(cols.start) - far, 0), min(int(cols.stop) + far, width)
+    crop = np.zeros((r1 - r0, c1 - c0), np.uint8)
+    crop[rows.start - r0 : rows.stop - r0, cols.start - c0 : cols.stop - c0] = mask
     ring = cv2.dilate(crop, np.ones((2 * far + 1,) * 2, np.uint8)) > cv2.dilate(
         crop, np.ones((2 * near + 1,) * 2, np.uint8)
     )
