@@ -294,6 +294,67 @@ def test_the_footprint_planner_activates_only_cups_that_reach_the_surface():
     assert (placed.active == over_box.astype(int)).all()
 
 
+def _box_on_table(top: np.ndarray | None = None, noise_m: float = 0.0) -> tuple[np.ndarray, CameraIntrinsics]:
+    """Depth (240, 320) from 1 m straight above a table: an 11 x 11 cm box top 10 cm above it (or the
+    heights `top` (240, 320) there), with white noise of `noise_m` at the box's 0.9 m growing with
+    depth squared (as the stereo sensor model's)."""
+    intrinsics = CameraIntrinsics(320, 240, np.array([[300.0, 0, 160], [0, 300.0, 120], [0, 0, 1]]))
+    depth = np.full((240, 320), 1.0)
+    box = np.zeros((240, 320), bool)
+    box[120 - 18 : 120 + 18, 160 - 18 : 160 + 18] = True  # 36 px at 300 px/m over 0.9 m: 10.8 cm
+    depth[box] = 0.9 if top is None else (0.9 - top)[box]
+    depth += np.random.default_rng(3).standard_normal(depth.shape) * noise_m * (depth / 0.9) ** 2
+    return depth.astype(np.float32), intrinsics
+
+
+# the camera of `_box_on_table` in a world whose z is up, the table at z = 0
+LOOKING_DOWN = np.array([[1.0, 0, 0, 0], [0, -1, 0, 0], [0, 0, -1, 1], [0, 0, 0, 1]])
+
+
+def test_suction_quality_discounts_the_sensor_noise_the_table_shows():
+    """From 1 m, 2.6 mm of white noise (the stereo model's 0.8 mm x (z / 0.5 m)^2 at 0.9 m) takes a
+    16-point ring about 2.4 mm RMS off its plane and makes neighbouring pixels differ by up to 13 mm:
+    undiscounted, a flat box top would score exp(-(2.4 / 1.5)^2) ~ 0.08 for its seal and read as all
+    edges. Measured on the table and discounted, the top's middle scores nearly as without noise (1:
+    flat, level, 4-5 cm from its edges); the box's 10 cm edges still count (a cup 4 mm inside the edge keeps
+    margin 4 / 20 at most), and a ridge sloping 40 degrees each way (a ring across it is
+    tan 40 x 10 mm x sqrt(1/2 - 4/pi^2) = 2.6 mm RMS off its plane by itself) still scores under
+    exp(-(2.6 / 1.5)^2) + a margin for the noise along most of its length (a single ring's noise can
+    cancel part of the ridge's spread)."""
+    from graspctl.pipeline.msc.suction_quality import QualityOptions, suction_quality
+
+    options = QualityOptions(stride=2)
+    clean, intrinsics = _box_on_table()
+    noisy, _ = _box_on_table(noise_m=0.0026)
+    middle = (slice(56, 65), slice(76, 85))  # the stride-2 cells 0.5-1.5 cm from the top's centre
+    for depth in (clean, noisy):
+        quality = suction_quality(depth, intrinsics, 0.01, LOOKING_DOWN, options).quality
+        assert np.median(quality[middle]) > 0.8
+        # 4 mm (1.3 px) inside the box's left edge at column 142: the cells at columns 142-143
+        assert quality[50:70, 71].max() <= 0.2 + 0.05
+    cols = np.arange(320)
+    ridge = np.broadcast_to(0.02 - np.tan(np.radians(40)) * np.abs(cols - 160) / 300 * 0.9, (240, 320))
+    peaked, _ = _box_on_table(ridge, noise_m=0.0026)
+    quality = suction_quality(peaked, intrinsics, 0.01, LOOKING_DOWN, options).quality
+    assert np.median(quality[55:66, 80]) < np.exp(-((2.6 / 1.5) ** 2)) + 0.1
+
+
+def test_the_footprint_planner_spreads_its_hands_when_the_best_centre_has_no_depth():
+    """A flat 12 cm box top with a hole at its centre (where the best footprint, its four cups on the
+    top, is centred): the hands returned are `separation_m` apart, not twenty copies around the hole."""
+    from graspctl.pipeline.msc.footprint import FootprintPlanner
+
+    planner = FootprintPlanner(load_gripper("msc4"))
+    depth, intrinsics = _box_on_table()
+    depth[114:127, 154:167] = np.nan
+    capture = Capture("holed", 0, np.full((240, 320, 3), 128, np.uint8), depth, intrinsics, LOOKING_DOWN)
+    plan = planner.plan(capture)
+    centres = np.array([grasp.position for grasp in plan.grasps])
+    assert len(centres) >= 2
+    gaps = np.linalg.norm(centres[:, None] - centres[None], axis=-1) + np.eye(len(centres))
+    assert gaps.min() >= planner.options.separation_m - 0.002  # positions: hand centres on the cups' plane
+
+
 def test_geometric_planner_keeps_cups_on_the_target_in_the_real_ycb_video_frame():
     capture = next(iter(open_captures(shared_data("ycb-video")).captures()))
     from graspctl.pipeline.gt_detections import detections_from_labels

@@ -15,7 +15,7 @@ from graspctl.core.detection import Detection
 from graspctl.core.grasp import Grasp, GraspPlan
 from graspctl.grippers.spec import GripperSpec
 from graspctl.pipeline.msc.cups import CupLayout, multi_cup_grasp
-from graspctl.pipeline.msc.single_cup import SingleCupOptions, spread_maxima
+from graspctl.pipeline.msc.single_cup import SingleCupOptions
 from graspctl.pipeline.msc.suction_quality import QualityMap, suction_quality, workspace
 from graspctl.pipeline.msc.surfaces import SurfaceView, view_at
 from graspctl.pipeline.timing import StageClock
@@ -56,15 +56,30 @@ class FootprintPlanner:
         clock.lap("quality")
         best, best_theta, best_active = self.footprint_response(quality.quality, quality.points, capture)
         clock.lap("footprints")
-        picks = spread_maxima(best, quality.points, options.max_grasps, options.separation_m)
         grasps: list[Grasp] = []
         depth = quality.points[..., 2]
-        pixels_per_m = capture.intrinsics.fx / depth[np.isfinite(depth)].mean() if len(picks) else 0.0
-        for row, col in picks:
+        pixels_per_m = (
+            capture.intrinsics.fx / depth[np.isfinite(depth)].mean() if np.isfinite(depth).any() else 0.0
+        )
+        centres: list[np.ndarray] = []
+        taken = np.zeros((0, 3))  # row, column and separation in cells of each hand taken
+        # the best cells whose hand can be placed, each hand `separation_m` from those taken, measured
+        # where it is placed (the footprint's centre may lie over a gap between its cups); a cell
+        # within the separation of a hand taken, in the image at that hand's depth, is not tried
+        for flat in np.argsort(best, axis=None)[::-1][: max(options.max_grasps, 1) * 400]:
+            row, col = divmod(int(flat), best.shape[1])
+            if best[row, col] <= 0 or len(grasps) == options.max_grasps:
+                break
+            if (np.hypot(taken[:, 0] - row, taken[:, 1] - col) < taken[:, 2]).any():
+                continue
             theta = float(best_theta[row, col])
             placed = self.hand_on_cups(quality, capture, row, col, theta, best_active[row, col], pixels_per_m)
-            if placed is None:
+            if placed is None or self._near(placed.view.centre, centres):
                 continue
+            centre = placed.view.centre
+            centres.append(centre)
+            reach = options.separation_m * capture.intrinsics.fx / centre[2] / quality.stride
+            taken = np.vstack([taken, [row, col, reach]])
             score = float(best[row, col])
             grasp = multi_cup_grasp(
                 placed.view, layout, np.zeros(2), theta, placed.active, "", score, {"footprint": score}
@@ -73,6 +88,12 @@ class FootprintPlanner:
         clock.lap("selection")
         params = options.to_params() | {"detections": "none"}
         return GraspPlan.ranked(capture, PLANNER_NAME, self.gripper.name, grasps, params, clock.laps)
+
+    def _near(self, point: np.ndarray, centres: list[np.ndarray]) -> bool:
+        """Whether `point` (3,) is within `separation_m` of a hand already taken (False when NaN)."""
+        if not centres:
+            return False
+        return bool(np.min(np.linalg.norm(np.asarray(centres) - point, axis=1)) < self.options.separation_m)
 
     def hand_on_cups(
         self,

@@ -2,7 +2,12 @@
 in the multi-cup paper's comparison: for a cup centred at a pixel, the seal (how flat the ring the cup's
 lip would touch is), the approach (how close the ring's normal is to straight down) and the distance
 to the nearest depth edge (where the region the cup sits on ends). Depth cannot tell two touching
-objects of one height apart, which is the weakness the paper shows."""
+objects of one height apart, which is the weakness the paper shows.
+
+The sensor's own noise is measured on the table (or bin floor) of each capture and discounted: a ring
+on a flat surface seen from 1 m by a stereo sensor is millimetres from its plane and neighbouring
+pixels differ by several millimetres, which would otherwise read as an uneven seal and as edges
+everywhere (`TableNoise`)."""
 
 from __future__ import annotations
 
@@ -24,19 +29,32 @@ class QualityOptions:
     edge_jump_m: float = 0.008  # neighbouring depths further apart than this are an edge
     edge_margin: float = 2.0  # full marks from this many cup radii away from an edge
     floor_margin_m: float = 0.01  # the bin floor or table (the deepest dominant plane) and this much above it
+    noise_jump_quantile: float = 0.999  # an edge steps beyond this quantile of the table's own steps
     use_instance_mask: bool = False  # cups only where the capture's instance mask has an object
     objects_only: bool = True  # cups only on the objects standing on the table (`object_region`)
 
 
 @dataclass
 class QualityMap:
-    """Quality (h, w) on every stride-th pixel, with the ring-plane normal (h, w, 3; NaN where the
-    ring has no full depth) and centre points (h, w, 3) there."""
+    """Quality (h, w) on every stride-th pixel, with the approach normal (h, w, 3: the mean ring-plane
+    normal of the cell and its neighbours; NaN where the cell's ring has no full depth) and centre
+    points (h, w, 3) there."""
 
     quality: np.ndarray
     normals: np.ndarray
     points: np.ndarray
     stride: int
+
+
+@dataclass(frozen=True)
+class TableNoise:
+    """The sensor's noise where the scene is known to be flat, the table or bin floor, per metre of
+    depth squared (stereo error grows with z squared): the RMS of a cup's ring from its own plane
+    (`ring_rms_per_m2`) and the `noise_jump_quantile` of neighbouring pixels' depth differences
+    (`jump_per_m2`). Zero for a capture without a table: no noise is discounted."""
+
+    ring_rms_per_m2: float = 0.0
+    jump_per_m2: float = 0.0
 
 
 def suction_quality(
@@ -82,15 +100,28 @@ def suction_quality(
         [(cols - intrinsics.cx) / intrinsics.fx * z, (rows - intrinsics.cy) / intrinsics.fy * z, z], -1
     )
     normal = np.where((np.einsum("...i,...i->...", normal, centre) > 0)[..., None], -normal, normal)
-    spread = np.sqrt(np.mean(np.einsum("...ki,...i->...k", centred, normal) ** 2, axis=-1))
-    seal = np.exp(-((spread / options.seal_scale_m) ** 2))
+    spread_sq = np.mean(np.einsum("...ki,...i->...k", centred, normal) ** 2, axis=-1)
+    floor = floor_mask(depth, intrinsics, T_world_camera, options.floor_margin_m)
+    noise = TableNoise()
+    if floor is not None:
+        on_floor = np.zeros(ring_c.shape, bool)
+        on_floor[inside] = floor[ring_r[inside], ring_c[inside]]
+        ring_on_floor = complete & on_floor.all(axis=-1)
+        noise = table_noise(depth, floor, spread_sq[ring_on_floor], z[ring_on_floor], options)
+    # the surface's own unevenness: what the ring's spread has beyond the sensor's noise at its depth
+    uneven_sq = np.maximum(spread_sq - (noise.ring_rms_per_m2 * np.where(valid, z, 0.0) ** 2) ** 2, 0.0)
+    seal = np.exp(-uneven_sq / options.seal_scale_m**2)
+    # the approach: the mean of the ring normals of the cell and its 8 neighbours (one ring's normal
+    # tilts with the noise on its 16 points; on a flat patch the neighbours' tilts average out)
+    summed = cv2.blur(np.where(complete[..., None], normal, 0.0).astype(np.float32), (3, 3))
+    length = np.linalg.norm(summed, axis=-1, keepdims=True)
+    normal = np.where(length > 1e-9, summed / np.maximum(length, 1e-9), normal).astype(float)
     alignment = np.clip(normal @ up, 0.0, 1.0)
-    edge = _edge_distance_m(depth, intrinsics, options)[rows, cols]
+    edge = edge_distance_m(depth, intrinsics, options.edge_jump_m, noise.jump_per_m2)[rows, cols]
     margin = np.clip(edge / (options.edge_margin * radius_m), 0.0, 1.0)
     quality = np.where(complete, seal * alignment * margin, 0.0)
-    background = floor_mask(depth, intrinsics, T_world_camera, options.floor_margin_m)
-    if background is not None:
-        quality[background[rows, cols]] = 0.0
+    if floor is not None:
+        quality[floor[rows, cols]] = 0.0
     if region is not None:
         quality[~region[rows, cols]] = 0.0
     return QualityMap(quality, np.where(complete[..., None], normal, np.nan), centre, stride)
@@ -116,15 +147,44 @@ def floor_mask(
     return height < margin_m
 
 
-def _edge_distance_m(depth: np.ndarray, intrinsics: CameraIntrinsics, options: QualityOptions) -> np.ndarray:
-    """Distance (metres, at each pixel's depth) to the nearest depth discontinuity or missing depth."""
+def table_noise(
+    depth: np.ndarray,
+    floor: np.ndarray,
+    ring_spread_sq: np.ndarray,
+    ring_z: np.ndarray,
+    options: QualityOptions,
+) -> TableNoise:
+    """The sensor's noise on the floor: the median of the squared ring spreads (n,) of rings lying
+    wholly on it at depths (n,), and the quantile of its neighbouring pixels' depth differences, each
+    per z squared. `depth` (H, W), `floor` (H, W) bool."""
+    if len(ring_z) == 0:
+        return TableNoise()
+    ring_rms = float(np.sqrt(np.median(ring_spread_sq / ring_z**4)))
+    jumps: list[np.ndarray] = []
+    for axis in (0, 1):
+        both = np.logical_and(np.delete(floor, 0, axis), np.delete(floor, -1, axis))
+        near = np.fmin(np.delete(depth, 0, axis), np.delete(depth, -1, axis))
+        jumps.append((np.abs(np.diff(depth, axis=axis)) / near**2)[both & np.isfinite(near)])
+    steps = np.concatenate(jumps)
+    steps = steps[np.isfinite(steps)]
+    jump = float(np.quantile(steps, options.noise_jump_quantile)) if steps.size else 0.0
+    return TableNoise(ring_rms, jump)
+
+
+def edge_distance_m(
+    depth: np.ndarray, intrinsics: CameraIntrinsics, jump_m: float, noise_jump_per_m2: float = 0.0
+) -> np.ndarray:
+    """Distance (metres, at each pixel's depth) to the nearest depth discontinuity or missing depth: a
+    step between neighbours larger than `jump_m` and than the sensor's own jumps at that depth
+    (`noise_jump_per_m2` z^2)."""
     filled = np.nan_to_num(depth, nan=0.0)
+    limit = np.maximum(jump_m, noise_jump_per_m2 * filled**2)
     jump = np.zeros(depth.shape, dtype=bool)
-    jump[:, 1:] |= np.abs(np.diff(filled, axis=1)) > options.edge_jump_m
-    jump[1:, :] |= np.abs(np.diff(filled, axis=0)) > options.edge_jump_m
+    jump[:, 1:] |= np.abs(np.diff(filled, axis=1)) > np.fmin(limit[:, 1:], limit[:, :-1])
+    jump[1:, :] |= np.abs(np.diff(filled, axis=0)) > np.fmin(limit[1:, :], limit[:-1, :])
     jump |= ~np.isfinite(depth)
     pixels = cv2.distanceTransform((~jump).astype(np.uint8), cv2.DIST_L2, 3)
-    return pixels * np.nan_to_num(depth, nan=0.0) / intrinsics.fx
+    return pixels * filled / intrinsics.fx
 
 
 def workspace(capture: Capture, options: QualityOptions) -> np.ndarray | None:
