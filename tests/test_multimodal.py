@@ -218,6 +218,43 @@ def test_fingertip_space_needs_seventy_percent_free_pixels():
     assert _finger_room(_depth_scene([box, deep]))
 
 
+def test_a_filled_hole_beside_the_target_is_its_own_shadow_at_a_far_camera():
+    """A 6 cm box standing 15 cm tall, its top 1.05 m from a camera looking down (a Panda's 8 cm jaw
+    opens 7 cm: half-span 3 + 0.9 + 0.5 cm), with 9 px of missing depth beside its +x side (the
+    projector's shadow). `holes_closed` gives those pixels the box top's depth from up to 7 px away:
+    at 1.05 m (600 px focal) 7 px is 1.225 cm. The fingertip's samples land on columns 339, 341, 343,
+    345, 347 and 349; column 343's filled point lies (343 - 320) / 600 x 1.05 - 0.03 = 1.025 cm
+    beside the box, beyond the 1 cm shadow tolerance but within the fill's reach: the box's own
+    shadow, free. Without the box as the target the same points are obstacles."""
+    from graspctl.pipeline.multimodal.feasibility import holes_closed
+
+    depth = _depth_scene([((-0.03, 0.03, -0.03, 0.03), 1.05)], table=1.2)
+    rows, cols = np.indices(depth.shape)
+    shadow = (cols >= 338) & (cols <= 346) & (np.abs(rows - CAMERA.cy) <= 0.03 * 600 / 1.05)
+    depth[shadow] = np.nan
+    points = CAMERA.backproject(holes_closed(depth))
+    rotation = np.column_stack([[0, 1.0, 0], [-1.0, 0, 0], DOWN])  # binormal along x
+    box = _box((0.06, 0.06, 0.15), (0.0, 0.0, 1.125))
+
+    def room(target: Cuboid | None) -> bool:
+        half_span = np.array([0.03 + 0.009 + 0.005])
+        return bool(
+            fingertip_space(
+                np.array([[0.0, 0.0, 1.05]]),
+                rotation[None],
+                half_span,
+                np.array([0.04]),
+                (0.02, 0.018),
+                points,
+                CAMERA,
+                hidden_by=target,
+            )[0]
+        )
+
+    assert room(box)
+    assert not room(None)
+
+
 def test_cup_fits_inside_the_visible_face():
     depth = _depth_scene([((-0.03, 0.03, -0.03, 0.03), 0.9)])
     detection = Detection("0", "box", _box((0.06, 0.06, 0.1), (0, 0, 0.95)))

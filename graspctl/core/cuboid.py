@@ -95,7 +95,8 @@ class Cuboid:
     def volume(self) -> float:
         return float(np.prod(self.extents))
 
-    def contains(self, points: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+    def contains(self, points: np.ndarray, tol: float | np.ndarray = 1e-9) -> np.ndarray:
+        """Which points (n, 3) lie inside the cuboid grown by `tol` (a float, or (n, 1) per point)."""
         local = (np.asarray(points, dtype=float) - self.centroid) @ self.axes
         return np.all(np.abs(local) <= self.extents / 2 + tol, axis=1)
 

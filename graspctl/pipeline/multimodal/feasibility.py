@@ -19,6 +19,7 @@ EDGE_PX = 2  # pixels at a face's edge in the image that may belong to what lies
 SIDE_RING_POINTS = 8  # samples around a sideways tool's outline
 SIDE_PATH_STEPS = 10  # steps along its way in
 CUP_FIT_RINGS = 4  # rings of the disc sampled for the cup-inside-the-face test (12, 24, 36, 48 points)
+HOLE_FILL_PX = 15  # a missing pixel takes the nearest surface in a window this wide (`holes_closed`)
 
 
 class Seal(NamedTuple):
@@ -43,7 +44,7 @@ def measured_at(points: np.ndarray, intrinsics: CameraIntrinsics, where: np.ndar
     return out.reshape(where.shape)
 
 
-def holes_closed(depth: np.ndarray, size: int = 15) -> np.ndarray:
+def holes_closed(depth: np.ndarray, size: int = HOLE_FILL_PX) -> np.ndarray:
     """Depth with each missing pixel given the nearest surface of its neighbourhood (a min filter).
 
     Sensors drop pixels at depth edges, which is where the fingertips go; for the free-space test a
@@ -127,7 +128,9 @@ def fingertip_space(
         with np.errstate(invalid="ignore"):
             free = known & (measured >= samples[..., 2] + clearance_m)
         if hidden_by is not None:
-            free |= _in_own_shadow(hidden_by, samples, occluders, known & ~free, shadow_tolerance_m)
+            free |= _in_own_shadow(
+                hidden_by, samples, occluders, known & ~free, shadow_tolerance_m, intrinsics.fx
+            )
         count = known.sum(axis=2)
         seen = count >= MIN_KNOWN_SHARE * samples.shape[2]
         landing = free[0].sum(axis=1) >= free_share * np.maximum(count[0], 1)
@@ -239,13 +242,23 @@ def _rim_spread(a: np.ndarray, b: np.ndarray, c: np.ndarray, radius_m: float) ->
 
 
 def _in_own_shadow(
-    body: Cuboid, samples: np.ndarray, occluders: np.ndarray, hidden: np.ndarray, tolerance_m: float
+    body: Cuboid,
+    samples: np.ndarray,
+    occluders: np.ndarray,
+    hidden: np.ndarray,
+    tolerance_m: float,
+    focal_px: float,
 ) -> np.ndarray:
     """Of the `hidden` samples (..., 3), those whose occluder (the measured point in front, same shape)
-    lies on `body` (within `tolerance_m` of its cuboid) while the sample itself lies outside it."""
+    lies on `body` while the sample itself lies outside it. On the body means within `tolerance_m` of
+    its cuboid, or within the reach of a filled hole at the occluder's depth (half of `HOLE_FILL_PX`,
+    at `focal_px`) when that is more: a hole beside the body (its projector shadow) took the depth of
+    the body's nearest pixel up to that far across the image, and stands that far beside it."""
     out = np.zeros(hidden.shape, bool)
     if hidden.any():
-        out[hidden] = body.contains(occluders[hidden], tol=tolerance_m) & ~body.contains(samples[hidden])
+        points = occluders[hidden]
+        reach = np.maximum(tolerance_m, (HOLE_FILL_PX // 2) * points[:, 2] / focal_px)
+        out[hidden] = body.contains(points, tol=reach[:, None]) & ~body.contains(samples[hidden])
     return out
 
 
