@@ -56,16 +56,31 @@ class FootprintPlanner:
         clock.lap("quality")
         best, best_theta, best_active = self.footprint_response(quality.quality, quality.points, capture)
         clock.lap("footprints")
-        grasps: list[Grasp] = []
+        grasps = self.spread_hands(quality, capture, best, best_theta, best_active)
+        clock.lap("selection")
+        params = options.to_params() | {"detections": "none"}
+        return GraspPlan.ranked(capture, PLANNER_NAME, self.gripper.name, grasps, params, clock.laps)
+
+    def spread_hands(
+        self,
+        quality: QualityMap,
+        capture: Capture,
+        best: np.ndarray,
+        best_theta: np.ndarray,
+        best_active: np.ndarray,
+    ) -> list[Grasp]:
+        """Up to `max_grasps` hands, best footprint score first (`best` (h, w), with the rotation
+        `best_theta` (h, w) and activation pattern `best_active` (h, w, count) that gave it): each at a
+        cell whose hand can be placed (`hand_on_cups`), `separation_m` from those taken where it is
+        placed (the footprint's centre may lie over a gap between its cups, with no depth). A cell
+        within the separation of a hand taken, in the image at that hand's depth, is not tried."""
+        options, layout = self.options, self.layout
         depth = quality.points[..., 2]
-        pixels_per_m = (
-            capture.intrinsics.fx / depth[np.isfinite(depth)].mean() if np.isfinite(depth).any() else 0.0
-        )
+        known = np.isfinite(depth)
+        pixels_per_m = capture.intrinsics.fx / depth[known].mean() if known.any() else 0.0
+        grasps: list[Grasp] = []
         centres: list[np.ndarray] = []
         taken = np.zeros((0, 3))  # row, column and separation in cells of each hand taken
-        # the best cells whose hand can be placed, each hand `separation_m` from those taken, measured
-        # where it is placed (the footprint's centre may lie over a gap between its cups); a cell
-        # within the separation of a hand taken, in the image at that hand's depth, is not tried
         for flat in np.argsort(best, axis=None)[::-1][: max(options.max_grasps, 1) * 400]:
             row, col = divmod(int(flat), best.shape[1])
             if best[row, col] <= 0 or len(grasps) == options.max_grasps:
@@ -81,13 +96,12 @@ class FootprintPlanner:
             reach = options.separation_m * capture.intrinsics.fx / centre[2] / quality.stride
             taken = np.vstack([taken, [row, col, reach]])
             score = float(best[row, col])
-            grasp = multi_cup_grasp(
-                placed.view, layout, np.zeros(2), theta, placed.active, "", score, {"footprint": score}
+            grasps.append(
+                multi_cup_grasp(
+                    placed.view, layout, np.zeros(2), theta, placed.active, "", score, {"footprint": score}
+                )
             )
-            grasps.append(grasp)
-        clock.lap("selection")
-        params = options.to_params() | {"detections": "none"}
-        return GraspPlan.ranked(capture, PLANNER_NAME, self.gripper.name, grasps, params, clock.laps)
+        return grasps
 
     def _near(self, point: np.ndarray, centres: list[np.ndarray]) -> bool:
         """Whether `point` (3,) is within `separation_m` of a hand already taken (False when NaN)."""
