@@ -161,12 +161,11 @@ def table_noise(
         return TableNoise()
     ring_rms = float(np.sqrt(np.median(ring_spread_sq / ring_z**4)))
     jumps: list[np.ndarray] = []
-    for axis in (0, 1):
-        both = np.logical_and(np.delete(floor, 0, axis), np.delete(floor, -1, axis))
-        near = np.fmin(np.delete(depth, 0, axis), np.delete(depth, -1, axis))
-        jumps.append((np.abs(np.diff(depth, axis=axis)) / near**2)[both & np.isfinite(near)])
+    for first, second in ((np.s_[1:, :], np.s_[:-1, :]), (np.s_[:, 1:], np.s_[:, :-1])):  # rows, columns
+        both = floor[first] & floor[second]  # floor pixels have depth
+        a, b = depth[first][both], depth[second][both]
+        jumps.append(np.abs(a - b) / np.minimum(a, b) ** 2)
     steps = np.concatenate(jumps)
-    steps = steps[np.isfinite(steps)]
     jump = float(np.quantile(steps, options.noise_jump_quantile)) if steps.size else 0.0
     return TableNoise(ring_rms, jump)
 

@@ -44,8 +44,9 @@ def measured_at(points: np.ndarray, intrinsics: CameraIntrinsics, where: np.ndar
     return out.reshape(where.shape)
 
 
-def holes_closed(depth: np.ndarray, size: int = HOLE_FILL_PX) -> np.ndarray:
-    """Depth with each missing pixel given the nearest surface of its neighbourhood (a min filter).
+def holes_closed(depth: np.ndarray) -> np.ndarray:
+    """Depth with each missing pixel given the nearest surface of its `HOLE_FILL_PX` neighbourhood (a
+    min filter; `_in_own_shadow` allows for how far that reaches).
 
     Sensors drop pixels at depth edges, which is where the fingertips go; for the free-space test a
     missing pixel beside an object is taken as that object, never as free space."""
@@ -54,7 +55,7 @@ def holes_closed(depth: np.ndarray, size: int = HOLE_FILL_PX) -> np.ndarray:
     # would give a hole at the image's edge a finite depth of 3e38 m (free space) instead of none
     nearest = cv2.erode(
         np.where(known, depth, np.inf).astype(np.float32),
-        np.ones((size, size), np.uint8),
+        np.ones((HOLE_FILL_PX, HOLE_FILL_PX), np.uint8),
         borderType=cv2.BORDER_REPLICATE,
     )
     return np.where(known, depth, np.where(np.isfinite(nearest), nearest, np.nan)).astype(np.float32)
