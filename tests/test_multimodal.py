@@ -10,6 +10,7 @@ from scipy.spatial.transform import Rotation
 from graspctl.core.camera import CameraIntrinsics
 from graspctl.core.capture import Capture
 from graspctl.core.cuboid import Cuboid
+from graspctl.core.cuboid_metrics import intersection_volume
 from graspctl.core.detection import Detection
 from graspctl.core.labels import ObjectLabel, SceneLabels
 from graspctl.core.sat import collision_counts, cuboids_intersect
@@ -492,6 +493,24 @@ def test_blocked_fingers_fall_back_to_another_modality():
     pair = MultimodalPlanner(load_gripper("hcg")).plan(capture, detections).best
     assert pair.modality == "double_object_suction"  # side by side, 8 mm apart
     assert sorted(np.round(pair.contacts[:, 0], 3).tolist()) == pytest.approx([-0.029, 0.029], abs=0.002)
+
+
+def test_two_cuboids_that_interpenetrate_are_no_double_object_pair():
+    """The two boxes of test_blocked_fingers_fall_back_to_another_modality, but the right one's
+    detected cuboid reaches 2 cm into the left one (as a segmenter cuts one object in two parts where
+    its depth steps): 0.02 x 0.05 x 0.08 m shared, 40 % of the left box's volume, over the 25 % two
+    solid bodies side by side can show. No double-object pair; each part keeps its own cups."""
+    capture, detections = _scene_capture(
+        [((0.05, 0.05, 0.08), (-0.029, 0.0, 0.96)), ((0.05, 0.05, 0.08), (0.029, 0.0, 0.96))]
+    )
+    detections[1] = Detection("1", "box", _box((0.078, 0.05, 0.08), (0.015, 0.0, 0.96)))
+    shared = intersection_volume(detections[0].cuboid, detections[1].cuboid)
+    assert shared == pytest.approx(0.02 * 0.05 * 0.08, rel=1e-6)
+    plan = MultimodalPlanner(load_gripper("hcg")).plan(capture, detections)
+    assert not [g for g in plan.grasps if g.modality == "double_object_suction"]
+    assert {g.object_id for g in plan.grasps if "suction" in g.modality} >= {"0", "1"}
+    apart = MultimodalPlanner(load_gripper("hcg"), MultimodalOptions(pair_max_overlap=0.5))
+    assert apart.plan(capture, detections).best.modality == "double_object_suction"
 
 
 def test_double_object_suction_seals_both_cups_along_its_one_approach():

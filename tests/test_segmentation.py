@@ -338,6 +338,32 @@ def test_two_boxes_split_by_a_flying_pixel_step_are_two_objects():
     assert tall.mask[100:220, 80:160].mean() > 0.95 and not tall.mask[100:220, 161:240].any()
 
 
+def test_two_boxes_with_a_sensor_hole_along_their_step_are_two_objects():
+    """The boxes of test_two_boxes_split_by_a_flying_pixel_step_are_two_objects, 10 cm and 6.4 cm high,
+    with a 2-pixel run of missing readings along their junction instead (a stereo sensor's hole beside
+    an occluding edge). Across the hole the depth steps 36 mm, over the 21 mm step size at 0.9 m: two
+    objects of their own heights, though the closing that bridges dropouts joins the two sides. The
+    same hole inside one box's top, where the depth does not step, leaves it one object."""
+    depth = np.full((320, 320), 1.0)
+    depth[100:220, 80:160] = 0.90
+    depth[100:220, 162:240] = 0.936
+    depth[100:220, 160:162] = np.nan
+    detections = segment(_looking_down(depth, np.full((320, 320, 3), 120, np.uint8))).detections
+    (tall,) = [d for d in detections if d.mask[160, 120]]
+    (low,) = [d for d in detections if d.mask[160, 200]]
+    assert tall is not low
+    assert tall.cuboid.extents[2] == pytest.approx(0.1, abs=0.004)
+    assert low.cuboid.extents[2] == pytest.approx(0.064, abs=0.004)
+    assert not tall.mask[100:220, 162:240].any() and not low.mask[100:220, 80:160].any()
+    one = np.full((320, 320), 1.0)
+    one[100:220, 80:240] = 0.90
+    one[100:220, 160:162] = np.nan
+    (box,) = segment(_looking_down(one, np.full((320, 320, 3), 120, np.uint8))).detections
+    assert box.mask[160, 120] and box.mask[160, 200]
+    # 160 x 120 pixels of 0.45 mm at 0.9 m, 0.1 m high
+    assert sorted(box.cuboid.extents) == pytest.approx([0.054, 0.072, 0.1], abs=0.003)
+
+
 def test_two_lids_meeting_in_a_groove_are_two_objects_though_they_form_a_ridge():
     """A red and a blue lid, each 4 x 6 cm, tilted towards each other like a roof: height
     0.06 - 0.3 |x| m, less a smooth groove 8 mm deep where they meet (a Gaussian of 1 cm). As wholes

@@ -30,6 +30,7 @@ YAW_SHARE = 0.5  # the cuboid turns with the object's upper part, above this sha
 FOOTPRINT_CELL_M = 0.005  # the table's extent is drawn in cells this size, in the table's plane,
 TABLE_PART_SHARE = 0.1  # the table is every seen part of its plane at least this share of the largest
 DEPTH_EDGE_GROWTH = 0.01  # per metre of depth (stereo depth error grows with distance)
+EDGE_HOLE_PX = 4  # a depth step across a hole of missing readings up to this long cuts there too
 MAIN_PART_EDGE_PX = 2  # a mask's small part meets its larger parts along its pixels this near them
 MIN_JUNCTION_SAMPLES = 5  # fewer samples along a junction: judged on the regions' centroids
 RESTING_SHARE = 0.5  # an object rests on another when this share of the seen ground around it is that other
@@ -357,7 +358,7 @@ def instance_labels(
     labels = _merge_convex(regions, points, normals, options)
     # cut pixels and dropped small regions rejoin a region they are connected to through `above`;
     # specks with no such path (a sensor's outliers over the bare table) stay no object's
-    _, parts = cv2.connectedComponents(above.astype(np.uint8), connectivity=8)
+    parts = np.asarray(cv2.connectedComponents(above.astype(np.uint8), connectivity=8)[1], np.intp)
     reached = np.zeros(int(parts.max()) + 1, bool)
     reached[parts[labels > 0]] = True
     missing = above & (labels == 0) & reached[parts]
@@ -382,9 +383,12 @@ def _normals(points: np.ndarray) -> np.ndarray:
 
 def _depth_steps(depth: np.ndarray, options: SegmentOptions) -> np.ndarray:
     """Pixels (H, W) bool where depth steps by more than the step size to the previous pixel along a row
-    or column, and mixed pixels: a reading between its two neighbours (a flying pixel, the sensor's
-    blend of a near and a far surface) across which the depth steps by more than that, split in two
-    steps too small to cut alone. depth : (H, W) float, NaN missing."""
+    or column; mixed pixels: a reading between its two neighbours (a flying pixel, the sensor's blend of
+    a near and a far surface) across which the depth steps by more than that, split in two steps too
+    small to cut alone; and the missing readings of a hole up to `EDGE_HOLE_PX` long across which the
+    depth steps by more than that (a stereo sensor leaves such holes along an object's edge in front of
+    another; the closing that bridges dropouts would join the two sides through them). depth : (H, W)
+    float, NaN missing."""
     cut = np.zeros(depth.shape, bool)
     step = options.depth_edge_m + DEPTH_EDGE_GROWTH * np.nan_to_num(depth)
     with np.errstate(invalid="ignore"):  # pairs with a missing reading are no step
@@ -396,7 +400,33 @@ def _depth_steps(depth: np.ndarray, options: SegmentOptions) -> np.ndarray:
         ):
             between = (depth[middle] - before) * (after - depth[middle]) > 0
             cut[middle] |= between & (np.abs(after - before) > step[middle])
+    for axis in (0, 1):
+        cut |= np.moveaxis(_stepped_holes(np.moveaxis(depth, axis, 1), options), 1, axis)
     return cut
+
+
+def _stepped_holes(depth: np.ndarray, options: SegmentOptions) -> np.ndarray:
+    """The missing readings (H, W) bool of each run along a row, at most `EDGE_HOLE_PX` long, between
+    two readings that differ by more than the step size at the nearer one. depth : (H, W) float, NaN
+    missing."""
+    valid = np.isfinite(depth)
+    r, after = np.nonzero(valid[:, 1:] & ~valid[:, :-1])  # readings that end a run of missing ones
+    after += 1
+    before = np.full(len(r), -1)  # the reading that starts the run, when it is short enough
+    for length in range(1, EDGE_HOLE_PX + 1):
+        column = after - 1 - length
+        starts = (before < 0) & (column >= 0) & valid[r, np.maximum(column, 0)]
+        before[starts] = column[starts]
+    found = before >= 0
+    r, before, after = r[found], before[found], after[found]
+    ends = depth[r, before], depth[r, after]
+    stepped = np.abs(ends[1] - ends[0]) > options.depth_edge_m + DEPTH_EDGE_GROWTH * np.minimum(*ends)
+    r, before, after = r[stepped], before[stepped], after[stepped]
+    holes = np.zeros(depth.shape, bool)
+    for offset in range(1, EDGE_HOLE_PX + 1):
+        inside = before + offset < after
+        holes[r[inside], before[inside] + offset] = True
+    return holes
 
 
 def _creases(normals: np.ndarray, options: SegmentOptions) -> np.ndarray:

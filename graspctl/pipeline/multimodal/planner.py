@@ -35,6 +35,7 @@ import numpy as np
 from graspctl.core.camera import CameraIntrinsics
 from graspctl.core.capture import Capture
 from graspctl.core.cuboid import Cuboid
+from graspctl.core.cuboid_metrics import intersection_volume
 from graspctl.core.detection import Detection
 from graspctl.core.grasp import Grasp, GraspPlan
 from graspctl.core.option_checks import all_non_negative, at_least, non_negative, one_of, within
@@ -114,6 +115,10 @@ class MultimodalOptions:
     assumed_density_kg_m3: float = 400.0  # for "heavy": cuboid volume x density against one cup's hold
     contact_tolerance_m: float = 0.003  # cuboids this close touch (collisions, objects resting on others)
     pair_gap_m: float = 0.012  # double-object suction takes objects at most this far apart
+    # and whose cuboids share at most this much of the smaller one's volume: solid bodies do not
+    # interpenetrate, so two cuboids that do are one object seen in two parts (a spray bottle's
+    # overhanging head in front of its body, cut from it where the depth steps)
+    pair_max_overlap: float = 0.25
     prefer_double_object: bool = True
     magnet_max_height_m: float = 0.02
     magnet_max_size_m: float = 0.25
@@ -147,6 +152,7 @@ class MultimodalOptions:
         within("free_share", self.free_share, 0, 1)
         within("friction_margin", self.friction_margin, 0, 1)
         within("pad_overlap", self.pad_overlap, 0, 1)
+        within("pair_max_overlap", self.pair_max_overlap, 0, 1)
         all_non_negative(self, [f.name for f in fields(self) if f.name.endswith(("_m", "_kg_m3"))])
         non_negative("friction", self.friction)
         non_negative("side_flatness_weight", self.side_flatness_weight)
@@ -835,19 +841,22 @@ class MultimodalPlanner:
         return dict(found)
 
     def _double_object(self, planned: list[ObjectGrasps], frame: _Frame) -> list[Grasp]:
-        """Two free objects side by side, one cup on each upward face; IK absorbs the height difference.
-        Both cups come in along one approach, between the two faces' own, so each must seal on the
-        measured surface along that approach too."""
+        """Two free objects side by side (cuboids at most `pair_gap_m` apart, sharing at most
+        `pair_max_overlap` of the smaller one's volume), one cup on each upward face; IK absorbs the
+        height difference. Both cups come in along one approach, between the two faces' own, so each
+        must seal on the measured surface along that approach too."""
         options = self.options
         radius = self.gripper.cup_diameters_m[0] / 2
         pairs = []
         free = [p for p in planned if p.target.free and p.best_suction]
         for a_index, a in enumerate(free):
             for b in free[a_index + 1 :]:
-                if not cuboids_intersect(
-                    a.target.detection.cuboid, b.target.detection.cuboid, tolerance=options.pair_gap_m
-                ):
+                box_a, box_b = a.target.detection.cuboid, b.target.detection.cuboid
+                if not cuboids_intersect(box_a, box_b, tolerance=options.pair_gap_m):
                     continue
+                shared = intersection_volume(box_a, box_b)
+                if shared > options.pair_max_overlap * min(box_a.volume, box_b.volume):
+                    continue  # one object in two parts
                 cup_a = max(a.best_suction.values(), key=lambda g: g.scores["barycenter"])
                 cup_b = max(b.best_suction.values(), key=lambda g: g.scores["barycenter"])
                 pa, pb = cup_a.position, cup_b.position
