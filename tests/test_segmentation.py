@@ -13,6 +13,7 @@ import pytest
 from graspctl.core.capture import Capture
 from graspctl.core.cuboid import Cuboid
 from graspctl.core.cuboid_metrics import iou_3d
+from graspctl.core.detection import Detection
 from graspctl.core.meshes import box, cylinder
 from graspctl.core.transforms import make_transform
 from graspctl.io.sources import open_captures
@@ -329,13 +330,20 @@ def test_two_boxes_split_by_a_flying_pixel_step_are_two_objects():
     depth[100:220, 80:160] = 0.90
     depth[100:220, 161:240] = 0.936
     depth[100:220, 160] = 0.918
+    tall, _ = _tall_and_low(depth)
+    assert tall.mask[100:220, 80:160].mean() > 0.95 and not tall.mask[100:220, 161:240].any()
+
+
+def _tall_and_low(depth: np.ndarray) -> tuple[Detection, Detection]:
+    """The two detections of a 10 cm box left of column 160 and a 6.4 cm box right of it, seen from
+    1 m above (`_looking_down`): two objects, each of its own height."""
     detections = segment(_looking_down(depth, np.full((320, 320, 3), 120, np.uint8))).detections
     (tall,) = [d for d in detections if d.mask[160, 120]]
     (low,) = [d for d in detections if d.mask[160, 200]]
     assert tall is not low
     assert tall.cuboid.extents[2] == pytest.approx(0.1, abs=0.004)
     assert low.cuboid.extents[2] == pytest.approx(0.064, abs=0.004)
-    assert tall.mask[100:220, 80:160].mean() > 0.95 and not tall.mask[100:220, 161:240].any()
+    return tall, low
 
 
 def test_two_boxes_with_a_sensor_hole_along_their_step_are_two_objects():
@@ -348,12 +356,7 @@ def test_two_boxes_with_a_sensor_hole_along_their_step_are_two_objects():
     depth[100:220, 80:160] = 0.90
     depth[100:220, 162:240] = 0.936
     depth[100:220, 160:162] = np.nan
-    detections = segment(_looking_down(depth, np.full((320, 320, 3), 120, np.uint8))).detections
-    (tall,) = [d for d in detections if d.mask[160, 120]]
-    (low,) = [d for d in detections if d.mask[160, 200]]
-    assert tall is not low
-    assert tall.cuboid.extents[2] == pytest.approx(0.1, abs=0.004)
-    assert low.cuboid.extents[2] == pytest.approx(0.064, abs=0.004)
+    tall, low = _tall_and_low(depth)
     assert not tall.mask[100:220, 162:240].any() and not low.mask[100:220, 80:160].any()
     one = np.full((320, 320), 1.0)
     one[100:220, 80:240] = 0.90

@@ -26,7 +26,7 @@ class NetOptions:
     # boxes per surface tried, best first (the paper's robot checks the network's candidates for
     # collisions): on a small surface, a bottle's cap or a brick seen from 0.8 m, the best few often put
     # every cup off its mask; 20 against 5 took a single-object oblique stereo set from 17 to 21 valid
-    # of 50 and 260 held-out bins from 242 to 242
+    # of 50 and left 260 held-out bins at 242
     candidates: int = 20
     threshold: float = ACTIVATION_THRESHOLD
     disk_samples: int = 32
