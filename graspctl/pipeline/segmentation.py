@@ -390,7 +390,7 @@ def _depth_steps(depth: np.ndarray, options: SegmentOptions) -> np.ndarray:
     another; the closing that bridges dropouts would join the two sides through them). depth : (H, W)
     float, NaN missing."""
     cut = np.zeros(depth.shape, bool)
-    step = options.depth_edge_m + DEPTH_EDGE_GROWTH * np.nan_to_num(depth)
+    step = _step_size(np.nan_to_num(depth), options)
     with np.errstate(invalid="ignore"):  # pairs with a missing reading are no step
         cut[:, 1:] |= np.abs(np.diff(depth, axis=1)) > step[:, 1:]
         cut[1:, :] |= np.abs(np.diff(depth, axis=0)) > step[1:, :]
@@ -403,6 +403,12 @@ def _depth_steps(depth: np.ndarray, options: SegmentOptions) -> np.ndarray:
     for axis in (0, 1):
         cut |= np.moveaxis(_stepped_holes(np.moveaxis(depth, axis, 1), options), 1, axis)
     return cut
+
+
+def _step_size(depth: np.ndarray, options: SegmentOptions) -> np.ndarray:
+    """The depth difference (same shape as `depth`, metres) beyond which two readings at `depth` are
+    a step: `depth_edge_m`, grown by `DEPTH_EDGE_GROWTH` per metre."""
+    return options.depth_edge_m + DEPTH_EDGE_GROWTH * depth
 
 
 def _stepped_holes(depth: np.ndarray, options: SegmentOptions) -> np.ndarray:
@@ -420,7 +426,7 @@ def _stepped_holes(depth: np.ndarray, options: SegmentOptions) -> np.ndarray:
     found = before >= 0
     r, before, after = r[found], before[found], after[found]
     ends = depth[r, before], depth[r, after]
-    stepped = np.abs(ends[1] - ends[0]) > options.depth_edge_m + DEPTH_EDGE_GROWTH * np.minimum(*ends)
+    stepped = np.abs(ends[1] - ends[0]) > _step_size(np.minimum(*ends), options)
     r, before, after = r[stepped], before[stepped], after[stepped]
     holes = np.zeros(depth.shape, bool)
     for offset in range(1, EDGE_HOLE_PX + 1):
