@@ -20,6 +20,7 @@ from graspctl.io.grasp_json import read_grasps
 from graspctl.io.sources import open_captures
 from graspctl.pipeline.msc.cups import CupLayout, activation, disk_samples, on_mask_ratios
 from graspctl.pipeline.msc.homography import SurfaceView, apply_homography, feature_scale, scaled_intrinsics
+from graspctl.pipeline.msc.net.checkpoint import INFERENCE_THREADS, inference_threads
 from graspctl.pipeline.msc.net.model import MultipleCupSuctionNet, NetConfig, surface_grids, warp_features
 from graspctl.pipeline.msc.net.rotated_iou import rotated_iou, rotated_iou_loss
 from graspctl.pipeline.msc.net.samples import Sample, SurfaceLabel
@@ -494,3 +495,19 @@ def test_msc_net_seals_on_both_real_6dof_graspnet_objects(tmp_path):
     (row,) = evaluate(tmp_path, shared_data("6dof-graspnet"), EvaluateOptions(figures=False)).rows
     assert row["ground_truth"] == "points" and row["n"] == 2 and row["success_rate"] == 1.0
     assert row["off_target_rate"] == 0.0
+
+
+def test_networks_run_on_the_cpu_with_the_inference_threads_and_give_the_count_back() -> None:
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        with inference_threads("cpu"):
+            assert torch.get_num_threads() == INFERENCE_THREADS == 1
+        assert torch.get_num_threads() == 2
+        with pytest.raises(RuntimeError), inference_threads("cpu"):
+            raise RuntimeError("a failed pass")
+        assert torch.get_num_threads() == 2  # given back after a failure too
+        with inference_threads("cuda"):
+            assert torch.get_num_threads() == 2  # a GPU pass leaves the CPU threads alone
+    finally:
+        torch.set_num_threads(before)

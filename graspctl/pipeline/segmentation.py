@@ -36,6 +36,7 @@ MIN_JUNCTION_SAMPLES = 5  # fewer samples along a junction: judged on the region
 RESTING_SHARE = 0.5  # an object rests on another when this share of the seen ground around it is that other
 RESTING_GAP_M = 0.005  # whose points there lie this far below the object's lowest points
 RESTING_STRIDE = 2  # resting is judged on every second pixel in each direction
+RESTING_RING_CELLS = 2  # an object's ring: the footprint cells this near its own, outside it
 RESTING_TOP_M = 0.01  # an object below reaches no higher than this over the lowest points of one on it
 MIN_EDGE_POINTS = 5  # fewer of its points beside the seen table tell nothing
 RESTING_EDGE_M = 0.03  # or when its points beside the seen table all stand this high above it
@@ -780,19 +781,18 @@ def resting_heights(labels: np.ndarray, geometry: SceneGeometry) -> dict[int, fl
     """For instances lying on another object, the height above the table of their lower face.
 
     The table's plane is cut into cells of FOOTPRINT_CELL_M; an instance's footprint is the cells of its
-    points, its ring the cells within two of it outside it. Of the ring's cells where the depth measures
-    anything (the rest is hidden behind the instance), an instance resting on another sees more than
-    RESTING_SHARE covered by other instances' points at least RESTING_GAP_M below its own lowest points
-    (an object on the table sees the table there, or neighbours); its lower face is then at their median
-    height. Only instances whose tops reach no more than RESTING_TOP_M above those lowest points count
-    as ground: a mug's walls stand higher than its inside all around it, and the inside rests on nothing.
-    An instance resting on a smaller object sees the table around it instead: it rests too when
-    other instances' points lie in its ring that low and its own points within two cells of the seen
-    table all stand more than RESTING_EDGE_M above it (5th percentile; an object on the table reaches
-    down to it there, where its side is seen), when its side is seen at all (its points span more than
-    RESTING_EDGE_M in height: seen from straight above, only its top is); its lower face is then at
-    the lower of their median height and its own lowest points. labels : (H, W) int, 0 none, i the
-    i-th instance."""
+    points, its ring the cells within RESTING_RING_CELLS of it outside it. Of the ring's cells where the
+    depth measures anything (the rest is hidden behind the instance), an instance resting on another sees
+    more than RESTING_SHARE covered by other instances' points at least RESTING_GAP_M below its own lowest
+    points (an object on the table sees the table there, or neighbours); its lower face is then at their
+    median height. Only instances whose tops reach no more than RESTING_TOP_M above those lowest points
+    count as ground: a mug's walls stand higher than its inside all around it, and the inside rests on
+    nothing. An instance resting on a smaller object sees the table around it instead: it rests too when
+    other instances' points lie in its ring that low and its own points as near the seen table
+    all stand more than RESTING_EDGE_M above it (5th percentile; an object on the table reaches down to it
+    there, where its side is seen), when its side is seen at all (its points span more than RESTING_EDGE_M
+    in height: seen from straight above, only its top is); its lower face is then at the lower of their
+    median height and its own lowest points. labels : (H, W) int, 0 none, i the i-th instance."""
     g = geometry
     u, v = plane_basis(g.plane[:3])
     # every other pixel each way: still several to a footprint cell at the working distances
@@ -813,31 +813,43 @@ def resting_heights(labels: np.ndarray, geometry: SceneGeometry) -> dict[int, fl
     table = np.zeros(shape, np.uint8)
     seen_table = (owners == 0) & (heights < g.threshold)
     table[cells[seen_table, 0], cells[seen_table, 1]] = 1
-    beside_table = cv2.dilate(table, np.ones((5, 5), np.uint8)).astype(bool)[cells[:, 0], cells[:, 1]]
+    ring_kernel = np.ones((2 * RESTING_RING_CELLS + 1,) * 2, np.uint8)
+    beside_table = cv2.dilate(table, ring_kernel).astype(bool)[cells[:, 0], cells[:, 1]]
     bottoms: dict[int, float] = {}
-    present = np.unique(owners[objects])
+    # each instance's points, and the other instances' points by footprint column, found once: every
+    # instance then visits only the points within its ring's bounding box
+    rows = np.flatnonzero(objects)
+    by_owner = rows[np.argsort(owners[rows], kind="stable")]
+    present, starts, counts = np.unique(owners[by_owner], return_index=True, return_counts=True)
+    if len(present) == 0:
+        return {}
+    by_column = rows[np.argsort(cells[rows, 0], kind="stable")]
+    columns = cells[by_column, 0]
     tops = np.zeros(int(present.max()) + 1)
-    for index in present:
-        tops[index] = np.percentile(heights[objects & (owners == index)], 98)
-    for index in present:
-        mine = objects & (owners == index)
+    for index, start, count in zip(present, starts, counts, strict=True):
+        tops[index] = np.percentile(heights[by_owner[start : start + count]], 98)
+    for index, start, count in zip(present, starts, counts, strict=True):
+        mine = by_owner[start : start + count]
         footprint = np.zeros(shape, np.uint8)
         footprint[cells[mine, 0], cells[mine, 1]] = 1
-        ring = cv2.dilate(footprint, np.ones((5, 5), np.uint8)).astype(bool) & ~footprint.astype(bool)
+        ring = cv2.dilate(footprint, ring_kernel).astype(bool) & ~footprint.astype(bool)
         lowest = float(np.percentile(heights[mine], 5))
-        below = (
-            objects & (owners != index) & ring[cells[:, 0], cells[:, 1]] & (heights < lowest - RESTING_GAP_M)
-        )
-        below[below] &= tops[owners[below]] < lowest + RESTING_TOP_M  # not the walls around a cavity
-        if not below.any():
+        low = cells[mine].min(axis=0) - RESTING_RING_CELLS
+        high = cells[mine].max(axis=0) + RESTING_RING_CELLS
+        near = by_column[np.searchsorted(columns, low[0]) : np.searchsorted(columns, high[0], side="right")]
+        near = near[(cells[near, 1] >= low[1]) & (cells[near, 1] <= high[1])]
+        in_ring = ring[cells[near, 0], cells[near, 1]]
+        below = near[(owners[near] != index) & in_ring & (heights[near] < lowest - RESTING_GAP_M)]
+        below = below[tops[owners[below]] < lowest + RESTING_TOP_M]  # not the walls around a cavity
+        if len(below) == 0:
             continue
         carried = np.zeros(shape, bool)
         carried[cells[below, 0], cells[below, 1]] = True
         if carried.sum() > RESTING_SHARE * (ring & observed).sum():
             bottoms[int(index)] = float(np.median(heights[below]))
             continue
-        edge = mine & beside_table
+        edge = mine[beside_table[mine]]
         side_seen = tops[index] - lowest > RESTING_EDGE_M
-        if side_seen and edge.sum() >= MIN_EDGE_POINTS and np.percentile(heights[edge], 5) > RESTING_EDGE_M:
+        if side_seen and len(edge) >= MIN_EDGE_POINTS and np.percentile(heights[edge], 5) > RESTING_EDGE_M:
             bottoms[int(index)] = min(float(np.median(heights[below])), lowest)
     return bottoms

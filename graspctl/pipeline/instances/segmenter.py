@@ -17,7 +17,7 @@ from graspctl.errors import InputError
 from graspctl.pipeline.instances.model import SCHEMA, InstanceNet, instance_regions
 from graspctl.pipeline.instances.options import NetSegmentOptions
 from graspctl.pipeline.instances.train import COLOUR_CHANNELS
-from graspctl.pipeline.msc.net.checkpoint import read_checkpoint, resolve_device
+from graspctl.pipeline.msc.net.checkpoint import inference_threads, read_checkpoint, resolve_device
 from graspctl.pipeline.msc.net.model import NetConfig
 from graspctl.pipeline.msc.net.regions import Regions
 from graspctl.pipeline.msc.net.samples import network_input
@@ -68,8 +68,9 @@ class NetSegmenter:
         image = network_input(padded, self.model.config)[None]
         if self.options.input == "depth":
             image[:, :COLOUR_CHANNELS] = 0.0
-        prototypes, outputs = self.model(image.to(self.device))
-        found = instance_regions(prototypes[0], [out[0] for out in outputs], self.options)
+        with inference_threads(self.device):
+            prototypes, outputs = self.model(image.to(self.device))
+            found = instance_regions(prototypes[0], [out[0] for out in outputs], self.options)
         rows = round(found.probabilities.shape[1] * kept[0])
         cols = round(found.probabilities.shape[2] * kept[1])
         return Regions(found.probabilities[:, :rows, :cols], found.boxes, found.scores)

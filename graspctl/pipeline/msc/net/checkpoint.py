@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import pickle
 import re
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, cast
 
@@ -24,6 +26,29 @@ def resolve_device(device: str) -> str:
     if device == "auto":
         return "cuda" if torch.cuda.is_available() else "cpu"
     return device
+
+
+# torch's intra-op threads while a network runs on the CPU. graspctl's networks are small (a pass
+# takes 30-60 ms) and run between numpy stages; torch's idle workers keep spinning after each operation
+# and take a core from the stages that follow. On the 2-core reference machine a segmenter pass took
+# 60 ms with torch's default 2 threads and 35 ms with one, the whole capture 0.30 s against 0.24 s.
+# Captures run in parallel as processes (`--jobs`), not as threads inside one network pass.
+INFERENCE_THREADS = 1
+
+
+@contextmanager
+def inference_threads(device: str) -> Iterator[None]:
+    """While inside, torch uses `INFERENCE_THREADS` threads on the CPU (none changed on a GPU); the
+    number it had is restored after."""
+    if device != "cpu":
+        yield
+        return
+    before = torch.get_num_threads()
+    torch.set_num_threads(INFERENCE_THREADS)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def plain(value: Any) -> Any:

@@ -25,7 +25,7 @@ from graspctl.pipeline.msc.cups import (
     on_mask_ratios,
 )
 from graspctl.pipeline.msc.homography import feature_scale
-from graspctl.pipeline.msc.net.checkpoint import load_network, resolve_device
+from graspctl.pipeline.msc.net.checkpoint import inference_threads, load_network, resolve_device
 from graspctl.pipeline.msc.net.model import surface_grids, warp_features
 from graspctl.pipeline.msc.net.options import NetOptions
 from graspctl.pipeline.msc.net.regions import decode_regions
@@ -70,13 +70,14 @@ class NetPlanner:
     def plan(self, capture: Capture, detections: list[Detection] | None = None) -> GraspPlan:
         clock = StageClock()
         image = network_input(capture, self.model.config)[None].to(self.device)
-        (prototypes, outputs), features = self.model(image)
-        clock.lap("network")
-        grid = strided_points(capture.depth, capture.intrinsics, GRID_STRIDE)
-        found = self.detect_surfaces(prototypes[0], [o[0] for o in outputs], capture, grid)
-        clock.lap("surfaces")
-        grasps = self.grasps_on(found, features, capture, grid)
-        clock.lap("grasps")
+        with inference_threads(self.device):  # the network, and the torch operations on its output
+            (prototypes, outputs), features = self.model(image)
+            clock.lap("network")
+            grid = strided_points(capture.depth, capture.intrinsics, GRID_STRIDE)
+            found = self.detect_surfaces(prototypes[0], [o[0] for o in outputs], capture, grid)
+            clock.lap("surfaces")
+            grasps = self.grasps_on(found, features, capture, grid)
+            clock.lap("grasps")
         params = self.options.to_params() | {"detections": "none", "device": self.device}
         return GraspPlan.ranked(
             capture, PLANNER_NAME, self.gripper.name, grasps, params, clock.laps, self.options.max_grasps
