@@ -4,7 +4,8 @@ with `segment`'s; then the real YCB-Video frame with the YCB meshes. Accuracy: t
 objects more than half visible whose estimated model at its estimated pose lies within ADD-S 1 cm of
 the labelled mesh at the labelled pose (a detection is matched to the label its mask overlaps most).
 
-Usage: .venv/bin/python benchmarks/poses.py --data /tmp/pt --data /tmp/pd [--captures 8]
+Usage: .venv/bin/python benchmarks/poses.py --data /tmp/pt --data /tmp/pd [--captures 8] [--threads N]
+(detections estimated N at once; by default as many as this process has cores, as `estimate-poses -j 1`)
 Target (issue #19): ADD-S under 1 cm for >= 85 % (tabletop, dense), >= 70 % (bin); <= 0.5 s per
 capture with 10 detections and 20 candidate models.
 """
@@ -27,6 +28,7 @@ from graspctl.core.detection import Detection
 from graspctl.io.mesh_files import read_mesh
 from graspctl.io.sources import open_captures
 from graspctl.pipeline.gt_detections import detections_from_labels
+from graspctl.pipeline.pose_batch import detection_threads
 from graspctl.pipeline.pose_estimation import ModelLibrary, PoseResult, estimate_poses
 from graspctl.pipeline.segmentation import segment
 
@@ -37,6 +39,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, action="append", default=[])
     parser.add_argument("--captures", type=int, default=8)
+    parser.add_argument("--threads", type=int, default=detection_threads(1), help="detections at once")
     args = parser.parse_args()
     print(
         f"{'input':28s} {'objects':>7s} {'ADD-S<1cm':>9s} {'class ok':>8s} {'median s':>9s} {'p95 s':>7s} "
@@ -46,22 +49,29 @@ def main() -> None:
         library = ModelLibrary([data / "meshes"])
         captures = list(open_captures(data).captures())[: args.captures]
         for source in ("labelled masks", "segment"):
-            _report(f"{data.name} ({source})", captures, library, source, data)
+            _report(f"{data.name} ({source})", captures, library, source, data, args.threads)
     ycb = SHARED / "ycb-video"
     if ycb.is_dir():
         library = ModelLibrary([SHARED / "ycb-meshes"])
         _report(
-            "ycb-video (real, masks)", list(open_captures(ycb).captures()), library, "labelled masks", ycb
+            "ycb-video (real, masks)",
+            list(open_captures(ycb).captures()),
+            library,
+            "labelled masks",
+            ycb,
+            args.threads,
         )
 
 
-def _report(name: str, captures: list[Capture], library: ModelLibrary, source: str, data: Path) -> None:
+def _report(
+    name: str, captures: list[Capture], library: ModelLibrary, source: str, data: Path, threads: int
+) -> None:
     judged = good = right = 0
     times, counts = [], []
     for capture in captures:
         detections = _detections(capture, source)
         start = time.perf_counter()
-        result = estimate_poses(capture, detections, library)
+        result = estimate_poses(capture, detections, library, threads=threads)
         times.append(time.perf_counter() - start)
         counts.append(len(detections))
         for outcome in _judge(capture, result, library, data):

@@ -63,6 +63,13 @@ def test_real_ycb_video_gelatin_box_and_foam_brick_come_within_a_centimetre_of_t
     assert estimate.model is None and estimate.pose is None
     written = {d.object_id: d for d in result.detections}
     assert written[mug.object_id].mesh is None and written[mug.object_id].pose_score is None
+    # the detections estimated two at a time: each estimate is its own, so the same models and poses
+    threaded = estimate_poses(capture, detections, library, threads=2)
+    for one, other in zip(result.estimates, threaded.estimates, strict=True):
+        assert one.model == other.model and one.score == pytest.approx(other.score, abs=1e-9)
+        assert (one.pose is None) == (other.pose is None)
+        if one.pose is not None and other.pose is not None:
+            np.testing.assert_allclose(one.pose, other.pose, atol=1e-9)
 
 
 def test_poses_on_synthetic_scenes_and_the_cad_path_through_the_command(tmp_path):

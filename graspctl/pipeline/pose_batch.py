@@ -4,6 +4,7 @@ the models used are copied into the output folder, so that the planners find the
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from concurrent.futures import Executor
 from dataclasses import asdict
@@ -28,17 +29,28 @@ class PoseTask:
     """Estimates one capture's poses and writes its detection file; picklable, and each worker process
     prepares the model library once."""
 
-    def __init__(self, detections: Path, out: Path, library: ModelLibrary, request: dict) -> None:
+    def __init__(
+        self, detections: Path, out: Path, library: ModelLibrary, request: dict, threads: int = 1
+    ) -> None:
         self.detections, self.out, self.library, self.request = detections, out, library, request
+        self.threads = threads
         self.mesh_names = {name: f"{MODELS_FOLDER}/{mesh_file_name(name)}" for name in library.models}
 
     def __call__(self, capture: Capture) -> Path:
         found = read_detections(detections_path(self.detections, capture.id))
-        result = estimate_poses(capture, found.detections, self.library, mesh_names=self.mesh_names)
+        result = estimate_poses(
+            capture, found.detections, self.library, mesh_names=self.mesh_names, threads=self.threads
+        )
         timing = {"segment": found.timing_s.get("total", 0.0), "poses": result.timing_s["total"]}
         return write_detections(
             self.out, DetectionSet(capture.id, DETECTOR_NAME, result.detections, timing, self.request)
         )
+
+
+def detection_threads(jobs: int) -> int:
+    """Threads per capture: the cores this process may run on, shared by `jobs` worker processes."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    return max(1, cores // max(jobs, 1))
 
 
 def estimate_source(
@@ -66,7 +78,7 @@ def estimate_source(
         detections=detections.resolve(),
         models=sorted(str(Path(m).resolve()) for m in models),
     )
-    task = PoseTask(detections, out, library, request)
+    task = PoseTask(detections, out, library, request, detection_threads(jobs))
     for name, model in library.models.items():
         write_mesh_ply(out / task.mesh_names[name], model.vertices, model.triangles)
     output_of = partial(detections_path, out)

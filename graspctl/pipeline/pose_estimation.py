@@ -23,7 +23,9 @@ camera's axes is applied, so that equal objects get equal poses.
 from __future__ import annotations
 
 import hashlib
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -87,9 +89,10 @@ class PoseModel:
     def start_rotations(self, steps: int) -> np.ndarray:
         """(k, 3, 3) the rotations the coarse fit starts from: the grid of `steps` per turn, less those
         that place this model as an earlier one does (`distinct_rotations`); found once per grid."""
-        if steps not in self.orientations:
-            self.orientations[steps] = distinct_rotations(_grid(steps), self.symmetries)
-        return self.orientations[steps]
+        with _BUILDING:
+            if steps not in self.orientations:
+                self.orientations[steps] = distinct_rotations(_grid(steps), self.symmetries)
+            return self.orientations[steps]
 
     def __getstate__(self) -> dict:
         return self.__dict__ | {
@@ -340,17 +343,20 @@ def estimate_poses(
     library: ModelLibrary,
     options: PoseOptions | None = None,
     mesh_names: dict[str, str] | None = None,
+    threads: int = 1,
 ) -> PoseResult:
     """Class and pose of every detection (see the module's description). `mesh_names` maps a model's
-    name to the mesh reference written into its detections (default: the model's file)."""
+    name to the mesh reference written into its detections (default: the model's file). With
+    `threads` > 1 that many detections are estimated at once (numpy, scipy and Open3D work outside
+    Python's lock); each detection's estimate is its own, so the results are the same."""
+    from threadpoolctl import threadpool_limits
+
     options = options or library.options
     start = time.perf_counter()
-    out, estimates = [], []
-    cloud = capture.intrinsics.backproject(capture.depth)  # (H, W, 3), shared by the detections
-    for detection in detections:
-        points, pixels = detection_points(capture, cloud, detection, options)
-        estimate = _estimate_one(detection.object_id, points, pixels, capture, library, options)
-        estimates.append(estimate)
+    with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
+        estimates = _estimates(capture, detections, library, options, threads)
+    out = []
+    for detection, estimate in zip(detections, estimates, strict=True):
         if estimate.model is None or estimate.pose is None:
             out.append(detection)
             continue
@@ -367,6 +373,26 @@ def estimate_poses(
             )
         )
     return PoseResult(out, estimates, {"total": time.perf_counter() - start})
+
+
+def _estimates(
+    capture: Capture, detections: list[Detection], library: ModelLibrary, options: PoseOptions, threads: int
+) -> list[PoseEstimate]:
+    """Each detection's estimate, in order; `threads` at once, the largest detections first (they take
+    longest, so that the threads finish together)."""
+    cloud = capture.intrinsics.backproject(capture.depth)  # (H, W, 3), shared by the detections
+
+    def estimate_one(detection: Detection) -> PoseEstimate:
+        points, pixels = detection_points(capture, cloud, detection, options)
+        return _estimate_one(detection.object_id, points, pixels, capture, library, options)
+
+    if threads <= 1 or len(detections) <= 1:
+        return [estimate_one(detection) for detection in detections]
+    sizes = [int(d.mask.sum()) if d.mask is not None else 0 for d in detections]
+    order = sorted(range(len(detections)), key=lambda i: -sizes[i])
+    with ThreadPoolExecutor(min(threads, len(detections))) as pool:
+        done = dict(zip(order, pool.map(estimate_one, [detections[i] for i in order]), strict=True))
+    return [done[i] for i in range(len(detections))]
 
 
 def model_cuboid(model: PoseModel, pose: np.ndarray) -> Cuboid:
@@ -536,8 +562,9 @@ def coarse_fit(
     facing = np.maximum(_view_in_model(rotations, view) @ model.normals.T, 0.0)  # (k, m)
     shown = facing @ model.points / np.maximum(facing.sum(axis=1, keepdims=True), 1e-9)
     translations = centre - np.einsum("kij,kj->ki", rotations, shown)
-    if model.field is None:
-        model.field = DistanceField.around(model.points, FIELD_VOXEL_M, COARSE_CAP_M)
+    with _BUILDING:
+        if model.field is None:
+            model.field = DistanceField.around(model.points, FIELD_VOXEL_M, COARSE_CAP_M)
     if seen_field is None:
         seen_field = seen_distances(seen)
     count = len(rotations)
@@ -604,6 +631,11 @@ def _grid(steps: int) -> np.ndarray:
     return grid_rotations(steps)
 
 
+# numpy's and scipy's BLAS threads while poses are estimated: their products and SVDs here are of 3x3
+# and (k, 100, 3) arrays, too small to share, and a thread pool per call only competes with the
+# detections' own threads (`threads`); on the 2-core machine one BLAS thread was 1.5x faster
+BLAS_THREADS = 1
+_BUILDING = threading.Lock()  # what a model builds on first use is built once, by one thread
 GOOD_SCORE = 0.9  # a pose verified this well is not searched further
 RENDER_STEP = 2  # verification looks at every second pixel each way
 COARSE_POINTS = 100  # seen points, and model points, that rank the hypotheses
@@ -638,9 +670,13 @@ def render_depth(
         [(cols - intrinsics.cx) / intrinsics.fx, (rows - intrinsics.cy) / intrinsics.fy, np.ones(rows.shape)],
         axis=-1,
     )
-    if model.raycasting is None:  # built once, in the model's frame; the rays are moved there instead
-        model.raycasting = o3d.t.geometry.RaycastingScene()
-        model.raycasting.add_triangles(model.vertices.astype(np.float32), model.triangles.astype(np.uint32))
+    with _BUILDING:
+        if model.raycasting is None:  # built once, in the model's frame; the rays are moved there instead
+            scene = o3d.t.geometry.RaycastingScene()
+            scene.add_triangles(model.vertices.astype(np.float32), model.triangles.astype(np.uint32))
+            # the first cast builds the search tree: here, so that threads only ever read it
+            scene.cast_rays(o3d.core.Tensor(np.array([[0, 0, 0, 0, 0, 1]], np.float32)))
+            model.raycasting = scene
     rotation, translation = pose[:3, :3], pose[:3, 3]
     origins = np.broadcast_to(-rotation.T @ translation, rays_dir.shape)
     rays = np.concatenate([origins, rays_dir @ rotation], axis=-1).astype(np.float32)

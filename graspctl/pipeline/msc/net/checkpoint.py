@@ -28,11 +28,11 @@ def resolve_device(device: str) -> str:
     return device
 
 
-# torch's intra-op threads while a network runs on the CPU. graspctl's networks are small (a pass
-# takes 30-60 ms) and run between numpy stages; torch's idle workers keep spinning after each operation
-# and take a core from the stages that follow. On the 2-core reference machine a segmenter pass took
-# 60 ms with torch's default 2 threads and 35 ms with one, the whole capture 0.30 s against 0.24 s.
-# Captures run in parallel as processes (`--jobs`), not as threads inside one network pass.
+# torch's intra-op threads while a network runs on the CPU. graspctl's networks are small and run
+# between numpy stages; on the 2-core reference machine (OMP_WAIT_POLICY=PASSIVE, graspctl's default) a
+# segmenter pass took 55 ms on torch's default two threads and 35 ms on one, a whole `segment --method
+# net` capture 0.249 s against 0.207 s, an msc-net plan 0.109 s against 0.087 s. Captures run in
+# parallel as processes (`--jobs`), not as threads inside one network pass.
 INFERENCE_THREADS = 1
 
 
