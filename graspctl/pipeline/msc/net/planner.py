@@ -61,10 +61,11 @@ class NetPlanner:
     @torch.no_grad()
     def _warm_up(self) -> None:
         """One pass on a blank image: the first passes of a process set up its kernels (about a second on
-        a CPU), which is start-up, not planning."""
+        a CPU), which is start-up, not planning; on the threads planning will use."""
         config = self.model.config
-        for _ in range(2):
-            self.model(torch.zeros(1, config.in_channels, *config.input_size, device=self.device))
+        with inference_threads(self.device):
+            for _ in range(2):
+                self.model(torch.zeros(1, config.in_channels, *config.input_size, device=self.device))
 
     @torch.no_grad()
     def plan(self, capture: Capture, detections: list[Detection] | None = None) -> GraspPlan:
