@@ -4,7 +4,6 @@ the models used are copied into the output folder, so that the planners find the
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from concurrent.futures import Executor
 from dataclasses import asdict
@@ -19,6 +18,7 @@ from graspctl.io.mesh_files import write_mesh_ply
 from graspctl.io.request import request_record
 from graspctl.pipeline.batch import BatchResult, run_into_folder
 from graspctl.pipeline.pose_estimation import ModelLibrary, PoseOptions, estimate_poses
+from graspctl.pipeline.workers import usable_cores
 from graspctl.synth.catalog import mesh_file_name
 
 DETECTOR_NAME = "estimate-poses"
@@ -49,8 +49,7 @@ class PoseTask:
 
 def detection_threads(jobs: int) -> int:
     """Threads per capture: the cores this process may run on, shared by `jobs` worker processes."""
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    return max(1, cores // max(jobs, 1))
+    return max(1, usable_cores() // max(jobs, 1))
 
 
 def estimate_source(

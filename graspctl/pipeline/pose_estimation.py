@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
+from threadpoolctl import threadpool_limits
 
 from graspctl.core.capture import Capture
 from graspctl.core.cuboid import Cuboid
@@ -349,8 +350,6 @@ def estimate_poses(
     name to the mesh reference written into its detections (default: the model's file). With
     `threads` > 1 that many detections are estimated at once (numpy, scipy and Open3D work outside
     Python's lock); each detection's estimate is its own, so the results are the same."""
-    from threadpoolctl import threadpool_limits
-
     options = options or library.options
     start = time.perf_counter()
     with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):

@@ -788,11 +788,12 @@ def resting_heights(labels: np.ndarray, geometry: SceneGeometry) -> dict[int, fl
     median height. Only instances whose tops reach no more than RESTING_TOP_M above those lowest points
     count as ground: a mug's walls stand higher than its inside all around it, and the inside rests on
     nothing. An instance resting on a smaller object sees the table around it instead: it rests too when
-    other instances' points lie in its ring that low and its own points as near the seen table
-    all stand more than RESTING_EDGE_M above it (5th percentile; an object on the table reaches down to it
-    there, where its side is seen), when its side is seen at all (its points span more than RESTING_EDGE_M
-    in height: seen from straight above, only its top is); its lower face is then at the lower of their
-    median height and its own lowest points. labels : (H, W) int, 0 none, i the i-th instance."""
+    other instances' points lie in its ring that low and its own points within RESTING_RING_CELLS of the
+    seen table all stand more than RESTING_EDGE_M above it (5th percentile; an object on the table reaches
+    down to it there, where its side is seen), when its side is seen at all (its points span more than
+    RESTING_EDGE_M in height: seen from straight above, only its top is); its lower face is then at the
+    lower of their median height and its own lowest points. labels : (H, W) int, 0 none, i the i-th
+    instance."""
     g = geometry
     u, v = plane_basis(g.plane[:3])
     # every other pixel each way: still several to a footprint cell at the working distances
