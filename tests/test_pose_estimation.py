@@ -11,21 +11,24 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from graspctl.core import meshes
+from graspctl.core.cuboid import Cuboid
+from graspctl.core.detection import Detection
 from graspctl.grippers.registry import load_gripper
 from graspctl.io.detections_json import DetectionSet, read_detections, write_detections
-from graspctl.io.mesh_files import read_mesh
+from graspctl.io.mesh_files import read_mesh, write_mesh_ply
 from graspctl.io.sources import open_captures
 from graspctl.pipeline.gt_detections import detections_from_labels
 from graspctl.pipeline.planning import PlanRequest, plan_source
 from graspctl.pipeline.pose_estimation import (
     ModelLibrary,
+    _principal_spans,
     _rigid_fits,
     distinct_rotations,
     estimate_poses,
     model_symmetries,
 )
 from graspctl.reports.evaluate import evaluate
-from tests.conftest import shared_data
+from tests.conftest import shared_data, synthetic_capture
 from tests.test_batch_and_reports import DEMO, run
 
 
@@ -175,6 +178,33 @@ def test_rotations_that_place_a_symmetric_model_alike_are_one_hypothesis():
     assert len(distinct_rotations(np.array([np.eye(3), far]), np.eye(3)[None])) == 2
 
 
+def test_aligned_starts_lay_a_turned_box_along_its_seen_axes(tmp_path, monkeypatch):
+    """A 12 x 8 x 5 cm box turned off every axis of the 90-degree grid: the principal axes of its
+    surface points are its own edges, so one of the aligned starts is its true rotation (up to one of
+    its half turns); the box's 4 symmetries leave 24 / 4 = 6 starts, all rotations. The grid alone
+    comes no nearer than 30 degrees to that rotation."""
+    monkeypatch.setenv("GRASPCTL_CACHE", str(tmp_path / "cache"))
+    box = meshes.box((0.12, 0.08, 0.05))
+    write_mesh_ply(tmp_path / "box.ply", box.vertices, box.triangles)
+    model = ModelLibrary([tmp_path]).models["box"]
+    truth = Rotation.from_euler("zyx", [35, 20, -25], degrees=True).as_matrix()
+    seen = model.points @ truth.T + np.array([0.02, -0.05, 0.7])
+    _, axes = _principal_spans(seen)
+    starts = model.aligned_starts(axes)
+
+    def nearest_degrees(rotations: np.ndarray) -> float:
+        traces = np.einsum("ab,kac,sbc->ks", truth, rotations, model.symmetries).max(axis=1)
+        return float(np.degrees(np.arccos(np.clip((traces.max() - 1) / 2, -1, 1))))
+
+    assert np.isclose(np.linalg.det(axes), 1.0)  # a right-handed frame, or every start is a mirror
+    assert len(model.symmetries) == 4 and len(starts) == 6
+    assert np.allclose(np.linalg.det(starts), 1.0) and np.allclose(
+        starts @ starts.transpose(0, 2, 1), np.eye(3)
+    )
+    assert nearest_degrees(starts) < 1.0
+    assert nearest_degrees(model.start_rotations(4)) > 30.0
+
+
 def _shift(x: float, y: float, z: float) -> np.ndarray:
     transform = np.eye(4)
     transform[:3, 3] = [x, y, z]
@@ -194,6 +224,26 @@ def test_the_batched_rigid_fit_recovers_known_motions():
     assert np.allclose(found_rotations, rotations, atol=1e-9)
     assert np.allclose(found_shifts, shifts, atol=1e-9)
     assert np.allclose(np.linalg.det(found_rotations), 1.0)
+
+
+def test_a_detection_too_small_or_too_thin_for_a_pose_gets_no_model_and_no_error():
+    """A 6 x 6 px patch 10 cm from the camera is 1 mm across: one 4 mm voxel, no surface to place a
+    model on (fewer than MIN_SEEN_POINTS), so no model; a one-pixel row of 60 px at 0.5 m is a 5 cm
+    segment of collinear points, whose principal axes are still a frame, and is estimated without
+    error."""
+    capture = synthetic_capture(0, np.random.default_rng(0))
+    capture.depth[:] = 0.1
+    patch = np.zeros(capture.depth.shape, bool)
+    patch[100:106, 100:106] = True
+    box = Cuboid.from_pose_extents(np.eye(3), np.array([0.0, 0.0, 0.1]), np.full(3, 0.01))
+    library = ModelLibrary([DEMO / "tabletop" / "meshes"])
+    found = estimate_poses(capture, [Detection("0", "unknown", box, mask=patch)], library).estimates[0]
+    assert found.model is None and found.pose is None and found.scores == {}
+    capture.depth[:] = 0.5
+    row = np.zeros(capture.depth.shape, bool)
+    row[240, 300:360] = True
+    line = estimate_poses(capture, [Detection("1", "unknown", box, mask=row)], library).estimates[0]
+    assert line.object_id == "1" and 0.0 <= line.score <= 1.0
 
 
 def test_the_distance_field_answers_as_a_tree_does_to_a_voxel():

@@ -2,11 +2,13 @@
 and pose of the known model that best explains its measured points.
 
 Per detection and candidate model (models whose size can hold what the detection shows):
-1. hypotheses: every rotation of a grid over SO(3) (60-degree steps), each placed so that the model's
-   camera-facing side lies on the detection's points and moved by a few symmetric ICP steps, ranked by
-   how near the seen points and the model's seen side lie to each other (`coarse_fit`);
-2. for the models with the nearest hypotheses, ICP refinement of their best few, point to plane,
-   coarse then fine;
+1. hypotheses: the rotations that lay the model's box axes along the detection's principal axes
+   (`aligned_starts`) and every rotation of a grid over SO(3) (90-degree steps), each placed so that
+   the model's camera-facing side lies on the detection's points, the nearest of them moved by a few
+   symmetric ICP steps, ranked by how near the seen points and the model's seen side lie to each
+   other (`coarse_fit`);
+2. for the models with the nearest hypotheses, nearest first, ICP refinement of their best few, point
+   to plane, coarse then fine, until a pose verifies `GOOD_SCORE`;
 3. verification against the measured depth: the model is rendered from the camera at the pose, and of
    the pixels where it shows, those within `agree_m` of the measured depth agree, those in front of the
    measured depth by more than that contradict it (the camera would have seen the model there), and
@@ -23,6 +25,7 @@ camera's axes is applied, so that equal objects get equal poses.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -49,8 +52,8 @@ YCB_MESH = "textured_simple_reoriented.obj"  # the pybullet YCB folders' visual 
 @dataclass(frozen=True)
 class PoseOptions:
     voxel_m: float = 0.004  # model and detection points are thinned to this spacing
-    orientation_steps: int = 6  # the hypotheses' rotation grid: steps of 360/this about each axis
-    screened: int = 6  # models, those whose hypotheses come nearest the points, refined and verified
+    orientation_steps: int = 4  # the hypotheses' rotation grid: steps of 360/this about each axis
+    screened: int = 6  # at most this many models, nearest the points first, refined and verified
     refined: int = 4  # best hypotheses per model refined by ICP and verified
     agree_m: float = 0.005  # rendered and measured depth this close agree
     min_score: float = 0.5  # below this the detection gets no model
@@ -84,6 +87,7 @@ class PoseModel:
     box_pose: np.ndarray  # (4, 4) that box's frame in the model's frame
     symmetries: np.ndarray = field(default_factory=lambda: np.eye(3)[None])
     orientations: dict[int, np.ndarray] = field(default_factory=dict)  # `start_rotations`, by grid steps
+    alignments: np.ndarray | None = None  # `aligned_starts`' rotations into the box's frame, on first use
     raycasting: Any = None  # Open3D RaycastingScene of the mesh in its own frame, built on first use
     field: DistanceField | None = None  # distances to `points` on a grid, built on first use
 
@@ -94,6 +98,19 @@ class PoseModel:
             if steps not in self.orientations:
                 self.orientations[steps] = distinct_rotations(_grid(steps), self.symmetries)
             return self.orientations[steps]
+
+    def aligned_starts(self, seen_axes: np.ndarray) -> np.ndarray:
+        """(k, 3, 3) the model-to-camera rotations that lay the model's box axes along the detection's
+        principal axes `seen_axes` (3, 3), rows largest spread first, camera frame: every axis to every
+        axis either way round, less those that place this model as an earlier one does."""
+        with _BUILDING:
+            if self.alignments is None:
+                self.alignments = distinct_rotations(
+                    _SIGNED_PERMUTATIONS @ self.box_pose[:3, :3].T, self.symmetries
+                )
+        # R = E^T A: A takes the model's frame to the seen axes' frame, E^T that frame to the camera's;
+        # E^T A and E^T A' place the model alike exactly when A and A' do, so the distinct A are found once
+        return seen_axes.T @ self.alignments
 
     def __getstate__(self) -> dict:
         return self.__dict__ | {
@@ -322,7 +339,7 @@ def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
 @dataclass
 class PoseEstimate:
     """What the estimator found for one detection: the chosen model (None when none scored
-    `min_score`), its pose (4x4 model to camera), its score and every candidate model's best score."""
+    `min_score`), its pose (4x4 model to camera), its score and the best score of every model refined."""
 
     object_id: str
     model: str | None
@@ -437,23 +454,29 @@ def _estimate_one(
 
     scene = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points)).voxel_down_sample(options.voxel_m)
     seen_points = np.asarray(scene.points)
-    seen = _seen_extents(seen_points)
+    if len(seen_points) < MIN_SEEN_POINTS:  # too small a surface to place a model on
+        return PoseEstimate(object_id, None, None, 0.0, {})
+    seen, seen_axes = _principal_spans(seen_points)
     seen_field = seen_distances(seen_points)
     window = _window(pixels, capture.depth.shape, margin=20)
     hypotheses = []
     for model in library.models.values():
         if np.any(seen > np.sort(model.box_extents)[::-1] * options.size_margin + 2 * options.voxel_m):
             continue  # the detection shows more than this model holds
-        rotations = model.start_rotations(options.orientation_steps)
+        rotations = np.concatenate(
+            [model.aligned_starts(seen_axes), model.start_rotations(options.orientation_steps)]
+        )
         found = coarse_fit(model, seen_points, rotations, options, seen_field)
         hypotheses.append((float(found[2][0]), model.name, found))
-    # only the models whose hypotheses come nearest the points are refined and verified
+    # only the models whose hypotheses come nearest the points are refined and verified, nearest first
     hypotheses.sort(key=lambda h: h[0])
     fits: dict[str, tuple[float, np.ndarray]] = {}
     moving = _thinned(scene, ICP_POINTS, options.seed)
     for _, name, (rotations, translations, _) in hypotheses[: options.screened]:
         model = library.models[name]
         fits[name] = _refine(model, moving, rotations, translations, capture, pixels, window, options)
+        if fits[name][0] >= GOOD_SCORE:
+            break  # as within a model: a pose verified this well is not searched further
     scores = {name: score for name, (score, _) in fits.items()}
     if not fits or max(scores.values()) < options.min_score:
         return PoseEstimate(object_id, None, None, max(scores.values(), default=0.0), scores)
@@ -474,13 +497,15 @@ def _thinned(cloud: Any, count: int, seed: int) -> Any:
     return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points[chosen]))
 
 
-def _seen_extents(points: np.ndarray) -> np.ndarray:
-    """(3,) the extents of the points along their principal axes, large to small (5th-95th percentile
-    spans, so that stray points do not count)."""
+def _principal_spans(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The extents (3,) of the points (n, 3) along their principal axes, large to small (2.5th-97.5th
+    percentile spans, so that stray points do not count), and those axes (3, 3), one per row, largest
+    variance first, a right-handed frame."""
     local = points - points.mean(axis=0)
     _, _, axes = np.linalg.svd(local, full_matrices=False)
+    axes[2] *= np.sign(np.linalg.det(axes))  # the smallest axis's sign is arbitrary
     spread = local @ axes.T
-    return np.sort(np.percentile(spread, 97.5, axis=0) - np.percentile(spread, 2.5, axis=0))[::-1]
+    return np.sort(np.percentile(spread, 97.5, axis=0) - np.percentile(spread, 2.5, axis=0))[::-1], axes
 
 
 def _refine(
@@ -530,9 +555,9 @@ def _refine(
 
 def seen_distances(seen: np.ndarray) -> DistanceField:
     """The distance field of a detection's points (n, 3), out to `COARSE_CAP_M` around them, at
-    `FIELD_VOXEL_M` or coarser for a large detection (at most about `SEEN_FIELD_CELLS` voxels)."""
+    `SEEN_FIELD_VOXEL_M` or coarser for a large detection (at most about `SEEN_FIELD_CELLS` voxels)."""
     span = float(np.ptp(seen, axis=0).max()) + 2 * COARSE_CAP_M
-    voxel = max(FIELD_VOXEL_M, span / SEEN_FIELD_CELLS ** (1 / 3))
+    voxel = max(SEEN_FIELD_VOXEL_M, span / SEEN_FIELD_CELLS ** (1 / 3))
     return DistanceField.around(seen, voxel, COARSE_CAP_M)
 
 
@@ -549,9 +574,10 @@ def coarse_fit(
     `COARSE_ITERATIONS` symmetric ICP steps (seen points to their nearest model points, and the seen
     side of the model to its nearest seen points), and scored by the mean distance of the seen points
     to the model plus the weighted mean distance of the model's seen side to the seen points, each
-    capped at `COARSE_CAP_M`. `seen_field` is `seen_distances(seen)`, when the caller fits several
-    models to the same points. Returned best first: rotations (k, 3, 3), translations (k, 3), distances
-    (k,)."""
+    capped at `COARSE_CAP_M`; only the `COARSE_KEPT` nearest placements take the ICP steps.
+    `seen_field` is `seen_distances(seen)`, when the caller fits several models to the same points.
+    Returned best first: rotations (h, 3, 3), translations (h, 3), distances (h,), h = min(k,
+    `COARSE_KEPT`)."""
     centre = seen.mean(axis=0)
     view = -centre / np.linalg.norm(centre)  # from the object towards the camera
     rng = np.random.default_rng(options.seed)
@@ -574,23 +600,30 @@ def coarse_fit(
         placed += translations[:, None]  # R q + t, (k, q, 3)
         back, to_seen = seen_field.query(placed.reshape(-1, 3), COARSE_CAP_M)
         ahead, back = ahead.reshape(count, -1), back.reshape(count, -1)
+        to_model, to_seen = to_model.reshape(count, -1), to_seen.reshape(count, -1)
         weight = np.maximum(_view_in_model(rotations, view) @ some_normals.T, 0.0)
         score = np.minimum(ahead, COARSE_CAP_M).mean(axis=1) + (np.minimum(back, COARSE_CAP_M) * weight).sum(
             axis=1
         ) / np.maximum(weight.sum(axis=1), 1e-9)
         if step == COARSE_ITERATIONS:
             break
+        if step == 0 and count > COARSE_KEPT:  # only the nearest placements take the ICP steps
+            kept = np.argsort(score, kind="stable")[:COARSE_KEPT]
+            rotations, translations, ahead, back, weight, to_model, to_seen = (
+                values[kept] for values in (rotations, translations, ahead, back, weight, to_model, to_seen)
+            )
+            count = len(kept)
         pairs_model = np.concatenate(
             [
-                model.points[np.minimum(to_model, len(model.points) - 1)].reshape(count, -1, 3),
-                np.broadcast_to(some, placed.shape),
+                model.points[np.minimum(to_model, len(model.points) - 1)],
+                np.broadcast_to(some, (count, *some.shape)),
             ],
             axis=1,
         )
         pairs_seen = np.concatenate(
             [
                 np.broadcast_to(sample, (count, *sample.shape)),
-                seen[np.minimum(to_seen, len(seen) - 1)].reshape(count, -1, 3),
+                seen[np.minimum(to_seen, len(seen) - 1)],
             ],
             axis=1,
         )
@@ -624,6 +657,20 @@ def _rigid_fits(
     return rotations, seen_mean - np.einsum("kij,kj->ki", rotations, model_mean)
 
 
+def _signed_permutations() -> np.ndarray:
+    """(24, 3, 3) the rotations that take each coordinate axis to a coordinate axis, either way round."""
+    rotations = []
+    for order in itertools.permutations(range(3)):
+        for signs in itertools.product((1.0, -1.0), repeat=3):
+            matrix = np.diag(signs)[:, list(order)]
+            if np.linalg.det(matrix) > 0:
+                rotations.append(matrix)
+    return np.array(rotations)
+
+
+_SIGNED_PERMUTATIONS = _signed_permutations()
+
+
 def _grid(steps: int) -> np.ndarray:
     from graspctl.pipeline.spheres.orientations import grid_rotations
 
@@ -638,14 +685,17 @@ _BUILDING = threading.Lock()  # what a model builds on first use is built once, 
 GOOD_SCORE = 0.9  # a pose verified this well is not searched further
 RENDER_STEP = 2  # verification looks at every second pixel each way
 COARSE_POINTS = 100  # seen points, and model points, that rank the hypotheses
+MIN_SEEN_POINTS = 10  # a detection thinned to fewer points than this (1.6 cm2 at 4 mm) gets no model
 COARSE_CAP_M = 0.02  # a seen point farther than this from the model counts as this far
-COARSE_ITERATIONS = 3  # point-to-point steps every hypothesis takes before the ranking
-FIELD_VOXEL_M = 0.002  # the models' and the detections' distance fields
-SAME_ROTATION_RAD = np.radians(15)  # rotations this close are one hypothesis (the grid's step is 60)
+COARSE_ITERATIONS = 3  # point-to-point steps every hypothesis kept takes before the ranking
+COARSE_KEPT = 16  # hypotheses, the nearest as first placed, that take those steps (8 lost 1 pose in 246)
+FIELD_VOXEL_M = 0.002  # the models' distance fields
+SEEN_FIELD_VOXEL_M = 0.003  # a detection's (its points are `voxel_m` apart; at 2 mm it took 3x as long)
+SAME_ROTATION_RAD = np.radians(15)  # rotations this close are one hypothesis (the grid's step is 90)
 MODEL_CACHE_VERSION = 1  # raise when `model_samples` changes
 ICP_POINTS = 500  # a detection's points that ICP moves onto a model, at most (its cost grows with them)
 ICP_ITERATIONS = 12  # ICP steps per refinement stage (30 found no more poses within 1 cm)
-SEEN_FIELD_CELLS = 2_000_000  # a detection's field is coarser than FIELD_VOXEL_M beyond this many voxels
+SEEN_FIELD_CELLS = 2_000_000  # a detection's field is coarser than SEEN_FIELD_VOXEL_M beyond this many voxels
 
 
 def _window(pixels: np.ndarray, shape: tuple[int, ...], margin: int) -> tuple[int, int, int, int]:
