@@ -8,7 +8,6 @@ the object as the largest DBSCAN cluster above the table; outlier removal; downs
 
 from __future__ import annotations
 
-import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
@@ -21,6 +20,7 @@ from graspctl.core.pointcloud import PointCloud
 from graspctl.core.registration import Edge, RegistrationResult
 from graspctl.core.transforms import invert
 from graspctl.pipeline.timing import StageClock
+from graspctl.pipeline.workers import usable_cores
 
 
 @dataclass(frozen=True)
@@ -147,7 +147,7 @@ def register(
     o3d.utility.random.seed(options.seed)
     clock = StageClock()
     # Open3D releases the GIL in its kernels, so views and view pairs run on all cores
-    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as workers:
+    with ThreadPoolExecutor(max_workers=usable_cores()) as workers:
         prepared = list(workers.map(lambda cloud: _prepare(cloud, options), views.clouds))
         clock.lap("prepare")
         initial = _initial_poses(views, prepared, options)

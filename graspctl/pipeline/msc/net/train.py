@@ -5,7 +5,6 @@ after every epoch and `resume` continues from it."""
 
 from __future__ import annotations
 
-import os
 import random
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import asdict, dataclass
@@ -29,6 +28,7 @@ from graspctl.pipeline.msc.net.model import MultipleCupSuctionNet, NetConfig, su
 from graspctl.pipeline.msc.net.rotated_iou import rotated_iou
 from graspctl.pipeline.msc.net.samples import Sample, label_source
 from graspctl.pipeline.msc.net.targets import decode_grasps, grasp_box_in_window, grasp_loss, mask_loss
+from graspctl.pipeline.workers import usable_cores
 
 STAGES = ("mask", "grasp")
 
@@ -124,7 +124,7 @@ def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed)  # noqa: NPY002  (libraries that draw from numpy's global generator)
     torch.manual_seed(seed)
-    torch.set_num_threads(os.cpu_count() or 1)
+    torch.set_num_threads(usable_cores())
 
 
 def _samples(
