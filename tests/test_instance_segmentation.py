@@ -5,6 +5,7 @@ against scenes whose answer is known by construction."""
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -64,6 +65,37 @@ def test_an_object_resting_on_another_gets_the_others_top_as_its_bottom():
     detections = detections_from_labels(capture, geometry, labels, SegmentOptions(), bottoms)
     heights = sorted(float(np.ptp(d.cuboid.corners @ geometry.plane[:3])) for d in detections)
     assert heights == pytest.approx([0.03, 0.04, 0.05], abs=0.003)  # the upper box: 9 cm top, 5 cm bottom
+
+
+def test_an_object_resting_on_another_is_kept_where_it_shows_beyond_the_tables_seen_hull():
+    """A 4 cm box on a 5 cm one (14 cm long) near the edge of where the table is seen, and a 3 cm box on
+    the table beyond that edge. With the table's support region cut at image column 355 (as a pile in
+    a bin hides the floor's far part, so that what lies high on it shows beyond the floor's image), the
+    lower box lies 72 % inside and is kept, the box beside the table lies outside and is dropped, and
+    the upper box, outside too, is kept because it rests on the lower one: without its resting height
+    it is dropped as well."""
+    capture, labels = _overhead(
+        [
+            (-0.06, 0.08, -0.05, 0.05, 0.05),
+            (0.04, 0.065, -0.02, 0.02, 0.09),
+            (0.1, 0.16, -0.03, 0.03, 0.03),
+        ]
+    )
+    geometry = scene_geometry(capture, SegmentOptions())
+    support = np.zeros(labels.shape, bool)
+    support[:, :355] = True
+    geometry = replace(geometry, support=support)
+    bottoms = resting_heights(labels, geometry)
+    assert set(bottoms) == {2}
+    inside = [float((support & (labels == i)).sum() / (labels == i).sum()) for i in (1, 2, 3)]
+    assert inside[0] > 0.5 and inside[1] < 0.5 and inside[2] == 0.0
+    kept = detections_from_labels(capture, geometry, labels, SegmentOptions(), bottoms)
+    heights = sorted(float(np.ptp(d.cuboid.corners @ geometry.plane[:3])) for d in kept)
+    assert heights == pytest.approx([0.04, 0.05], abs=0.003)  # the upper box from 5 to 9 cm, the lower
+    alone = detections_from_labels(capture, geometry, labels, SegmentOptions(), {})
+    assert [float(np.ptp(d.cuboid.corners @ geometry.plane[:3])) for d in alone] == pytest.approx(
+        [0.05], abs=0.003
+    )
 
 
 def test_boxes_side_by_side_on_the_table_rest_on_nothing():

@@ -62,7 +62,7 @@ class SegmentOptions:
     convex_inner_px: int = 4  # junction convexity sampled this far inside each region
     max_extent_m: float = 0.32  # larger regions are structure (bin walls), not objects
     border_px: int = 2  # a region this close to the image border is cut off by it (0: never)
-    support_share: float = 0.5  # this share of a region must lie on the table's support region (0: off)
+    support_share: float = 0.5  # of a region not lying on another, on the table's support region (0: off)
     top_band_m: float = 0.015
     flat_rms_m: float = 0.0025
     # or this many times the table's own RMS from its plane around the object: a farther camera sees
@@ -198,7 +198,13 @@ def detections_from_labels(
         if measured.sum() < options.min_pixels:
             continue
         area = mine.sum()
-        if g.support is not None and (mine & g.support[window]).sum() < options.support_share * area:
+        # an object lying on another is held by it: high on a pile it can show beyond the table's image
+        resting = index in (bottoms or {})
+        if (
+            not resting
+            and g.support is not None
+            and (mine & g.support[window]).sum() < options.support_share * area
+        ):
             continue  # beside the table, not on it: the robot, shelves, the floor
         mask = np.zeros(labels.shape, bool)
         mask[window] = mine
