@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
 from graspctl.core.cuboid import CORNER_SIGNS, Cuboid
+from graspctl.core.transforms import axis_rotations
 
 EDGES = np.array(
     [[0, 1], [1, 2], [2, 3], [3, 0], [4, 5], [5, 6], [6, 7], [7, 4], [0, 4], [1, 5], [2, 6], [3, 7]]
@@ -15,16 +14,11 @@ EDGES = np.array(
 
 
 def _proper_symmetries() -> np.ndarray:
-    """The 24 corner relabellings that rotate a box onto itself (signed permutations with det +1)."""
+    """The 24 corner relabellings that rotate a box onto itself (`axis_rotations`)."""
     orders = []
-    for axes in itertools.permutations(range(3)):
-        for signs in itertools.product((-1, 1), repeat=3):
-            matrix = np.zeros((3, 3))
-            matrix[range(3), axes] = signs
-            if np.linalg.det(matrix) < 0:
-                continue
-            moved = CORNER_SIGNS @ matrix.T
-            orders.append([int(np.flatnonzero((m == CORNER_SIGNS).all(axis=1))[0]) for m in moved])
+    for matrix in axis_rotations():
+        moved = CORNER_SIGNS @ matrix.T
+        orders.append([int(np.flatnonzero((m == CORNER_SIGNS).all(axis=1))[0]) for m in moved])
     return np.array(orders)
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -50,6 +52,18 @@ def matrix_from_quat_xyzw(quat: np.ndarray) -> np.ndarray:
 
 def transform_from_pose(translation: np.ndarray, quat_xyzw: np.ndarray) -> np.ndarray:
     return make_transform(matrix_from_quat_xyzw(quat_xyzw), translation)
+
+
+def axis_rotations() -> np.ndarray:
+    """(24, 3, 3) the rotations that take each coordinate axis onto a coordinate axis, either way round
+    (the signed permutation matrices of determinant +1: the turns that map a box onto itself)."""
+    rotations = []
+    for order in itertools.permutations(range(3)):
+        for signs in itertools.product((1.0, -1.0), repeat=3):
+            matrix = np.diag(signs)[:, list(order)]
+            if np.linalg.det(matrix) > 0:
+                rotations.append(matrix)
+    return np.array(rotations)
 
 
 def plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

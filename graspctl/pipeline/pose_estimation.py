@@ -25,7 +25,6 @@ camera's axes is applied, so that equal objects get equal poses.
 from __future__ import annotations
 
 import hashlib
-import itertools
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -41,6 +40,7 @@ from graspctl.core.capture import Capture
 from graspctl.core.cuboid import Cuboid
 from graspctl.core.detection import Detection
 from graspctl.core.option_checks import at_least, positive, within
+from graspctl.core.transforms import axis_rotations
 from graspctl.errors import InputError
 from graspctl.io.cache import cache_folder, read_entry, write_entry
 from graspctl.io.mesh_files import read_mesh
@@ -657,18 +657,7 @@ def _rigid_fits(
     return rotations, seen_mean - np.einsum("kij,kj->ki", rotations, model_mean)
 
 
-def _signed_permutations() -> np.ndarray:
-    """(24, 3, 3) the rotations that take each coordinate axis to a coordinate axis, either way round."""
-    rotations = []
-    for order in itertools.permutations(range(3)):
-        for signs in itertools.product((1.0, -1.0), repeat=3):
-            matrix = np.diag(signs)[:, list(order)]
-            if np.linalg.det(matrix) > 0:
-                rotations.append(matrix)
-    return np.array(rotations)
-
-
-_SIGNED_PERMUTATIONS = _signed_permutations()
+_SIGNED_PERMUTATIONS = axis_rotations()  # each box axis onto each seen axis, either way round
 
 
 def _grid(steps: int) -> np.ndarray:

@@ -62,7 +62,7 @@ class SegmentOptions:
     convex_inner_px: int = 4  # junction convexity sampled this far inside each region
     max_extent_m: float = 0.32  # larger regions are structure (bin walls), not objects
     border_px: int = 2  # a region this close to the image border is cut off by it (0: never)
-    support_share: float = 0.5  # of a region not lying on another, on the table's support region (0: off)
+    support_share: float = 0.5  # of a region on the table's support region, unless on another (0: off)
     top_band_m: float = 0.015
     flat_rms_m: float = 0.0025
     # or this many times the table's own RMS from its plane around the object: a farther camera sees
@@ -176,8 +176,9 @@ def detections_from_labels(
     main_part_share: float = 0.0,
 ) -> list[Detection]:
     """One detection per instance of `labels` (H, W) int (0 none, i the i-th instance) that stands on
-    the table: its gravity-aligned cuboid, flat top and metallic flag. `bottoms` gives, for instances
-    resting on another object, the height of their own lower face above the table (else the table).
+    the table or lies on another object: its gravity-aligned cuboid, flat top and metallic flag.
+    `bottoms` gives, for instances resting on another object, the height of their own lower face above
+    the table (else the table).
     With `main_part_share`, the cuboid leaves out what an instance's mask brought across a depth step
     from below (`main_parts`); the geometric module's instances are cut at depth steps already."""
     g = geometry
