@@ -679,3 +679,69 @@ def test_a_flashlight_lying_in_the_real_arc_bin_is_pinched_across():
     assert 0.012 < best.opening_m < 0.03
     floor_up = found.table_plane[:3]
     assert -best.approach @ floor_up > np.cos(np.radians(10))
+
+
+def _posed_boxes(tmp_path, boxes: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]]):
+    """Detections with CAD models: each box's mesh written under `tmp_path`, posed at its centre
+    (camera frame, z down from 1 m above the table) with its cuboid the model's."""
+    from graspctl.core.meshes import box
+    from graspctl.io.mesh_files import write_mesh_ply
+
+    detections = []
+    for name, (extents, centre) in boxes.items():
+        mesh = box(extents, spacing=0.005)
+        write_mesh_ply(tmp_path / f"{name}.ply", mesh.vertices, mesh.triangles)
+        pose = make_transform(np.eye(3), centre)
+        detections.append(Detection(name, "box", _box(extents, centre), pose=pose, mesh=f"{name}.ply"))
+    return detections
+
+
+def test_an_object_that_would_float_on_the_models_rests_on_the_highest_beneath_it(tmp_path):
+    """A 6 x 6 x 4 cm box lies on a 10 cm cube (true top 10 cm above the table, 0.9 m from the
+    camera), beside a 2 cm flat box whose top is 8 cm lower, under the upper box's edge. With the cube
+    posed right the models touch: the cube is not free, the flat box is. With the cube's model and
+    cuboid posed 1.5 cm too low, nothing touches the upper box, whose bottom stays 10 cm above the
+    table: it must rest on something, and the highest thing beneath it is the cube (its top 1.5 cm
+    down, within the 1 cm band of itself), not the flat box 8 cm lower."""
+    pose = make_transform(np.diag([1.0, -1.0, -1.0]), [0, 0, 1.0])  # world z up, camera z down
+    depth = _depth_scene([((-0.05, 0.05, -0.05, 0.05), 0.9), ((0.02, 0.08, -0.03, 0.03), 0.86)])
+    capture = Capture(
+        "stack", 0, np.full((*depth.shape, 3), 128, np.uint8), depth, CAMERA, T_world_camera=pose
+    )
+    planner = MultimodalPlanner(load_gripper("hcg"), mesh_root=tmp_path)
+    upper = ((0.06, 0.06, 0.04), (0.05, 0.0, 0.88))  # its bottom at 0.9 m, 10 cm above the table
+    flat = (
+        (0.04, 0.1, 0.02),
+        (0.09, 0.0, 0.99),
+    )  # top at 0.98 m, beside the cube, under the upper box's edge
+    for cube_z, expected in ((0.95, "touching models"), (0.965, "cube posed 1.5 cm low")):
+        cube = ((0.1, 0.1, 0.1), (0.0, 0.0, cube_z))
+        detections = _posed_boxes(tmp_path, {"cube": cube, "upper": upper, "flat": flat})
+        plan = planner.plan(capture, detections)
+        free = {o["object_id"]: o["scores"]["free"] for o in plan.objects}
+        assert free == {"cube": 0.0, "upper": 1.0, "flat": 1.0}, expected
+    # the same upper box standing on the table (bottom at 1 m) needs no support: all are free
+    lone = _posed_boxes(
+        tmp_path,
+        {"cube": ((0.1, 0.1, 0.1), (0.0, 0.0, 0.965)), "upper": ((0.06, 0.06, 0.04), (0.2, 0.0, 0.98))},
+    )
+    plan = planner.plan(capture, lone)
+    assert all(o["scores"]["free"] == 1.0 for o in plan.objects)
+
+
+def test_footprints_overlap_along_up_whatever_the_heights():
+    """A 10 cm square and the same square turned 45 degrees about up, whose corner reaches
+    5 cm + 5 * sqrt(2) cm = 12.07 cm from its centre towards the first: their shadows on the table
+    overlap when the centres are 12.0 cm apart and not at 12.2 cm, however far apart in height; seen
+    along x instead, the same boxes 1 m apart in z cast disjoint shadows."""
+    from graspctl.core.sat import footprints_overlap
+
+    square = _box((0.1, 0.1, 0.05), (0.0, 0.0, 0.0))
+    turned = Rotation.from_euler("z", 45, degrees=True).as_matrix()
+    reach = 0.05 + 0.05 * np.sqrt(2)
+    up = np.array([0.0, 0.0, 1.0])
+    near = _box((0.1, 0.1, 0.05), (reach - 0.001, 0.0, 1.0), turned)
+    far = _box((0.1, 0.1, 0.05), (reach + 0.001, 0.0, 1.0), turned)
+    assert footprints_overlap(square, near, up) and not footprints_overlap(square, far, up)
+    assert footprints_overlap(square, far, up, tolerance=0.003)
+    assert not footprints_overlap(square, near, np.array([1.0, 0.0, 0.0]))

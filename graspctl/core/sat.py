@@ -35,3 +35,19 @@ def collision_counts(cuboids: list[Cuboid], tolerance: float = 0.0) -> np.ndarra
                 counts[i] += 1
                 counts[j] += 1
     return counts
+
+
+def footprints_overlap(a: Cuboid, b: Cuboid, up: np.ndarray, tolerance: float = 0.0) -> bool:
+    """True when the boxes' shadows on a plane normal to `up` (3,) overlap or lie within `tolerance`.
+
+    A box's shadow is a convex polygon whose edges run along the shadows of the box's 3 edge
+    directions, so two shadows are disjoint exactly when they are apart along one of the 6 in-plane
+    normals of those edges, `up x axis`.
+    """
+    up = np.asarray(up, float) / np.linalg.norm(up)
+    normals = np.cross(up, np.vstack([a.axes.T, b.axes.T]))
+    norms = np.linalg.norm(normals, axis=1)
+    normals = normals[norms > 1e-9] / norms[norms > 1e-9, None]  # an axis along up casts no edge
+    pa, pb = a.corners @ normals.T, b.corners @ normals.T
+    separated = (pa.max(axis=0) + tolerance < pb.min(axis=0)) | (pb.max(axis=0) + tolerance < pa.min(axis=0))
+    return not bool(separated.any())

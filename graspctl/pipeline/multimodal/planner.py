@@ -18,7 +18,9 @@ Choices where the text is vague, each made so that the grasp succeeds on a real 
 - double suction is offered for big or heavy objects only (then preferred over single suction, as the
   paper says), magnetic grasps for thin metallic objects only (then preferred);
 - the two cups of a double-object pair each seal along the pair's one approach, not only their own;
-- an object with another resting on it is tried after the free ones, whatever its score;
+- an object with another resting on it is tried after the free ones, whatever its score; every object
+  above the table rests on something, so one that the models show touching nothing beneath it rests on
+  the highest objects beneath it;
 - an object the image border cuts gets no grasp (`truncated`);
 - a suction-only tool may also come in sideways, on an object whose top takes no cup (`side_suction`).
 """
@@ -40,7 +42,7 @@ from graspctl.core.detection import Detection
 from graspctl.core.grasp import Grasp, GraspPlan
 from graspctl.core.option_checks import all_non_negative, at_least, non_negative, one_of, within
 from graspctl.core.physics import GRAVITY_M_S2
-from graspctl.core.sat import cuboids_intersect
+from graspctl.core.sat import cuboids_intersect, footprints_overlap
 from graspctl.grippers.spec import GripperSpec
 from graspctl.pipeline.multimodal.cad_checks import close_on_model, seal_on_model
 from graspctl.pipeline.multimodal.faces import Face, camera_up, gravity_aligned, side_faces, upward_faces
@@ -84,6 +86,8 @@ from graspctl.pipeline.timing import StageClock
 
 PLANNER_NAME = "multimodal"
 STACKED_HEIGHT_M = 0.005  # an object whose bottom is this much above another's, touching it, rests on it
+FLOATING_HEIGHT_M = 0.02  # an object whose bottom is this much above the table stands on other objects
+SUPPORT_BAND_M = 0.01  # and, where models show no contact, on the highest beneath: tops this near the highest
 MIN_SAMPLE_STEP_M = 0.001  # lambda and delta below this would sample a face finer than depth resolves
 PLANNED_MODALITIES = ("two_finger", "suction", "double_suction", "double_object_suction", "magnetic")
 TRUNCATED_POLICIES = ("skip", "last", "rank")
@@ -276,14 +280,15 @@ class MultimodalPlanner:
         clock = StageClock()
         options, intrinsics = self.options, capture.intrinsics
         points = intrinsics.backproject(capture.depth)
-        up, up_source = _up(capture, points)
+        ground = _ground(capture, points)
+        up = ground.up
         frame = _Frame(capture, points, intrinsics.backproject(holes_closed(capture.depth)), up)
         views = [
             object_view(d, points, intrinsics, self.scenes, options.visibility_tolerance_m)
             for d in detections
         ]
         clock.lap("visibility")
-        objects = self._score_objects(detections, views, up)
+        objects = self._score_objects(detections, views, ground)
         clock.lap("object_scores")
         planned = [self._object_grasps(target, frame, clock) for target in objects]
         if "magnetic" in self.modalities:
@@ -298,7 +303,7 @@ class MultimodalPlanner:
         clock.lap("double_object")
         grasps = _ranked(graspable, pairs, options)
         clock.lap("selection")
-        params = options.to_params() | {"modalities_used": self.modalities, "up": up_source}
+        params = options.to_params() | {"modalities_used": self.modalities, "up": ground.source}
         summaries = [
             {"object_id": p.target.detection.object_id, "score": p.target.scores["total"]}
             | {"scores": p.target.scores | p.counts}
@@ -340,11 +345,11 @@ class MultimodalPlanner:
         )
 
     def _score_objects(
-        self, detections: list[Detection], views: list[ObjectView], up: np.ndarray
+        self, detections: list[Detection], views: list[ObjectView], ground: _Ground
     ) -> list[ScoredObject]:
         """Stage 1: depth, visibility and collision scores and their total (eqs. 1-4), and whether
         another object rests on each."""
-        n = len(detections)
+        n, up = len(detections), ground.up
         heights = np.array([float((d.cuboid.corners @ up).max()) for d in detections])
         bottoms = np.array([float((d.cuboid.corners @ up).min()) for d in detections])
         touching = np.zeros((n, n), bool)
@@ -359,9 +364,9 @@ class MultimodalPlanner:
         collisions = collision_scores(counts) if n else np.zeros(0)
         totals = object_totals(depth, visibility, collisions, self.options.object_weights)
         results = []
+        covered_by = self._resting(detections, touching, heights, bottoms, ground)
         for i, (detection, view) in enumerate(zip(detections, views, strict=True)):
-            above = touching[i] & (bottoms > bottoms[i] + STACKED_HEIGHT_M)
-            covered = any(self._rests_on(detections[j], detection) for j in np.flatnonzero(above))
+            covered = bool(covered_by[:, i].any())
             scores = {
                 "depth": float(depth[i]),
                 "visibility": float(visibility[i]),
@@ -373,6 +378,52 @@ class MultimodalPlanner:
             }
             results.append(ScoredObject(detection, view, scores, not covered))
         return results
+
+    def _resting(
+        self,
+        detections: list[Detection],
+        touching: np.ndarray,
+        heights: np.ndarray,
+        bottoms: np.ndarray,
+        ground: _Ground,
+    ) -> np.ndarray:
+        """Which object rests on which, `rests : (n, n) bool` with `rests[j, i]` when object j rests on
+        object i: j's cuboid touches i's, j's bottom lies `STACKED_HEIGHT_M` above i's and, where both
+        have CAD models, the models touch. An object whose bottom lies `FLOATING_HEIGHT_M` above the
+        floor (the table's height, else the lowest bottom) rests on something: when it rests on none
+        that way, a model or cuboid beneath it is posed too low or too small, and it rests on the
+        highest objects beneath it (touching it from below, or lower down within its shadow along
+        up): those whose tops lie within `SUPPORT_BAND_M` of the highest top.
+
+        touching : (n, n) bool, cuboids in contact; heights, bottoms : (n,) float, the cuboids' highest
+        and lowest corners along `ground.up`.
+        """
+        n, up = len(detections), ground.up
+        below = touching & (bottoms[:, None] > bottoms[None, :] + STACKED_HEIGHT_M)
+        rests = np.zeros((n, n), bool)
+        if n == 0:
+            return rests
+        floor = ground.table_height if ground.table_height is not None else float(bottoms.min())
+        for j in range(n):
+            lower = np.flatnonzero(below[j])
+            rests[j, lower] = [self._rests_on(detections[j], detections[i]) for i in lower]
+            if rests[j].any() or bottoms[j] <= floor + FLOATING_HEIGHT_M:
+                continue
+            beneath = np.array(
+                [
+                    below[j, i]
+                    or (
+                        i != j
+                        and heights[i] < bottoms[j] + STACKED_HEIGHT_M
+                        and footprints_overlap(detections[j].cuboid, detections[i].cuboid, up)
+                    )
+                    for i in range(n)
+                ]
+            )
+            if beneath.any():
+                highest = heights[beneath].max()
+                rests[j] = beneath & (heights >= highest - SUPPORT_BAND_M)
+        return rests
 
     def _rests_on(self, upper: Detection, lower: Detection) -> bool:
         """Whether `upper`, touching `lower`'s cuboid from above, really touches it: on the CAD models
@@ -904,16 +955,36 @@ class MultimodalPlanner:
         return sorted(pairs, key=lambda g: (-g.scores["object_total"], -g.score))
 
 
-def _up(capture: Capture, points: np.ndarray) -> tuple[np.ndarray, str]:
-    """World +z when the capture knows its pose; else the normal of the table plane fitted to the
-    depth (a camera looking obliquely at a table, as in YCB-Video); else the camera's -z."""
-    if capture.T_world_camera is not None:
-        return camera_up(capture.T_world_camera), "world"
+@dataclass(frozen=True)
+class _Ground:
+    """Which way is up (a unit vector in the camera frame), where it came from ("world", "table_plane"
+    or "camera"), and the table's height along it (None where no level table plane was found)."""
+
+    up: np.ndarray
+    source: str
+    table_height: float | None
+
+
+def _ground(capture: Capture, points: np.ndarray) -> _Ground:
+    """Up is world +z when the capture knows its pose; else the normal of the table plane fitted to
+    the depth (a camera looking obliquely at a table, as in YCB-Video); else the camera's -z. The
+    table is the dominant plane, level with up (within `SegmentOptions.plane_max_tilt_deg`).
+
+    points : (H, W, 3) float, the capture's depth back-projected."""
+    options = SegmentOptions()
     try:
-        plane = fit_table_plane(points, capture.valid_depth, None, SegmentOptions())
+        plane = fit_table_plane(points, capture.valid_depth, capture.T_world_camera, options)
     except ValueError:
-        return camera_up(None), "camera"
-    return plane[:3], "table_plane"
+        plane = None
+    if capture.T_world_camera is not None:
+        up, source = camera_up(capture.T_world_camera), "world"
+    elif plane is not None:
+        up, source = plane[:3], "table_plane"
+    else:
+        up, source = camera_up(None), "camera"
+    level = plane is not None and float(plane[:3] @ up) > np.cos(np.radians(options.plane_max_tilt_deg))
+    height = -float(plane[3]) / float(plane[:3] @ up) if plane is not None and level else None
+    return _Ground(up, source, height)
 
 
 def _face(faces: list[Face], index: int) -> Face:
