@@ -745,3 +745,19 @@ def test_footprints_overlap_along_up_whatever_the_heights():
     assert footprints_overlap(square, near, up) and not footprints_overlap(square, far, up)
     assert footprints_overlap(square, far, up, tolerance=0.003)
     assert not footprints_overlap(square, near, np.array([1.0, 0.0, 0.0]))
+
+
+def test_a_face_moved_onto_the_measured_top_keeps_its_bottom():
+    """A 6 x 6 x 10 cm cuboid standing on the table 1 m below the camera, whose top the depth shows
+    8 mm lower than the cuboid's (at 0.908 m, not 0.9): the corrected top face lies on the measured
+    top, and the faces beside it, from there down to the cuboid's unchanged bottom, are 9.2 cm high."""
+    from graspctl.pipeline.multimodal.refinement import corrected_face
+
+    depth = _depth_scene([((-0.03, 0.03, -0.03, 0.03), 0.908)])
+    detection = Detection("0", "box", _box((0.06, 0.06, 0.1), (0, 0, 0.95)))
+    view = object_view(detection, CAMERA.backproject(depth), CAMERA, ModelScenes(), 0.01)
+    top = next(f for f in cuboid_faces(detection.cuboid) if f.normal @ [0, 0, -1.0] > 0.99)
+    assert top.depth == pytest.approx(0.1) and top.center[2] == pytest.approx(0.9)
+    moved = corrected_face(top, view)
+    assert moved.center[2] == pytest.approx(0.908, abs=5e-4)
+    assert moved.depth == pytest.approx(0.092, abs=5e-4)

@@ -31,7 +31,8 @@ def pixels_of(intrinsics: CameraIntrinsics, points: np.ndarray) -> np.ndarray:
 def corrected_face(face: Face, view: ObjectView) -> Face:
     """The face moved along its normal onto the measured surface: the densest offset of the visible
     points over the face (a 2 mm histogram), refined by their median near it. The densest, not the
-    median of all: an oblique view also shows side faces, whose offsets spread over the band."""
+    median of all: an oblique view also shows side faces, whose offsets spread over the band. The
+    face's `depth` (the height of the faces perpendicular to it) changes by the same offset."""
     points = view.points[view.visible]
     points = points[np.isfinite(points).all(axis=1)]
     if len(points) < MIN_FACE_POINTS:
@@ -49,8 +50,12 @@ def corrected_face(face: Face, view: ObjectView) -> Face:
     counts, edges = np.histogram(offsets[on_face], bins=np.arange(-FACE_BAND_M, FACE_BAND_M + 1e-9, 0.002))
     mode = (edges[np.argmax(counts)] + edges[np.argmax(counts) + 1]) / 2
     near = on_face & (np.abs(offsets - mode) < 0.003)
-    shift = float(np.median(offsets[near])) * face.normal
-    return replace(face, corners=face.corners + shift, center=face.center + shift)
+    offset = float(np.median(offsets[near]))
+    shift = offset * face.normal
+    # the opposite face stays where it was: the perpendicular faces grow or shrink by the offset
+    return replace(
+        face, corners=face.corners + shift, center=face.center + shift, depth=max(face.depth + offset, 0.0)
+    )
 
 
 def surface_points(
