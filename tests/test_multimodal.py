@@ -761,3 +761,23 @@ def test_a_face_moved_onto_the_measured_top_keeps_its_bottom():
     moved = corrected_face(top, view)
     assert moved.center[2] == pytest.approx(0.908, abs=5e-4)
     assert moved.depth == pytest.approx(0.092, abs=5e-4)
+
+
+def test_a_taller_cuboid_sharing_a_lower_ones_volume_on_the_table_stands_on_it():
+    """A 10 x 10 x 3 cm flat box on the table (1 m below the camera), and a 6 x 6 cm box 8 cm tall lying
+    on it, half over its edge, whose cuboid (fitted to what the camera sees) goes down to the table:
+    the two cuboids share 5 x 6 x 3 = 90 cm3, 30 % of the flat box's 300 cm3, which solid bodies cannot,
+    so the tall box stands on the flat one and the flat one is not free. Standing beside the flat box,
+    touching it or sharing 0.5 cm of its width (3 %), the tall box leaves it free."""
+    pose = make_transform(np.diag([1.0, -1.0, -1.0]), [0, 0, 1.0])  # world z up, camera z down
+    planner = MultimodalPlanner(load_gripper("hcg"))
+    flat = Detection("flat", "box", _box((0.1, 0.1, 0.03), (0.0, 0.0, 0.985)))
+    for x0, expected in ((0.0, 0.0), (0.05, 1.0), (0.045, 1.0)):
+        depth = _depth_scene([((-0.05, 0.05, -0.05, 0.05), 0.97), ((x0, x0 + 0.06, -0.03, 0.03), 0.89)])
+        capture = Capture(
+            "pile", 0, np.full((*depth.shape, 3), 128, np.uint8), depth, CAMERA, T_world_camera=pose
+        )
+        tall = Detection("tall", "box", _box((0.06, 0.06, 0.11), (x0 + 0.03, 0.0, 0.945)))
+        plan = planner.plan(capture, [flat, tall])
+        free = {o["object_id"]: o["scores"]["free"] for o in plan.objects}
+        assert free == {"flat": expected, "tall": 1.0}, x0

@@ -88,6 +88,7 @@ PLANNER_NAME = "multimodal"
 STACKED_HEIGHT_M = 0.005  # an object whose bottom is this much above another's, touching it, rests on it
 FLOATING_HEIGHT_M = 0.02  # an object whose bottom is this much above the table stands on other objects
 SUPPORT_BAND_M = 0.01  # and, where models show no contact, on the highest beneath: tops this near the highest
+SOLID_OVERLAP = 0.15  # cuboids on the table sharing this much of the smaller's volume: the taller is on it
 MIN_SAMPLE_STEP_M = 0.001  # lambda and delta below this would sample a face finer than depth resolves
 PLANNED_MODALITIES = ("two_finger", "suction", "double_suction", "double_object_suction", "magnetic")
 TRUNCATED_POLICIES = ("skip", "last", "rank")
@@ -393,7 +394,11 @@ class MultimodalPlanner:
         floor (the table's height, else the lowest bottom) rests on something: when it rests on none
         that way, a model or cuboid beneath it is posed too low or too small, and it rests on the
         highest objects beneath it (touching it from below, or lower down within its shadow along
-        up): those whose tops lie within `SUPPORT_BAND_M` of the highest top.
+        up): those whose tops lie within `SUPPORT_BAND_M` of the highest top. Solid bodies do not
+        interpenetrate: of two cuboids that both reach down to the floor and share more than
+        `SOLID_OVERLAP` of the smaller one's volume, the lower one's top is seen and the taller one's
+        lower part is hidden (a cuboid fitted to what the camera sees is extended to the table), so
+        the taller one stands on the lower.
 
         touching : (n, n) bool, cuboids in contact; heights, bottoms : (n,) float, the cuboids' highest
         and lowest corners along `ground.up`.
@@ -404,9 +409,15 @@ class MultimodalPlanner:
         if n == 0:
             return rests
         floor = ground.table_height if ground.table_height is not None else float(bottoms.min())
+        grounded = bottoms <= floor + STACKED_HEIGHT_M
         for j in range(n):
             lower = np.flatnonzero(below[j])
             rests[j, lower] = [self._rests_on(detections[j], detections[i]) for i in lower]
+            if grounded[j]:
+                for i in np.flatnonzero(touching[j] & grounded & (heights < heights[j] - STACKED_HEIGHT_M)):
+                    a, b = detections[j].cuboid, detections[i].cuboid
+                    if intersection_volume(a, b) > SOLID_OVERLAP * min(a.volume, b.volume):
+                        rests[j, i] = True
             if rests[j].any() or bottoms[j] <= floor + FLOATING_HEIGHT_M:
                 continue
             beneath = np.array(
