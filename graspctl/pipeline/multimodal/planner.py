@@ -20,7 +20,8 @@ Choices where the text is vague, each made so that the grasp succeeds on a real 
 - the two cups of a double-object pair each seal along the pair's one approach, not only their own;
 - an object with another resting on it is tried after the free ones, whatever its score; every object
   above the table rests on something, so one that the models show touching nothing beneath it rests on
-  the highest objects beneath it;
+  the highest objects beneath it, and solid bodies do not interpenetrate, so of two cuboids reaching the
+  table that share much of their volume the taller one stands on the other;
 - an object the image border cuts gets no grasp (`truncated`);
 - a suction-only tool may also come in sideways, on an object whose top takes no cup (`side_suction`).
 """
