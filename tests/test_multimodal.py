@@ -781,3 +781,23 @@ def test_a_taller_cuboid_sharing_a_lower_ones_volume_on_the_table_stands_on_it()
         plan = planner.plan(capture, [flat, tall])
         free = {o["object_id"]: o["scores"]["free"] for o in plan.objects}
         assert free == {"flat": expected, "tall": 1.0}, x0
+
+
+def test_d_aff_is_two_thirds_of_the_height_under_each_grasp():
+    """A 6 x 12 cm box on the table 1 m below the camera, its cuboid 3 cm tall, whose top is stepped:
+    4 cm of its length at 3 cm above the table, the other 8 cm at 2.5 cm. The face moves onto the
+    lower, larger level (2.5 cm high), but a pinch on the higher step has 3 cm under it: d_aff there is
+    2/3 x 3 = 2 cm, on the lower level 2/3 x 2.5 = 1.67 cm."""
+    pose = make_transform(np.diag([1.0, -1.0, -1.0]), [0, 0, 1.0])  # world z up, camera z down
+    depth = _depth_scene([((-0.03, 0.03, -0.06, -0.02), 0.970), ((-0.03, 0.03, -0.02, 0.06), 0.975)])
+    capture = Capture(
+        "step", 0, np.full((*depth.shape, 3), 128, np.uint8), depth, CAMERA, T_world_camera=pose
+    )
+    box = Detection("0", "box", _box((0.06, 0.12, 0.03), (0.0, 0.0, 0.985)))
+    options = MultimodalOptions(modalities=("two_finger",), max_grasps_per_object=0)
+    plan = MultimodalPlanner(load_gripper("panda"), options).plan(capture, [box])
+    pinches = [g for g in plan.grasps if g.modality == "two_finger"]
+    high = [g.scores["affordance_depth_m"] for g in pinches if g.position[1] < -0.035]
+    low = [g.scores["affordance_depth_m"] for g in pinches if g.position[1] > 0.0]
+    assert high and low
+    assert np.allclose(high, 0.02, atol=5e-4) and np.allclose(low, 0.025 * 2 / 3, atol=5e-4)

@@ -562,7 +562,11 @@ class MultimodalPlanner:
         options, spec, intrinsics = self.options, self.gripper, frame.intrinsics
         view, cuboid = target.view, target.detection.cuboid
         candidates, surface, counts = self._visible_on_surface(target, faces, candidates, frame, clock)
-        affordance = np.minimum(spec.affordance_depth_m, 2 / 3 * candidates.face_depth)
+        # each candidate's own height: from its point on the measured surface down to the cuboid's bottom
+        heights = candidates.face_depth - np.einsum(
+            "nk,nk->n", surface - candidates.points, candidates.rotations[:, :, 2]
+        )
+        affordance = np.minimum(spec.affordance_depth_m, 2 / 3 * np.maximum(heights, 0.0))
         widths, offsets = refined_widths(
             surface, candidates.rotations, candidates.widths, affordance, view, intrinsics
         )
