@@ -17,7 +17,7 @@ from graspctl.core.detection import Detection
 from graspctl.core.meshes import box, cylinder
 from graspctl.core.transforms import make_transform
 from graspctl.io.sources import open_captures
-from graspctl.pipeline.segmentation import main_parts, segment
+from graspctl.pipeline.segmentation import SegmentOptions, main_parts, segment, workspace_frame
 from graspctl.reports.detection_metrics import evaluate_capture
 from graspctl.synth.generate import D435_COLOR, SynthOptions, write_dataset
 from graspctl.synth.presets import look_at, table
@@ -443,3 +443,84 @@ def test_a_flat_top_is_flat_through_a_far_sensors_noise_and_a_lying_can_is_not()
         detections = segment(_looking_down(noisy, np.full((320, 320, 3), 120, np.uint8))).detections
         (found,) = [d for d in detections if d.mask[160, 160]]
         assert found.top_flat is flat
+
+
+def test_a_workspace_box_in_the_world_frame_keeps_to_the_objects_standing_inside_it():
+    """Two 6 x 6 x 5 cm boxes on the table, at world x = 0 and x = 0.15. A workspace box of x, y in
+    [-0.08, 0.08] m (world frame, which the capture has) holds only the first: it is the one detection
+    left, and without the box both are found."""
+    T_world_camera = look_at(np.array([0.0, -0.2, 0.57]), np.zeros(3), np.pi / 2)
+    size = (0.06, 0.06, 0.05)
+    bodies = [Body(table().mesh, (150, 115, 80), 0)] + [
+        Body(box(size).transformed(make_transform(np.eye(3), [x, 0.0, 0.025])), (200, 60, 40), k + 1)
+        for k, x in enumerate((0.0, 0.15))
+    ]
+    view = render(bodies, D435_COLOR, T_world_camera)
+    capture = Capture("0", 0, view.color, view.depth, D435_COLOR, T_world_camera)
+    to_world = capture.T_world_camera
+    centres = [d.cuboid.centroid @ to_world[:3, :3].T + to_world[:3, 3] for d in segment(capture).detections]
+    assert sorted(round(float(c[0]), 2) for c in centres) == pytest.approx([0.0, 0.15], abs=0.01)
+    options = SegmentOptions(workspace=(-0.08, -0.08, -0.01, 0.08, 0.08, 0.3))
+    (kept,) = segment(capture, options).detections
+    centre = kept.cuboid.centroid @ to_world[:3, :3].T + to_world[:3, 3]
+    assert centre[:2] == pytest.approx([0.0, 0.0], abs=0.01)
+    assert sorted(kept.cuboid.extents) == pytest.approx(sorted(size), abs=0.006)
+
+
+def test_the_table_frame_stands_below_the_camera_with_x_to_the_images_right():
+    """A table 1 m below a camera tilted 30 degrees down from straight (normal (0, -1/2, -sqrt(3)/2) in
+    the camera frame, towards the camera): the camera sits 1 m straight above the frame's origin, the
+    camera's x laid on the table is the frame's x, and the optical axis meets the table tan(30 deg) =
+    0.577 m ahead of the origin, along y."""
+    normal = np.array([0.0, -0.5, -np.sqrt(3) / 2])
+    frame = workspace_frame(np.append(normal, 1.0), None)
+
+    def to_frame(point: np.ndarray) -> np.ndarray:
+        return frame[:3, :3] @ point + frame[:3, 3]
+
+    foot = -1.0 * normal
+    assert to_frame(np.zeros(3)) == pytest.approx([0, 0, 1.0], abs=1e-9)
+    assert to_frame(foot) == pytest.approx([0, 0, 0], abs=1e-9)
+    assert to_frame(foot + np.array([0.1, 0, 0])) == pytest.approx([0.1, 0, 0], abs=1e-9)
+    assert to_frame(np.array([0, 0, 2 / np.sqrt(3)])) == pytest.approx([0, np.tan(np.pi / 6), 0], abs=1e-9)
+    world = make_transform(np.eye(3), [1.0, 2.0, 3.0])
+    assert workspace_frame(np.append(normal, 1.0), world) == pytest.approx(world)
+
+
+def test_a_table_frame_workspace_keeps_to_the_foam_brick_on_the_real_ycb_video_frame():
+    """The YCB-Video frame has no world pose, so the box is in its table frame. With a 12 cm box around
+    the foam brick's labelled origin (meta.mat pose), from the table up to 30 cm, the detections left
+    cover the brick's labelled pixels and no more than a few of the gelatin box's or the mug's, and
+    every detection's centre lies in the box (a neighbour the box cuts leaves only its part inside).
+    Without the box all three objects are found."""
+    capture = next(open_captures(shared_data("ycb-video")).captures())
+    plain = segment(capture)
+    frame = workspace_frame(plain.table_plane, None)
+    labelled = {o.class_name: capture.instance_mask == o.instance_id for o in capture.labels.objects}
+    brick = capture.labels.by_id("2:061_foam_brick").pose[:3, 3]
+    x, y, _ = frame[:3, :3] @ brick + frame[:3, 3]
+    low, high = np.array([x - 0.06, y - 0.06, -0.01]), np.array([x + 0.06, y + 0.06, 0.3])
+    kept = segment(capture, SegmentOptions(workspace=(*low, *high))).detections
+
+    def covered(detections: list[Detection], name: str) -> float:
+        union = np.any([d.mask for d in detections if d.mask is not None], axis=0)
+        return float((union & labelled[name]).sum() / labelled[name].sum())
+
+    assert min(covered(plain.detections, name) for name in labelled) > 0.5
+    assert covered(kept, "061_foam_brick") > 0.8
+    assert covered(kept, "009_gelatin_box") < 0.1 and covered(kept, "025_mug") < 0.1
+    for detection in kept:
+        centre = frame[:3, :3] @ detection.cuboid.centroid + frame[:3, 3]
+        assert np.all(centre >= low) and np.all(centre <= high)
+
+
+def test_a_workspace_that_is_not_six_ordered_numbers_is_one_line_and_exit_2(tmp_path):
+    out = str(tmp_path / "out")
+    for text, said in (("0,0,0,1,1", "six numbers"), ("0.2,0,0,0.1,1,1", "x0 must be below x1")):
+        run = subprocess.run(
+            [sys.executable, "-m", "graspctl", "segment", str(tmp_path), "--workspace", text, "-o", out],
+            capture_output=True,
+            text=True,
+        )
+        assert run.returncode == 2
+        assert run.stderr.count("\n") == 1 and said in run.stderr and "workspace" in run.stderr

@@ -36,6 +36,14 @@ def segment_command(
     checkpoint: Annotated[
         Path | None, typer.Option(help="Segmenter checkpoint for --method net (default: the shipped one).")
     ] = None,
+    workspace: Annotated[
+        str | None,
+        typer.Option(
+            help="x0,y0,z0,x1,y1,z1 (m): keep to the objects standing inside this box, in the world frame "
+            "when the capture has one, else the table frame (origin on the table below the camera, x to "
+            "the image's right, y away from the camera, z up)."
+        ),
+    ] = None,
     jobs: Annotated[
         int, typer.Option("--jobs", "-j", min=1, help="Processes segmenting captures in parallel.")
     ] = 1,
@@ -56,7 +64,7 @@ def segment_command(
     if method not in METHODS:
         raise InputError(Path(method), f"unknown segmentation method; choose one of {', '.join(METHODS)}")
     with options_named("segment"):
-        options = SegmentOptions(min_height_m=min_height)
+        options = SegmentOptions(min_height_m=min_height, workspace=_box(workspace))
         net = None
         if method == "net":
             net = NetSegmentOptions(
@@ -73,3 +81,17 @@ def segment_command(
         kept = f", kept {len(result.kept)} finished" if result.kept else ""
         typer.echo(f"wrote {len(result.written)} detection files to {out}{kept}")
     finish_batch(source, len(result.written) + len(result.kept), len(result.failed), allow_failures)
+
+
+def _box(text: str | None) -> tuple[float, float, float, float, float, float] | None:
+    """`--workspace`'s six comma-separated numbers; a `ValueError` naming the option otherwise."""
+    if text is None:
+        return None
+    try:
+        values = tuple(float(part) for part in text.split(","))
+    except ValueError:
+        raise ValueError(f"workspace must be six numbers x0,y0,z0,x1,y1,z1, not {text!r}") from None
+    if len(values) != 6:
+        raise ValueError(f"workspace must be six numbers x0,y0,z0,x1,y1,z1, not {text!r}")
+    x0, y0, z0, x1, y1, z1 = values
+    return x0, y0, z0, x1, y1, z1

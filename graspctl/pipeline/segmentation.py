@@ -21,7 +21,7 @@ from graspctl.core.camera import facing_normals
 from graspctl.core.capture import Capture
 from graspctl.core.cuboid import Cuboid
 from graspctl.core.detection import Detection
-from graspctl.core.option_checks import all_non_negative, at_least, positive, within
+from graspctl.core.option_checks import all_non_negative, at_least, finite, positive, within
 from graspctl.core.transforms import plane_basis
 from graspctl.pipeline.timing import StageClock
 
@@ -72,6 +72,9 @@ class SegmentOptions:
     flat_max_curvature: float = 10.0  # 1/m: and this little curved (a 15 mm cup's rim lifts 1.1 mm)
     metallic_fraction: float = 0.5
     seed: int = 0
+    # x0, y0, z0, x1, y1, z1 (m): objects are what stands inside this box, given in the capture's world
+    # frame when it has a world pose, else in its table frame (`workspace_frame`); None: no box
+    workspace: tuple[float, float, float, float, float, float] | None = None
 
     def __post_init__(self) -> None:
         all_non_negative(self, ("plane_threshold_m", "min_height_m", "depth_edge_m", "chroma_edge"))
@@ -89,6 +92,13 @@ class SegmentOptions:
             within(name, getattr(self, name), 0.0, 90.0)
         for name in ("support_share", "metallic_fraction"):
             within(name, getattr(self, name), 0.0, 1.0)
+        if self.workspace is not None:
+            box = tuple(self.workspace)
+            if len(box) != 6:
+                raise ValueError(f"workspace must be six numbers x0,y0,z0,x1,y1,z1, not {len(box)}")
+            for axis, low, high in zip("xyz", box[:3], box[3:], strict=True):
+                if not finite(f"workspace {axis}0", low) < finite(f"workspace {axis}1", high):
+                    raise ValueError(f"workspace {axis}0 must be below {axis}1, not {low} >= {high}")
 
 
 @dataclass
@@ -105,7 +115,9 @@ class SceneGeometry:
     towards the camera; height : (H, W) float above it; threshold : the height that counts as object;
     above : (H, W) bool object pixels (standing over the table, inside the workspace); beyond : (H, W)
     bool above the plane but not over the table, None without a table region; normals : (H, W, 3);
-    steady : (H, W) bool away from depth steps; support : (H, W) bool the table's support region or None."""
+    steady : (H, W) bool away from depth steps; support : (H, W) bool the table's support region or None;
+    workspace : (H, W) bool the pixels inside the recording's workspace mask and the options' workspace
+    box, None when there is neither."""
 
     points: np.ndarray
     valid: np.ndarray
@@ -117,6 +129,7 @@ class SceneGeometry:
     normals: np.ndarray
     steady: np.ndarray
     support: np.ndarray | None
+    workspace: np.ndarray | None = None
 
 
 def segment(capture: Capture, options: SegmentOptions = SegmentOptions()) -> Segmentation:
@@ -151,8 +164,13 @@ def scene_geometry(capture: Capture, options: SegmentOptions) -> SceneGeometry:
         # where the table's own pixels at its seen extent's edge would count as structure beyond it
         beyond = above & ~standing & (height > threshold)
         above &= standing
-    if capture.workspace_mask is not None:
-        above &= capture.workspace_mask
+    workspace = capture.workspace_mask
+    if options.workspace is not None:
+        frame = workspace_frame(plane, capture.T_world_camera)
+        inside = inside_box(points, frame, options.workspace)
+        workspace = inside if workspace is None else workspace & inside
+    if workspace is not None:
+        above &= workspace
     return SceneGeometry(
         points,
         valid,
@@ -164,7 +182,36 @@ def scene_geometry(capture: Capture, options: SegmentOptions) -> SceneGeometry:
         _normals(points),
         ~depth_edges(capture.depth, options.depth_edge_m),
         table_support(region),
+        workspace,
     )
+
+
+def workspace_frame(plane: np.ndarray, T_world_camera: np.ndarray | None) -> np.ndarray:
+    """(4, 4) from the camera frame to the frame a workspace box is given in: the world frame when the
+    capture has a world pose `T_world_camera`; else the table frame of the table `plane` (a, b, c, d):
+    z up along its normal (towards the camera), the origin on the table straight below the camera, x
+    the camera's x (towards the image's right) laid on the table, y = z x x (away from the camera)."""
+    if T_world_camera is not None:
+        return np.asarray(T_world_camera, dtype=float)
+    normal = np.asarray(plane[:3], dtype=float)
+    x = np.array([1.0, 0.0, 0.0]) - normal[0] * normal
+    if np.linalg.norm(x) < 1e-6:  # the camera's x stands straight up from the table
+        x = np.array([0.0, -1.0, 0.0]) + normal[1] * normal
+    x /= np.linalg.norm(x)
+    rotation = np.vstack([x, np.cross(normal, x), normal])
+    frame = np.eye(4)
+    frame[:3, :3] = rotation
+    frame[:3, 3] = -rotation @ (-float(plane[3]) * normal)
+    return frame
+
+
+def inside_box(points: np.ndarray, frame: np.ndarray, box: tuple[float, ...]) -> np.ndarray:
+    """Which points (..., 3) float, camera frame, NaN unknown, lie inside the axis-aligned `box` (x0, y0,
+    z0, x1, y1, z1) of the frame `frame` (4, 4) maps them to; (...) bool, False where unknown."""
+    local = points @ frame[:3, :3].T + frame[:3, 3]
+    low, high = np.asarray(box[:3], dtype=float), np.asarray(box[3:], dtype=float)
+    with np.errstate(invalid="ignore"):
+        return np.all((local >= low) & (local <= high), axis=-1)
 
 
 def detections_from_labels(
@@ -215,9 +262,8 @@ def detections_from_labels(
             and _reaches(mask, g.beyond, options)
         ):
             continue  # comes into view from beyond the table's edge and over it: the robot's own arm
-        workspace = capture.workspace_mask
-        if workspace is not None and (mine & workspace[window]).sum() < 0.5 * area:
-            continue  # outside the workspace the recording declares
+        if g.workspace is not None and (mine & g.workspace[window]).sum() < 0.5 * area:
+            continue  # outside the workspace the recording declares or the options' box
         top = np.percentile(height[measured], 98)
         measured &= height > 0.25 * top
         detection = _detection(
