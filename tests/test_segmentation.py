@@ -448,7 +448,7 @@ def test_a_flat_top_is_flat_through_a_far_sensors_noise_and_a_lying_can_is_not()
 def test_a_workspace_box_in_the_world_frame_keeps_to_the_objects_standing_inside_it():
     """Two 6 x 6 x 5 cm boxes on the table, at world x = 0 and x = 0.15. A workspace box of x, y in
     [-0.08, 0.08] m (world frame, which the capture has) holds only the first: it is the one detection
-    left, and without the box both are found."""
+    left, whole, and without the box both are found."""
     T_world_camera = look_at(np.array([0.0, -0.2, 0.57]), np.zeros(3), np.pi / 2)
     size = (0.06, 0.06, 0.05)
     bodies = [Body(table().mesh, (150, 115, 80), 0)] + [
@@ -489,10 +489,9 @@ def test_the_table_frame_stands_below_the_camera_with_x_to_the_images_right():
 
 def test_a_table_frame_workspace_keeps_to_the_foam_brick_on_the_real_ycb_video_frame():
     """The YCB-Video frame has no world pose, so the box is in its table frame. With a 12 cm box around
-    the foam brick's labelled origin (meta.mat pose), from the table up to 30 cm, the detections left
-    cover the brick's labelled pixels and no more than a few of the gelatin box's or the mug's, and
-    every detection's centre lies in the box (a neighbour the box cuts leaves only its part inside).
-    Without the box all three objects are found."""
+    the foam brick's labelled origin (meta.mat pose), from the table up to 30 cm, one detection is left:
+    it covers the brick's labelled pixels and hardly any of the gelatin box's or the mug's, and its
+    centre lies in the box. Without the box all three objects are found."""
     capture = next(open_captures(shared_data("ycb-video")).captures())
     plain = segment(capture)
     frame = workspace_frame(plain.table_plane, None)
@@ -507,11 +506,10 @@ def test_a_table_frame_workspace_keeps_to_the_foam_brick_on_the_real_ycb_video_f
         return float((union & labelled[name]).sum() / labelled[name].sum())
 
     assert min(covered(plain.detections, name) for name in labelled) > 0.5
-    assert covered(kept, "061_foam_brick") > 0.8
-    assert covered(kept, "009_gelatin_box") < 0.1 and covered(kept, "025_mug") < 0.1
-    for detection in kept:
-        centre = frame[:3, :3] @ detection.cuboid.centroid + frame[:3, 3]
-        assert np.all(centre >= low) and np.all(centre <= high)
+    assert len(kept) == 1 and covered(kept, "061_foam_brick") > 0.8
+    assert covered(kept, "009_gelatin_box") < 0.05 and covered(kept, "025_mug") < 0.05
+    centre = frame[:3, :3] @ kept[0].cuboid.centroid + frame[:3, 3]
+    assert np.all(centre >= low) and np.all(centre <= high)
 
 
 def test_a_workspace_that_is_not_six_ordered_numbers_is_one_line_and_exit_2(tmp_path):

@@ -39,9 +39,9 @@ def segment_command(
     workspace: Annotated[
         str | None,
         typer.Option(
-            help="x0,y0,z0,x1,y1,z1 (m): keep to the objects standing inside this box, in the world frame "
-            "when the capture has one, else the table frame (origin on the table below the camera, x to "
-            "the image's right, y away from the camera, z up)."
+            help="x0,y0,z0,x1,y1,z1 (m): keep to the objects with at least half their measured points "
+            "inside this box, in the world frame when the capture has one, else the table frame (origin "
+            "on the table below the camera, x to the image's right, y away from the camera, z up)."
         ),
     ] = None,
     jobs: Annotated[

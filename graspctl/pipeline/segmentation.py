@@ -72,8 +72,9 @@ class SegmentOptions:
     flat_max_curvature: float = 10.0  # 1/m: and this little curved (a 15 mm cup's rim lifts 1.1 mm)
     metallic_fraction: float = 0.5
     seed: int = 0
-    # x0, y0, z0, x1, y1, z1 (m): objects are what stands inside this box, given in the capture's world
-    # frame when it has a world pose, else in its table frame (`workspace_frame`); None: no box
+    # x0, y0, z0, x1, y1, z1 (m): an object must have at least half its measured points inside this box,
+    # given in the capture's world frame when it has a world pose, else in its table frame
+    # (`workspace_frame`); None: no box
     workspace: tuple[float, float, float, float, float, float] | None = None
 
     def __post_init__(self) -> None:
@@ -116,8 +117,7 @@ class SceneGeometry:
     above : (H, W) bool object pixels (standing over the table, inside the workspace); beyond : (H, W)
     bool above the plane but not over the table, None without a table region; normals : (H, W, 3);
     steady : (H, W) bool away from depth steps; support : (H, W) bool the table's support region or None;
-    workspace : (H, W) bool the pixels inside the recording's workspace mask and the options' workspace
-    box, None when there is neither."""
+    inside : (H, W) bool the pixels whose points lie inside the options' workspace box, None without one."""
 
     points: np.ndarray
     valid: np.ndarray
@@ -129,7 +129,7 @@ class SceneGeometry:
     normals: np.ndarray
     steady: np.ndarray
     support: np.ndarray | None
-    workspace: np.ndarray | None = None
+    inside: np.ndarray | None = None
 
 
 def segment(capture: Capture, options: SegmentOptions = SegmentOptions()) -> Segmentation:
@@ -164,13 +164,11 @@ def scene_geometry(capture: Capture, options: SegmentOptions) -> SceneGeometry:
         # where the table's own pixels at its seen extent's edge would count as structure beyond it
         beyond = above & ~standing & (height > threshold)
         above &= standing
-    workspace = capture.workspace_mask
+    if capture.workspace_mask is not None:
+        above &= capture.workspace_mask
+    inside = None
     if options.workspace is not None:
-        frame = workspace_frame(plane, capture.T_world_camera)
-        inside = inside_box(points, frame, options.workspace)
-        workspace = inside if workspace is None else workspace & inside
-    if workspace is not None:
-        above &= workspace
+        inside = inside_box(points, workspace_frame(plane, capture.T_world_camera), options.workspace)
     return SceneGeometry(
         points,
         valid,
@@ -182,7 +180,7 @@ def scene_geometry(capture: Capture, options: SegmentOptions) -> SceneGeometry:
         _normals(points),
         ~depth_edges(capture.depth, options.depth_edge_m),
         table_support(region),
-        workspace,
+        inside,
     )
 
 
@@ -262,8 +260,11 @@ def detections_from_labels(
             and _reaches(mask, g.beyond, options)
         ):
             continue  # comes into view from beyond the table's edge and over it: the robot's own arm
-        if g.workspace is not None and (mine & g.workspace[window]).sum() < 0.5 * area:
-            continue  # outside the workspace the recording declares or the options' box
+        workspace = capture.workspace_mask
+        if workspace is not None and (mine & workspace[window]).sum() < 0.5 * area:
+            continue  # outside the workspace the recording declares
+        if g.inside is not None and (measured & g.inside[window]).sum() < 0.5 * measured.sum():
+            continue  # outside the workspace box of the options: a bin's wall, a shelf
         top = np.percentile(height[measured], 98)
         measured &= height > 0.25 * top
         detection = _detection(
