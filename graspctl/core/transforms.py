@@ -74,11 +74,19 @@ def plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return u, np.cross(normal, u)
 
 
-def table_frame(plane: np.ndarray) -> np.ndarray:
+def table_frame(plane: np.ndarray, x_towards: np.ndarray | None = None) -> np.ndarray:
     """(4, 4) from a frame where the table plane (a, b, c, d) lies, its normal towards the objects, to
-    the table's own frame: z along the normal, the table's top at z = 0 (x and y along `plane_basis`)."""
+    the table's own frame: z along the normal, the table's top at z = 0, the origin the point of the
+    table nearest the first frame's origin; x the direction `x_towards` (3,) laid on the table, or
+    `plane_basis`'s first axis without one (or when it stands straight up from the table), y = z x x."""
     normal = np.asarray(plane[:3], dtype=float)
+    u, v = plane_basis(normal)
+    if x_towards is not None:
+        laid = np.asarray(x_towards, dtype=float) - (np.asarray(x_towards, dtype=float) @ normal) * normal
+        if np.linalg.norm(laid) > 1e-6:
+            u = laid / np.linalg.norm(laid)
+            v = np.cross(normal, u)
     frame = np.eye(4)
-    frame[:3, :3] = np.vstack([*plane_basis(normal), normal])
+    frame[:3, :3] = np.vstack([u, v, normal])
     frame[:3, 3] = [0.0, 0.0, float(plane[3])]
     return frame

@@ -22,7 +22,7 @@ from graspctl.core.capture import Capture
 from graspctl.core.cuboid import Cuboid
 from graspctl.core.detection import Detection
 from graspctl.core.option_checks import all_non_negative, at_least, finite, positive, within
-from graspctl.core.transforms import plane_basis
+from graspctl.core.transforms import plane_basis, table_frame
 from graspctl.pipeline.timing import StageClock
 
 MIN_TOP_POINTS = 20  # fewer measured points on a top cannot tell flat from curved
@@ -168,7 +168,8 @@ def scene_geometry(capture: Capture, options: SegmentOptions) -> SceneGeometry:
         above &= capture.workspace_mask
     inside = None
     if options.workspace is not None:
-        inside = inside_box(points, workspace_frame(plane, capture.T_world_camera), options.workspace)
+        box = workspace_box(workspace_frame(plane, capture.T_world_camera), options.workspace)
+        inside = box.contains(points.reshape(-1, 3)).reshape(valid.shape)
     return SceneGeometry(
         points,
         valid,
@@ -191,25 +192,15 @@ def workspace_frame(plane: np.ndarray, T_world_camera: np.ndarray | None) -> np.
     the camera's x (towards the image's right) laid on the table, y = z x x (away from the camera)."""
     if T_world_camera is not None:
         return np.asarray(T_world_camera, dtype=float)
-    normal = np.asarray(plane[:3], dtype=float)
-    x = np.array([1.0, 0.0, 0.0]) - normal[0] * normal
-    if np.linalg.norm(x) < 1e-6:  # the camera's x stands straight up from the table
-        x = np.array([0.0, -1.0, 0.0]) + normal[1] * normal
-    x /= np.linalg.norm(x)
-    rotation = np.vstack([x, np.cross(normal, x), normal])
-    frame = np.eye(4)
-    frame[:3, :3] = rotation
-    frame[:3, 3] = -rotation @ (-float(plane[3]) * normal)
-    return frame
+    return table_frame(plane, x_towards=np.array([1.0, 0.0, 0.0]))
 
 
-def inside_box(points: np.ndarray, frame: np.ndarray, box: tuple[float, ...]) -> np.ndarray:
-    """Which points (..., 3) float, camera frame, NaN unknown, lie inside the axis-aligned `box` (x0, y0,
-    z0, x1, y1, z1) of the frame `frame` (4, 4) maps them to; (...) bool, False where unknown."""
-    local = points @ frame[:3, :3].T + frame[:3, 3]
+def workspace_box(frame: np.ndarray, box: tuple[float, ...]) -> Cuboid:
+    """The axis-aligned `box` (x0, y0, z0, x1, y1, z1) of the frame `frame` (4, 4) maps camera-frame
+    points into, as a cuboid in the camera frame."""
     low, high = np.asarray(box[:3], dtype=float), np.asarray(box[3:], dtype=float)
-    with np.errstate(invalid="ignore"):
-        return np.all((local >= low) & (local <= high), axis=-1)
+    rotation, translation = frame[:3, :3], frame[:3, 3]
+    return Cuboid.from_pose_extents(rotation.T, rotation.T @ ((low + high) / 2 - translation), high - low)
 
 
 def detections_from_labels(
