@@ -202,3 +202,22 @@ def test_bundled_demo_data_is_what_synth_makes(tmp_path):
 
 
 GRAZING_PIXELS = 10
+
+
+def test_synth_at_1280x720_with_registered_depth(tmp_path):
+    """`synth --resolution 1280x720 --depth-pitch 1.5` writes 1280x720 captures whose dataset.json says
+    how the depth was registered; a resolution that is no WxH is one line and exit 2."""
+    import json
+
+    out = tmp_path / "hd"
+    result = run(
+        "synth", "--preset", "tabletop", "--count", "1", "--objects", "parametric", "--sensor", "stereo",
+        "--resolution", "1280x720", "--depth-pitch", "1.5", "-o", out, "-q",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    meta = json.loads((out / "dataset.json").read_text())
+    assert (meta["intrinsics"]["width"], meta["intrinsics"]["height"]) == (1280, 720)
+    assert meta["noise"]["depth_pitch_px"] == 1.5
+    bad = run("synth", "--preset", "tabletop", "--resolution", "1280by720", "-o", tmp_path / "x")
+    assert bad.returncode == 2
+    assert "resolution must be WIDTHxHEIGHT" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1

@@ -522,3 +522,57 @@ def test_a_workspace_that_is_not_six_ordered_numbers_is_one_line_and_exit_2(tmp_
         )
         assert run.returncode == 2
         assert run.stderr.count("\n") == 1 and said in run.stderr and "workspace" in run.stderr
+
+
+def test_a_mixed_reading_repeated_beside_a_step_is_at_the_step():
+    """A row across an object's edge at the depth sensor's own grid: 0.600-0.601 m on the object, one
+    mixed reading at 0.61 m, the table behind at 0.640-0.641 m. Its 3x3 spans put the mixed reading
+    (39 mm) and the table's reading beside it (31 mm) at the step, the object's reading beside it (9 mm)
+    and the next table reading (1 mm) not. The same
+    row with each reading repeated over two pixels (depth registered to a colour image twice as fine)
+    must give the same readings at the step, each over both its pixels, though the mixed reading's copy
+    beside the object spans only 9 mm over its own neighbours."""
+    from graspctl.pipeline.segmentation import depth_edges
+
+    readings = np.array([0.600, 0.601, 0.61, 0.640, 0.641])
+    native = depth_edges(np.tile(readings, (5, 1)), 0.012)[2]
+    assert native.tolist() == [False, False, True, True, False]
+    registered = depth_edges(np.tile(np.repeat(readings, 2), (6, 1)), 0.012)[3]
+    assert registered.tolist() == np.repeat(native, 2).tolist()
+
+
+def test_a_box_keeps_its_size_when_its_depth_is_registered_to_a_finer_image():
+    """The 6 x 6 x 15 cm box of the single-object oblique set's first scene (`synth --preset tabletop
+    --per-scene 1 --seed 4100 --camera oblique --sensor stereo --appearance varied`), seen at 640x480,
+    then with every pixel repeated 2 x 2 and the intrinsics doubled, as a RealSense's depth aligned to a
+    colour image twice as fine: the mixed pixels beside its edges, two pixels wide now, must not widen
+    the cuboid's footprint beyond the labelled 6 x 6 cm."""
+    from graspctl.core.camera import CameraIntrinsics
+    from graspctl.synth.generate import render_scene
+    from graspctl.synth.render import DepthNoise
+
+    options = SynthOptions(
+        "tabletop",
+        seed=4100,
+        per_scene=1,
+        camera="oblique",
+        noise=DepthNoise.stereo_sensor(),
+        appearance="varied",
+    )
+    (capture,) = render_scene(options, 0)
+    (label,) = capture.labels.objects
+    truth = np.sort(label.cuboid.extents)
+    i = capture.intrinsics
+    finer = CameraIntrinsics.from_focal(
+        2 * i.width, 2 * i.height, 2 * i.fx, 2 * i.fy, 2 * i.cx + 0.5, 2 * i.cy + 0.5
+    )
+
+    def repeated(image: np.ndarray) -> np.ndarray:
+        return np.repeat(np.repeat(image, 2, axis=0), 2, axis=1)
+
+    registered = Capture(
+        "0", 0, repeated(capture.color), repeated(capture.depth), finer, capture.T_world_camera
+    )
+    for seen in (capture, registered):
+        (detection,) = segment(seen).detections
+        assert np.sort(detection.cuboid.extents) == pytest.approx(truth, abs=0.005)

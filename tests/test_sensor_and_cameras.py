@@ -144,3 +144,38 @@ def test_varied_appearance_keeps_the_scene_and_changes_its_colours():
     assert [o.to_dict() for o in a.labels.objects] == [o.to_dict() for o in b.labels.objects]
     changed = np.abs(a.color.astype(int) - b.color.astype(int)).sum(axis=-1) > 30
     assert changed.mean() > 0.5
+
+
+def test_depth_registered_to_a_finer_image_repeats_each_reading_over_its_block():
+    """The 6 cm box from above, seen by a depth sensor half as fine as the image (`depth_pitch_px` 2):
+    every 2 x 2 block holds one reading, and the sensor's own grid of readings is what the same sensor
+    gives at half the image size: disparity steps of z^2 * 0.125 px / (f/2 b) = 5.2 mm on the table."""
+    bodies, T_world_camera = _scene_from_above(0.1)
+    view = render(bodies, CAMERA, T_world_camera)
+    sensor = DepthNoise(stereo=True, random_drop=0.0, sigma_at_half_m=0.0015, depth_pitch_px=2.0)
+    depth = sensor.apply(view, np.random.default_rng(3), CAMERA.fx)
+    assert depth.shape == (480, 640)
+    blocks = depth.reshape(240, 2, 320, 2).transpose(0, 2, 1, 3).reshape(240, 320, 4)
+    known = np.isfinite(blocks[..., 0])
+    assert known.mean() > 0.9
+    assert (blocks[known] == blocks[known][:, :1]).all()
+    assert not np.isfinite(blocks[~known]).any()
+    table = blocks[..., 0][known & (blocks[..., 0] > TABLE_Z - 0.02)]
+    steps = np.diff(np.unique(np.round(table, 6)))
+    assert np.median(steps) == pytest.approx(TABLE_Z**2 * 0.125 / (307.5 * 0.05), rel=0.15)
+
+
+def test_the_d435_colour_camera_in_its_1280x720_mode():
+    """The 640x480 mode is the D435's own; 1280x720 is it scaled by 1.5 (720 / 480) about the principal
+    point, 160 columns wider each side: the ray through 640x480's pixel (324.2, 237.7), its principal
+    point, passes through (646.55, 356.8)."""
+    from graspctl.synth.generate import D435_COLOR, d435_color
+
+    assert d435_color(640, 480) is D435_COLOR
+    wide = d435_color(1280, 720)
+    assert (wide.width, wide.height) == (1280, 720)
+    assert wide.fx == pytest.approx(615.3 * 1.5) and wide.fy == pytest.approx(615.5 * 1.5)
+    ray = np.array([[0.0, 0.0, 1.0]])  # the principal ray
+    assert wide.project(ray)[0] == pytest.approx([646.55, 356.8])
+    with pytest.raises(ValueError, match="resolution"):
+        d435_color(32, 24)

@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from graspctl.cli.progress import progress_bar
-from graspctl.synth.generate import FORMATS, SynthOptions, write_dataset
+from graspctl.synth.generate import FORMATS, SynthOptions, d435_color, write_dataset
 from graspctl.synth.presets import PRESETS
 from graspctl.synth.render import DepthNoise
 
@@ -44,6 +44,16 @@ def synth(
     appearance: Annotated[
         str, typer.Option(help="'fixed' (each class's colour) or 'varied' (random colours, light, texture).")
     ] = "fixed",
+    resolution: Annotated[
+        str, typer.Option(help="Image size WxH of the simulated D435 colour camera (640x480, 1280x720).")
+    ] = "640x480",
+    depth_pitch: Annotated[
+        float,
+        typer.Option(
+            help="Depth registered to the colour image: colour pixels each depth reading covers each way"
+            " (1.5 for a D435's 848x480 depth aligned to 1280x720 colour; 1: the colour's own grid)."
+        ),
+    ] = 1.0,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
 ) -> None:
     """Make a labelled dataset of one preset.
@@ -53,13 +63,14 @@ def synth(
     try:
         if sensor not in ("basic", "stereo"):
             raise ValueError(f"unknown sensor {sensor!r}; choose basic or stereo")
-        depth_noise = DepthNoise(enabled=noise, stereo=sensor == "stereo")
+        depth_noise = DepthNoise(enabled=noise, stereo=sensor == "stereo", depth_pitch_px=depth_pitch)
         options = SynthOptions(
             preset,
             count,
             seed,
             fmt,
             objects,
+            intrinsics=d435_color(*_size(resolution)),
             noise=depth_noise,
             per_scene=per_scene,
             camera=camera,
@@ -71,3 +82,11 @@ def synth(
         folder = write_dataset(out, options, on_scene=advance)
     if not quiet:
         typer.echo(f"wrote {count} {preset} scenes to {folder}")
+
+
+def _size(text: str) -> tuple[int, int]:
+    """'WxH' as (width, height)."""
+    parts = text.lower().split("x")
+    if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
+        raise ValueError(f"resolution must be WIDTHxHEIGHT, such as 1280x720, not {text!r}")
+    return int(parts[0]), int(parts[1])

@@ -39,6 +39,21 @@ from graspctl.synth.render import Body, DepthNoise, Lighting, render
 
 # RealSense D435 colour camera at 640x480
 D435_COLOR = CameraIntrinsics.from_focal(640, 480, 615.3, 615.5, 324.2, 237.7)
+
+
+def d435_color(width: int, height: int) -> CameraIntrinsics:
+    """The D435 colour camera in another mode: `D435_COLOR` scaled by height / 480 about its principal
+    point, the wider modes (1280x720) seeing more at the sides."""
+    if width < 64 or height < 48 or width > 4096 or height > 4096:
+        raise ValueError(f"resolution must lie within 64x48 and 4096x4096, not {width}x{height}")
+    if (width, height) == (D435_COLOR.width, D435_COLOR.height):
+        return D435_COLOR
+    scale = height / D435_COLOR.height
+    cx = (D435_COLOR.cx + 0.5) * scale - 0.5 + (width - D435_COLOR.width * scale) / 2
+    cy = (D435_COLOR.cy + 0.5) * scale - 0.5
+    return CameraIntrinsics.from_focal(width, height, D435_COLOR.fx * scale, D435_COLOR.fy * scale, cx, cy)
+
+
 FRAME_PERIOD_NS = 33_333_333
 FORMATS = ("folder", "bag", "rosbag2", "mcap")
 
@@ -135,6 +150,8 @@ def _noise_description(noise: DepthNoise) -> dict:
     described = asdict(noise)
     if not noise.stereo:
         described = {k: v for k, v in described.items() if k not in STEREO_FIELDS}
+    if noise.depth_pitch_px == 1.0:
+        del described["depth_pitch_px"]
     return described
 
 

@@ -12,6 +12,7 @@ import numpy as np
 
 from graspctl.core.camera import CameraIntrinsics
 from graspctl.core.meshes import Mesh
+from graspctl.core.option_checks import within
 
 LIGHT_DIRECTION = np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])
 STATIC_CELL_M = 0.03  # the static bodies' random-shade cells
@@ -195,8 +196,25 @@ class DepthNoise:
     specular_drop: float = 0.7
     grazing_cos: float = 0.15
     random_drop: float = 0.002
+    # depth registered to the colour image (a RealSense's aligned depth, an Azure Kinect's transformed
+    # depth): each reading of the depth sensor's coarser grid covers this many colour pixels each way,
+    # repeated over them; 1: depth on the colour image's own grid
+    depth_pitch_px: float = 1.0
+
+    def __post_init__(self) -> None:
+        within("depth_pitch_px", self.depth_pitch_px, 1.0, 4.0)
 
     def apply(self, view: RenderedView, rng: np.random.Generator, fx: float = 615.0) -> np.ndarray:
+        """The measured depth (H, W) float32 of the rendered view, NaN where missing; with
+        `depth_pitch_px` > 1 measured on the depth sensor's coarser grid (its mixed pixels and dropouts
+        as wide as its own pixels) and registered to the view's (`registered`)."""
+        if self.depth_pitch_px > 1.0:
+            rows, cols = (coarse_grid(n, self.depth_pitch_px) for n in view.depth.shape)
+            coarse = self._measured(sampled_view(view, rows[0], cols[0]), rng, fx / self.depth_pitch_px)
+            return coarse[np.ix_(rows[1], cols[1])]
+        return self._measured(view, rng, fx)
+
+    def _measured(self, view: RenderedView, rng: np.random.Generator, fx: float) -> np.ndarray:
         depth = view.depth.copy()
         if not self.enabled:
             return depth
@@ -244,3 +262,25 @@ class DepthNoise:
                 disparity = np.round(scale / depth / self.disparity_step_px) * self.disparity_step_px
                 depth = np.where(disparity > 0, scale / disparity, np.nan).astype(np.float32)
         return depth
+
+
+def coarse_grid(count: int, pitch_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """Along one image axis of `count` pixels, a grid `pitch_px` times coarser registered to it: (m,)
+    the image pixel at each coarse pixel's centre, and (count,) the coarse pixel each image pixel lies
+    in (registration splats each reading over the image pixels it covers, nearest neighbour)."""
+    owner = np.floor((np.arange(count) + 0.5) / pitch_px).astype(int)
+    centres = np.arange(owner[-1] + 1)
+    return np.clip(np.round((centres + 0.5) * pitch_px - 0.5), 0, count - 1).astype(int), owner
+
+
+def sampled_view(view: RenderedView, rows: np.ndarray, cols: np.ndarray) -> RenderedView:
+    """The view at the pixels `rows` (m,) x `cols` (n,) only: what a coarser sensor sees."""
+    grid = np.ix_(rows, cols)
+    return RenderedView(
+        view.depth[grid],
+        view.color[grid],
+        view.instances[grid],
+        view.metallic[grid],
+        view.cos_view[grid],
+        None if view.shadowed is None else view.shadowed[grid],
+    )
