@@ -179,3 +179,17 @@ def test_the_d435_colour_camera_in_its_1280x720_mode():
     assert wide.project(ray)[0] == pytest.approx([646.55, 356.8])
     with pytest.raises(ValueError, match="resolution"):
         d435_color(32, 24)
+
+
+def test_correlated_depth_noise_keeps_its_sigma_and_spreads_over_neighbours():
+    """A flat table at 0.8 m seen from above: with `correlation_px` 4 the depth error keeps its sigma,
+    0.8 mm x (0.8 / 0.5)^2 = 2.05 mm, and neighbours k pixels apart correlate as a Gaussian blur's
+    exp(-k^2 / (4 s^2)): 0.94 at 2 pixels, 0.37 at 8 (independent per pixel without it: 0)."""
+    bodies, T_world_camera = _scene_from_above(0.1)
+    view = render(bodies[:1], CAMERA, T_world_camera)
+    for scale, expected in ((4.0, [0.94, 0.37]), (0.0, [0.0, 0.0])):
+        sensor = DepthNoise(random_drop=0.0, edge_drop=0.0, grazing_cos=0.0, correlation_px=scale)
+        error = (sensor.apply(view, np.random.default_rng(4)) - view.depth)[40:-40, 40:-40]
+        assert error.std() == pytest.approx(0.0008 * (TABLE_Z / 0.5) ** 2, rel=0.1)
+        found = [np.corrcoef(error[:, :-k].ravel(), error[:, k:].ravel())[0, 1] for k in (2, 8)]
+        assert found == pytest.approx(expected, abs=0.05)

@@ -200,9 +200,14 @@ class DepthNoise:
     # depth): each reading of the depth sensor's coarser grid covers this many colour pixels each way,
     # repeated over them; 1: depth on the colour image's own grid
     depth_pitch_px: float = 1.0
+    # real depth errors are correlated over neighbouring pixels (a stereo matcher's window, a structured
+    # light decoder's neighbourhood): the Gaussian error is white noise blurred by a Gaussian of this
+    # standard deviation in pixels, scaled back to `sigma_at_half_m`'s; 0: independent per pixel
+    correlation_px: float = 0.0
 
     def __post_init__(self) -> None:
         within("depth_pitch_px", self.depth_pitch_px, 1.0, 4.0)
+        within("correlation_px", self.correlation_px, 0.0, 20.0)
 
     def apply(self, view: RenderedView, rng: np.random.Generator, fx: float = 615.0) -> np.ndarray:
         """The measured depth (H, W) float32 of the rendered view, NaN where missing; with
@@ -220,7 +225,9 @@ class DepthNoise:
             return depth
         valid = np.isfinite(depth)
         sigma = self.sigma_at_half_m * (np.nan_to_num(depth) / 0.5) ** 2
-        depth = depth + (rng.standard_normal(depth.shape) * sigma).astype(np.float32)
+        depth = depth + (correlated(rng.standard_normal(depth.shape), self.correlation_px) * sigma).astype(
+            np.float32
+        )
         filled = np.nan_to_num(view.depth, nan=10.0)
         jump = np.zeros(depth.shape, bool)
         jump[:, 1:] |= np.abs(np.diff(filled, axis=1)) > self.edge_jump_m
@@ -284,3 +291,16 @@ def sampled_view(view: RenderedView, rows: np.ndarray, cols: np.ndarray) -> Rend
         view.cos_view[grid],
         None if view.shadowed is None else view.shadowed[grid],
     )
+
+
+def correlated(noise: np.ndarray, scale_px: float) -> np.ndarray:
+    """White noise (H, W) of unit variance blurred by a Gaussian of `scale_px` standard deviation and
+    scaled back to unit variance (the blur divides it by the kernel's sum of squares); 0: as it is."""
+    if scale_px <= 0:
+        return noise
+    import cv2
+
+    size = 2 * int(np.ceil(3 * scale_px)) + 1
+    kernel = cv2.getGaussianKernel(size, scale_px).ravel()
+    blurred = cv2.sepFilter2D(noise.astype(np.float64), -1, kernel, kernel, borderType=cv2.BORDER_REFLECT)
+    return blurred / float(np.sum(kernel**2))
