@@ -6,7 +6,7 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -212,11 +212,13 @@ class DepthNoise:
     def apply(self, view: RenderedView, rng: np.random.Generator, fx: float = 615.0) -> np.ndarray:
         """The measured depth (H, W) float32 of the rendered view, NaN where missing; with
         `depth_pitch_px` > 1 measured on the depth sensor's coarser grid (its mixed pixels and dropouts
-        as wide as its own pixels) and registered to the view's (`registered`)."""
+        as wide as its own pixels) and registered to the view's (`coarse_grid`)."""
         if self.depth_pitch_px > 1.0:
             rows, cols = (coarse_grid(n, self.depth_pitch_px) for n in view.depth.shape)
-            coarse = self._measured(sampled_view(view, rows[0], cols[0]), rng, fx / self.depth_pitch_px)
-            return coarse[np.ix_(rows[1], cols[1])]
+            coarse = self._measured(
+                sampled_view(view, rows.centres, cols.centres), rng, fx / self.depth_pitch_px
+            )
+            return coarse[np.ix_(rows.owners, cols.owners)]
         return self._measured(view, rng, fx)
 
     def _measured(self, view: RenderedView, rng: np.random.Generator, fx: float) -> np.ndarray:
@@ -271,13 +273,20 @@ class DepthNoise:
         return depth
 
 
-def coarse_grid(count: int, pitch_px: float) -> tuple[np.ndarray, np.ndarray]:
-    """Along one image axis of `count` pixels, a grid `pitch_px` times coarser registered to it: (m,)
-    the image pixel at each coarse pixel's centre, and (count,) the coarse pixel each image pixel lies
-    in (registration splats each reading over the image pixels it covers, nearest neighbour)."""
-    owner = np.floor((np.arange(count) + 0.5) / pitch_px).astype(int)
-    centres = np.arange(owner[-1] + 1)
-    return np.clip(np.round((centres + 0.5) * pitch_px - 0.5), 0, count - 1).astype(int), owner
+class CoarseGrid(NamedTuple):
+    """A depth sensor's grid along one image axis, coarser than the image's and registered to it."""
+
+    centres: np.ndarray  # (m,) int: the image pixel at each coarse pixel's centre
+    owners: np.ndarray  # (count,) int: the coarse pixel each image pixel lies in
+
+
+def coarse_grid(count: int, pitch_px: float) -> CoarseGrid:
+    """Along one image axis of `count` pixels, the grid `pitch_px` times coarser: registration splats
+    each reading over the image pixels it covers (nearest neighbour)."""
+    owners = np.floor((np.arange(count) + 0.5) / pitch_px).astype(int)
+    coarse = np.arange(owners[-1] + 1)
+    centres = np.clip(np.round((coarse + 0.5) * pitch_px - 0.5), 0, count - 1).astype(int)
+    return CoarseGrid(centres, owners)
 
 
 def sampled_view(view: RenderedView, rows: np.ndarray, cols: np.ndarray) -> RenderedView:
@@ -295,7 +304,8 @@ def sampled_view(view: RenderedView, rows: np.ndarray, cols: np.ndarray) -> Rend
 
 def correlated(noise: np.ndarray, scale_px: float) -> np.ndarray:
     """White noise (H, W) of unit variance blurred by a Gaussian of `scale_px` standard deviation and
-    scaled back to unit variance (the blur divides it by the kernel's sum of squares); 0: as it is."""
+    scaled back to unit variance (blurred, its standard deviation is the 1-D kernel's sum of squares,
+    squared once per axis and rooted); 0: as it is."""
     if scale_px <= 0:
         return noise
     import cv2
