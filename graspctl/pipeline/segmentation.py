@@ -11,7 +11,8 @@ metallic mask checked against the instance's depth contour.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -20,6 +21,7 @@ from scipy import ndimage
 from graspctl.core.camera import facing_normals
 from graspctl.core.capture import Capture
 from graspctl.core.cuboid import Cuboid
+from graspctl.core.depth_grid import depth_grid, on_depth_grid, on_image_grid
 from graspctl.core.detection import Detection
 from graspctl.core.option_checks import all_non_negative, at_least, finite, positive, within
 from graspctl.core.transforms import plane_basis, table_frame
@@ -133,7 +135,27 @@ class SceneGeometry:
 
 
 def segment(capture: Capture, options: SegmentOptions = SegmentOptions()) -> Segmentation:
-    """The geometric module: instances cut at depth steps, creases and chroma edges (`instance_labels`)."""
+    """The geometric module: instances cut at depth steps, creases and chroma edges (`instance_labels`),
+    on the depth sensor's own grid (`on_sensor_grid`)."""
+    return on_sensor_grid(capture, lambda sampled: _segment(sampled, options))
+
+
+def on_sensor_grid(capture: Capture, run: Callable[[Capture], Segmentation]) -> Segmentation:
+    """`run` on the capture as its depth sensor measured it: when the depth repeats each reading over a
+    block of pixels (registered to a finer colour image, `core.depth_grid`), on one pixel per reading,
+    its detections' masks then taken back to the image's grid, so that every pixel-sized rule means
+    what it says; else on the capture as it is."""
+    grid = depth_grid(capture.depth)
+    if grid is None:
+        return run(capture)
+    result = run(on_depth_grid(capture, grid))
+    detections = [
+        d if d.mask is None else replace(d, mask=on_image_grid(d.mask, grid)) for d in result.detections
+    ]
+    return replace(result, detections=detections)
+
+
+def _segment(capture: Capture, options: SegmentOptions) -> Segmentation:
     clock = StageClock()
     geometry = scene_geometry(capture, options)
     clock.lap("table_plane")

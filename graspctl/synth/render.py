@@ -6,11 +6,12 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
 from graspctl.core.camera import CameraIntrinsics
+from graspctl.core.depth_grid import coarse_grid
 from graspctl.core.meshes import Mesh
 from graspctl.core.option_checks import within
 
@@ -271,22 +272,6 @@ class DepthNoise:
                 disparity = np.round(scale / depth / self.disparity_step_px) * self.disparity_step_px
                 depth = np.where(disparity > 0, scale / disparity, np.nan).astype(np.float32)
         return depth
-
-
-class CoarseGrid(NamedTuple):
-    """A depth sensor's grid along one image axis, coarser than the image's and registered to it."""
-
-    centres: np.ndarray  # (m,) int: the image pixel at each coarse pixel's centre
-    owners: np.ndarray  # (count,) int: the coarse pixel each image pixel lies in
-
-
-def coarse_grid(count: int, pitch_px: float) -> CoarseGrid:
-    """Along one image axis of `count` pixels, the grid `pitch_px` times coarser: registration splats
-    each reading over the image pixels it covers (nearest neighbour)."""
-    owners = np.floor((np.arange(count) + 0.5) / pitch_px).astype(int)
-    coarse = np.arange(owners[-1] + 1)
-    centres = np.clip(np.round((coarse + 0.5) * pitch_px - 0.5), 0, count - 1).astype(int)
-    return CoarseGrid(centres, owners)
 
 
 def sampled_view(view: RenderedView, rows: np.ndarray, cols: np.ndarray) -> RenderedView:

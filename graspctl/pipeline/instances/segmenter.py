@@ -27,6 +27,7 @@ from graspctl.pipeline.segmentation import (
     SegmentOptions,
     detections_from_labels,
     instance_labels,
+    on_sensor_grid,
     resting_heights,
     scene_geometry,
 )
@@ -76,7 +77,12 @@ class NetSegmenter:
         return Regions(found.probabilities[:, :rows, :cols], found.boxes, found.scores)
 
     def segment(self, capture: Capture, options: SegmentOptions | None = None) -> Segmentation:
-        options = options or SegmentOptions()
+        """Instances from the network's regions, cuboids as the geometric module's, on the depth
+        sensor's own grid (`segmentation.on_sensor_grid`)."""
+        chosen = options or SegmentOptions()
+        return on_sensor_grid(capture, lambda sampled: self._segment(sampled, chosen))
+
+    def _segment(self, capture: Capture, options: SegmentOptions) -> Segmentation:
         clock = StageClock()
         geometry = scene_geometry(capture, options)
         clock.lap("table_plane")
