@@ -106,3 +106,55 @@ def test_segment_on_repeated_readings_finds_what_it_finds_at_the_sensors_grid():
     np.testing.assert_array_equal(registered.mask, np.repeat(np.repeat(native.mask, 2, axis=0), 2, axis=1))
     (label,) = capture.labels.objects
     assert np.sort(native.cuboid.extents) == pytest.approx(np.sort(label.cuboid.extents), abs=0.005)
+
+
+def test_segment_then_plan_on_a_dataset_whose_readings_repeat_gives_the_grasps_of_its_own_grid(tmp_path):
+    """Two synthetic oblique stereo scenes written as a dataset, and the same dataset with every image
+    repeated 2 x 2 (`camera.json`'s intrinsics doubled): `segment` then `plan` (hcg) give the same
+    grasps, pose for pose, on both."""
+    import json
+    import shutil
+
+    import cv2
+
+    from graspctl.grippers.registry import load_gripper
+    from graspctl.io.grasp_json import read_grasps
+    from graspctl.pipeline.planning import PlanRequest, plan_source
+    from graspctl.pipeline.segment_batch import segment_source
+    from graspctl.pipeline.segmentation import SegmentOptions
+    from graspctl.synth.generate import SynthOptions, write_dataset
+    from graspctl.synth.render import DepthNoise
+
+    options = SynthOptions(
+        "tabletop",
+        count=2,
+        seed=9200,
+        camera="oblique",
+        noise=DepthNoise.stereo_sensor(),
+        appearance="varied",
+    )
+    native = write_dataset(tmp_path / "native", options)
+    finer = tmp_path / "finer"
+    shutil.copytree(native, finer)
+    camera = json.loads((finer / "captures" / "camera.json").read_text())
+    K = camera["K"]
+    camera["width"], camera["height"] = 2 * camera["width"], 2 * camera["height"]
+    K[0][0], K[1][1], K[0][2], K[1][2] = 2 * K[0][0], 2 * K[1][1], 2 * K[0][2] + 0.5, 2 * K[1][2] + 0.5
+    (finer / "captures" / "camera.json").write_text(json.dumps(camera))
+    for image in (finer / "captures").glob("*.png"):
+        pixels = cv2.imread(str(image), cv2.IMREAD_UNCHANGED)
+        cv2.imwrite(str(image), np.repeat(np.repeat(pixels, 2, axis=0), 2, axis=1))
+    plans = {}
+    for name, data in (("native", native), ("finer", finer)):
+        segment_source(data, tmp_path / f"det-{name}", SegmentOptions())
+        request = PlanRequest("multimodal", load_gripper("hcg"), tmp_path / f"det-{name}")
+        assert not plan_source(data, request, tmp_path / f"grasps-{name}").failed
+        plans[name] = sorted((tmp_path / f"grasps-{name}").glob("*.grasps.json"))
+    assert len(plans["native"]) == len(plans["finer"]) == 2
+    for one, other in zip(plans["native"], plans["finer"], strict=True):
+        first, second = read_grasps(one), read_grasps(other)
+        assert first.status == second.status
+        assert len(first.grasps) == len(second.grasps) > 0
+        for a, b in zip(first.grasps, second.grasps, strict=True):
+            assert a.object_id == b.object_id and a.modality == b.modality
+            np.testing.assert_allclose(a.position, b.position, atol=1e-9)

@@ -522,20 +522,3 @@ def test_a_workspace_that_is_not_six_ordered_numbers_is_one_line_and_exit_2(tmp_
         )
         assert run.returncode == 2
         assert run.stderr.count("\n") == 1 and said in run.stderr and "workspace" in run.stderr
-
-
-def test_a_mixed_reading_repeated_beside_a_step_is_at_the_step():
-    """A row across an object's edge at the depth sensor's own grid: 0.600-0.601 m on the object, one
-    mixed reading at 0.61 m, the table behind at 0.640-0.641 m. Its 3x3 spans put the mixed reading
-    (39 mm) and the table's reading beside it (31 mm) at the step, the object's reading beside it (9 mm)
-    and the next table reading (1 mm) not. The same
-    row with each reading repeated over two pixels (depth registered to a colour image twice as fine)
-    must give the same readings at the step, each over both its pixels, though the mixed reading's copy
-    beside the object spans only 9 mm over its own neighbours."""
-    from graspctl.pipeline.segmentation import depth_edges
-
-    readings = np.array([0.600, 0.601, 0.61, 0.640, 0.641])
-    native = depth_edges(np.tile(readings, (5, 1)), 0.012)[2]
-    assert native.tolist() == [False, False, True, True, False]
-    registered = depth_edges(np.tile(np.repeat(readings, 2), (6, 1)), 0.012)[3]
-    assert registered.tolist() == np.repeat(native, 2).tolist()

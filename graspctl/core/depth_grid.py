@@ -112,7 +112,7 @@ def on_depth_grid(capture: Capture, grid: DepthGrid) -> Capture:
         (i.cy + 0.5) / grid.pitch_y - 0.5,
     )
 
-    def sampled(image: np.ndarray | None) -> np.ndarray | None:
+    def at_centres(image: np.ndarray | None) -> np.ndarray | None:
         return None if image is None else np.ascontiguousarray(image[pick])
 
     return replace(
@@ -120,10 +120,15 @@ def on_depth_grid(capture: Capture, grid: DepthGrid) -> Capture:
         color=np.ascontiguousarray(capture.color[pick]),
         depth=np.ascontiguousarray(capture.depth[pick]),
         intrinsics=intrinsics,
-        metallic_mask=sampled(capture.metallic_mask),
-        instance_mask=sampled(capture.instance_mask),
-        workspace_mask=sampled(capture.workspace_mask),
+        metallic_mask=at_centres(capture.metallic_mask),
+        instance_mask=at_centres(capture.instance_mask),
+        workspace_mask=at_centres(capture.workspace_mask),
     )
+
+
+def at_reading_centres(mask: np.ndarray, grid: DepthGrid) -> np.ndarray:
+    """A mask (H, W) on the image's grid at the centres of the sensor's readings (h, w)."""
+    return np.ascontiguousarray(mask[np.ix_(grid.rows.centres, grid.cols.centres)])
 
 
 def on_image_grid(mask: np.ndarray, grid: DepthGrid) -> np.ndarray:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from concurrent.futures import Executor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from graspctl.core.capture import Capture
+from graspctl.core.depth_grid import at_reading_centres, depth_grid, on_depth_grid
 from graspctl.errors import CaptureFailure, InputError
 from graspctl.grippers.spec import GripperSpec
 from graspctl.io.atomic import output_folder
@@ -77,6 +78,11 @@ class PlanTask:
 
     def __call__(self, capture: Capture) -> Path:
         planner = self.planner()
+        # on the depth sensor's own grid (`core.depth_grid`), as `segment` works: one pixel per reading
+        image_shape = capture.depth.shape
+        grid = depth_grid(capture.depth)
+        if grid is not None:
+            capture = on_depth_grid(capture, grid)
         if not self.entry.detections:
             detections, detector = None, "none"
         elif str(self.request.detections) == GROUND_TRUTH:
@@ -86,6 +92,13 @@ class PlanTask:
         else:
             found = read_detections(detections_path(self.request.detections, capture.id))
             detections, detector = found.detections, found.detector
+            if grid is not None:  # a mask of another size is the planner's to report
+                detections = [
+                    replace(d, mask=at_reading_centres(d.mask, grid))
+                    if d.mask is not None and d.mask.shape == image_shape
+                    else d
+                    for d in detections
+                ]
         plan = planner.plan(capture, detections)
         plan.planner_params["detections"] = detector
         plan.request = self.record

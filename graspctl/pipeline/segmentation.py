@@ -379,29 +379,13 @@ def fit_table_plane(
 
 def depth_edges(depth: np.ndarray, step_m: float) -> np.ndarray:
     """Pixels (H, W) bool whose 3x3 neighbourhood of readings spans more than `step_m` of depth: where a
-    sensor mixes a near and a far surface. depth : (H, W) float, NaN missing.
-
-    Depth registered to a finer colour image repeats each reading over a block of pixels (1.5-2 for a
-    RealSense's aligned depth at 1280x720): a mixed reading repeated beside the step is the same reading,
-    so a pixel holding exactly the reading of a 4-neighbour at a step is at the step too."""
+    sensor mixes a near and a far surface. depth : (H, W) float, NaN missing."""
     known = np.isfinite(depth)
     kernel = np.ones((3, 3), np.uint8)
     high = cv2.dilate(np.where(known, depth, -np.inf).astype(np.float32), kernel)
     low = cv2.erode(np.where(known, depth, np.inf).astype(np.float32), kernel)
     with np.errstate(invalid="ignore", over="ignore"):
-        edges = known & ((high - low) > step_m)
-    return edges | repeated_readings(edges, depth)
-
-
-def repeated_readings(marked: np.ndarray, depth: np.ndarray) -> np.ndarray:
-    """The pixels (H, W) bool whose reading equals exactly that of a `marked` (H, W) bool 4-neighbour.
-    depth : (H, W) float, NaN missing (never equal)."""
-    out = np.zeros_like(marked)
-    out[:, 1:] |= marked[:, :-1] & (depth[:, 1:] == depth[:, :-1])
-    out[:, :-1] |= marked[:, 1:] & (depth[:, :-1] == depth[:, 1:])
-    out[1:] |= marked[:-1] & (depth[1:] == depth[:-1])
-    out[:-1] |= marked[1:] & (depth[:-1] == depth[1:])
-    return out
+        return known & ((high - low) > step_m)
 
 
 def _smoothed(values: np.ndarray, valid: np.ndarray, size: int = 5) -> np.ndarray:
