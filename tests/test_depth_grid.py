@@ -67,6 +67,16 @@ def test_arc_2017s_registered_depth_repeats_its_readings():
         assert 1.3 <= grid.pitch_x <= 1.55 and 1.3 <= grid.pitch_y <= 1.55
 
 
+def test_inspect_tells_whether_the_depth_repeats_its_readings():
+    """`inspect` (`describe`) reports the pitch of ARC 2017's registered depth and one reading per pixel
+    for the 6-DoF GraspNet frames."""
+    from graspctl.io.sources import describe
+
+    arc = describe(shared_data("arc2017-bin")).depth_pitch
+    assert arc is not None and all(1.3 <= p <= 1.55 for p in arc)
+    assert describe(shared_data("6dof-graspnet")).depth_pitch == [1.0, 1.0]
+
+
 def test_a_real_frame_repeated_by_hand_is_recognised_and_taken_back_to_its_own_grid():
     """The 6-DoF GraspNet cheez-it frame with each reading repeated over 2 x 2 pixels: the pitch is 2,
     and the capture on the sensor's grid is the frame itself, reading for reading. Repeated over 1.5 x

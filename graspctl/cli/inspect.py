@@ -55,6 +55,8 @@ def _print(summary: SourceSummary) -> None:
         table.add_row("intrinsics", f"fx {K[0][0]:.3f}  fy {K[1][1]:.3f}  cx {K[0][2]:.3f}  cy {K[1][2]:.3f}")
     if summary.depth_range_m:
         table.add_row("depth range", f"{summary.depth_range_m[0]:.3f} - {summary.depth_range_m[1]:.3f} m")
+    if summary.depth_pitch:
+        table.add_row("depth grid", _depth_grid(summary.depth_pitch))
     if summary.captures:
         table.add_row("world pose", "yes" if summary.world_pose else "no")
         table.add_row("labels", f"yes ({summary.labelled_objects} objects)" if summary.labels else "no")
@@ -73,6 +75,15 @@ def _print(summary: SourceSummary) -> None:
         for cloud in summary.point_clouds:
             clouds.add_row(*[_cell(cloud.get(k)) for k in keys])
         console.print(clouds)
+
+
+def _depth_grid(pitch: list[float]) -> str:
+    if pitch == [1.0, 1.0]:
+        return "one reading per pixel"
+    return (
+        f"each reading repeated over {pitch[0]:.2f} x {pitch[1]:.2f} pixels (registered to a finer image;"
+        " segment and plan work on one pixel per reading)"
+    )
 
 
 def _cell(value: object) -> str:

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from graspctl.core.depth_grid import depth_grid
 from graspctl.core.pointcloud import PointCloud
 from graspctl.errors import InputError
 from graspctl.io.bag_source import BagOptions, BagSource
@@ -39,6 +40,9 @@ class SourceSummary:
     resolution: list[int] | None = None
     intrinsics: dict | None = None
     depth_range_m: list[float] | None = None
+    # image pixels one depth reading covers along x and y in the first capture (`core.depth_grid`):
+    # 1, 1 on the sensor's own grid, more when the depth is registered to a finer colour image
+    depth_pitch: list[float] | None = None
     world_pose: bool = False
     labels: bool = False
     labelled_objects: int = 0
@@ -133,6 +137,8 @@ def _describe_captures(source: CaptureSource) -> SourceSummary:
         if count == 0:
             summary.resolution = [capture.intrinsics.width, capture.intrinsics.height]
             summary.intrinsics = capture.intrinsics.to_dict()
+            grid = depth_grid(capture.depth)
+            summary.depth_pitch = [1.0, 1.0] if grid is None else [grid.pitch_x, grid.pitch_y]
         count += 1
         if (span := capture.depth_range()) is not None:
             low, high = min(low, span[0]), max(high, span[1])
