@@ -15,6 +15,8 @@ from graspctl.core.capture import Capture
 from graspctl.core.depth_grid import coarse_grid, depth_grid, on_depth_grid, repetition_pitch
 from graspctl.io.sources import open_captures
 from graspctl.pipeline.segmentation import segment
+from graspctl.synth.generate import SynthOptions
+from graspctl.synth.render import DepthNoise
 from tests.conftest import shared_data
 
 
@@ -45,6 +47,14 @@ def _repeated(capture: Capture, pitch: float) -> Capture:
         metallic_mask=grown(capture.metallic_mask),
         instance_mask=grown(capture.instance_mask),
         workspace_mask=grown(capture.workspace_mask),
+    )
+
+
+def _oblique_stereo(**chosen: int) -> SynthOptions:
+    """Tabletop scenes as `synth --preset tabletop --camera oblique --sensor stereo --appearance varied`
+    makes them, with the given count, seed or objects per scene."""
+    return SynthOptions(
+        "tabletop", camera="oblique", noise=DepthNoise.stereo_sensor(), appearance="varied", **chosen
     )
 
 
@@ -98,18 +108,9 @@ def test_segment_on_repeated_readings_finds_what_it_finds_at_the_sensors_grid():
     """The single-object oblique set's first scene (`synth --preset tabletop --per-scene 1 --seed 4100
     --camera oblique --sensor stereo --appearance varied`, a 6 x 6 x 15 cm box) with each reading
     repeated 2 x 2: the same cuboid as at 640x480, and its mask the 640x480 mask repeated."""
-    from graspctl.synth.generate import SynthOptions, render_scene
-    from graspctl.synth.render import DepthNoise
+    from graspctl.synth.generate import render_scene
 
-    options = SynthOptions(
-        "tabletop",
-        seed=4100,
-        per_scene=1,
-        camera="oblique",
-        noise=DepthNoise.stereo_sensor(),
-        appearance="varied",
-    )
-    (capture,) = render_scene(options, 0)
+    (capture,) = render_scene(_oblique_stereo(seed=4100, per_scene=1), 0)
     (native,) = segment(capture).detections
     (registered,) = segment(_repeated(capture, 2.0)).detections
     assert registered.cuboid.corners == pytest.approx(native.cuboid.corners, abs=1e-9)
@@ -132,18 +133,9 @@ def test_segment_then_plan_on_a_dataset_whose_readings_repeat_gives_the_grasps_o
     from graspctl.pipeline.planning import PlanRequest, plan_source
     from graspctl.pipeline.segment_batch import segment_source
     from graspctl.pipeline.segmentation import SegmentOptions
-    from graspctl.synth.generate import SynthOptions, write_dataset
-    from graspctl.synth.render import DepthNoise
+    from graspctl.synth.generate import write_dataset
 
-    options = SynthOptions(
-        "tabletop",
-        count=2,
-        seed=9200,
-        camera="oblique",
-        noise=DepthNoise.stereo_sensor(),
-        appearance="varied",
-    )
-    native = write_dataset(tmp_path / "native", options)
+    native = write_dataset(tmp_path / "native", _oblique_stereo(count=2, seed=9200))
     finer = tmp_path / "finer"
     shutil.copytree(native, finer)
     camera = json.loads((finer / "captures" / "camera.json").read_text())
