@@ -72,8 +72,9 @@ def repetition_pitch(depth: np.ndarray, axis: int) -> float:
     description)."""
     lines = depth if axis == 1 else depth.T
     before, first, second, after = lines[:, :-3], lines[:, 1:-2], lines[:, 2:-1], lines[:, 3:]
+    finite = np.isfinite(lines)
+    known = finite[:, :-3] & finite[:, 1:-2] & finite[:, 2:-1] & finite[:, 3:]
     with np.errstate(invalid="ignore"):
-        known = np.isfinite(before) & np.isfinite(first) & np.isfinite(second) & np.isfinite(after)
         steep = known & (np.abs(first - before) > STEEP_M) & (np.abs(after - second) > STEEP_M)
     if steep.sum() < MIN_STEEP_PAIRS or (first[steep] == second[steep]).mean() < REPEAT_SHARE:
         return 1.0
@@ -101,7 +102,6 @@ def depth_grid(depth: np.ndarray) -> DepthGrid | None:
 def on_depth_grid(capture: Capture, grid: DepthGrid) -> Capture:
     """The capture at the pixels at the centres of the sensor's readings: every image and mask sampled
     there, the intrinsics scaled to match (the labels are 3-D and stay)."""
-    pick = np.ix_(grid.rows.centres, grid.cols.centres)
     i = capture.intrinsics
     intrinsics = CameraIntrinsics.from_focal(
         len(grid.cols.centres),
@@ -112,23 +112,24 @@ def on_depth_grid(capture: Capture, grid: DepthGrid) -> Capture:
         (i.cy + 0.5) / grid.pitch_y - 0.5,
     )
 
-    def at_centres(image: np.ndarray | None) -> np.ndarray | None:
-        return None if image is None else np.ascontiguousarray(image[pick])
+    def sampled(image: np.ndarray | None) -> np.ndarray | None:
+        return None if image is None else at_reading_centres(image, grid)
 
     return replace(
         capture,
-        color=np.ascontiguousarray(capture.color[pick]),
-        depth=np.ascontiguousarray(capture.depth[pick]),
+        color=at_reading_centres(capture.color, grid),
+        depth=at_reading_centres(capture.depth, grid),
         intrinsics=intrinsics,
-        metallic_mask=at_centres(capture.metallic_mask),
-        instance_mask=at_centres(capture.instance_mask),
-        workspace_mask=at_centres(capture.workspace_mask),
+        metallic_mask=sampled(capture.metallic_mask),
+        instance_mask=sampled(capture.instance_mask),
+        workspace_mask=sampled(capture.workspace_mask),
     )
 
 
-def at_reading_centres(mask: np.ndarray, grid: DepthGrid) -> np.ndarray:
-    """A mask (H, W) on the image's grid at the centres of the sensor's readings (h, w)."""
-    return np.ascontiguousarray(mask[np.ix_(grid.rows.centres, grid.cols.centres)])
+def at_reading_centres(image: np.ndarray, grid: DepthGrid) -> np.ndarray:
+    """An image or mask (H, W, ...) on the image's grid at the centres of the sensor's readings (h, w,
+    ...)."""
+    return np.ascontiguousarray(image[np.ix_(grid.rows.centres, grid.cols.centres)])
 
 
 def on_image_grid(mask: np.ndarray, grid: DepthGrid) -> np.ndarray:
